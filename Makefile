@@ -1,0 +1,31 @@
+# Two commands do all the set-up on a fresh machine: `make demo` and `make test`.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO_OUT ?= out/demo
+
+.PHONY: venv demo test bench clean
+
+$(STAMP): pyproject.toml setup.py Makefile
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip "setuptools>=64" wheel
+	# the CPU build of torch that lies on this machine's disk, before anything can ask for torch
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[test,dask]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: venv
+	$(BIN)/embodiswap synth --out $(DEMO_OUT)/synthetic.zarr --clips 1 --frames 24 --size 320x240 --seed 0
+	$(BIN)/embodiswap info $(DEMO_OUT)/synthetic.zarr
+
+test: venv
+	$(BIN)/pytest -q
+
+bench: venv
+	$(BIN)/pytest -q -s tests/benchmarks
+
+clean:
+	rm -rf $(VENV) out build dist *.egg-info
