@@ -1,0 +1,22 @@
+"""Metric depth from the source's ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.models.hands.annotations import require_annotations
+from embodiswap.models.protocols import ClipFrames, DepthEstimate, HandTrack
+
+
+class AnnotationDepth:
+    """Reads the hand-free scene depth `annotations/background_depth`.
+
+    The robot replaces the actor, so the depth it is composited against is the scene's without
+    the actor (otherwise the human forearm would occlude the robot). Where the source has only
+    the depth with the actor, `annotations/depth` is used.
+    """
+
+    def __call__(self, clip: ClipFrames, hands: HandTrack) -> DepthEstimate:
+        name = "background_depth" if "background_depth" in clip.annotations else "depth"
+        require_annotations(clip, (name,), "depth")
+        return DepthEstimate(np.asarray(clip.annotations[name], dtype=np.float32), scene_occlusion=True)

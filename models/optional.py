@@ -1,0 +1,35 @@
+"""The one place that knows every optional dependency and how to install it."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+# import name -> (extra that provides it, pip line)
+OPTIONAL: dict[str, tuple[str, str]] = {
+    "mediapipe": ("hands", "pip install 'embodiswap[hands]' (then `make mediapipe-model`)"),
+    "sam2": ("sam2", "pip install 'embodiswap[sam2]'"),
+    "transformers": ("depth", "pip install 'embodiswap[depth]'"),
+    "diffusers": ("inpaint", "pip install 'embodiswap[inpaint]'"),
+    "timm": ("timm", "pip install 'embodiswap[timm]' (needs torch==2.14.1 torchvision==0.29.1, see README)"),
+}
+
+
+class MissingDependencyError(ImportError):
+    """An optional package a backend needs is not installed."""
+
+
+def require(module: str, *, what: str) -> ModuleType:
+    """Import an optional package or fail with the extra to install.
+
+    Args:
+        module: the import name, e.g. "sam2".
+        what: the feature that needs it, for the message, e.g. "the SAM2 segmentation backend".
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        extra, line = OPTIONAL.get(module, (module, f"pip install {module}"))
+        raise MissingDependencyError(
+            f"{what} needs the Python package {module!r}, which is not installed ({exc}). Install it with: {line}"
+        ) from exc
