@@ -1,0 +1,754 @@
+"""The Zarr 3 dataset: one group per clip, arrays time-first and chunked along time only.
+
+Layout (the only code that knows it)::
+
+    <name>.zarr/                 attrs: schema_version, created_by, image_codec, + caller's attrs
+      clips/<clip_id>/           attrs: the `ClipAttrs` fields + steps: {step: StepMarker}
+        source/rgb               (T, H, W, 3) uint8, ...  (known names: storage/schema.py)
+
+Open it only through `Dataset.create` and `Dataset.open`. Writing follows one protocol, so that
+a crash at any moment leaves nothing that looks done but is not:
+
+1. optionally ``clip.mark_step(step, key=..., status="running")``;
+2. ``clip.write_array(...)`` for each output array: each array is written whole into a hidden
+   folder beside its place and renamed into place when complete, so readers see the old array
+   or the new one, never a half-written one;
+3. ``clip.mark_step(step, key=...)`` only after all the step's arrays are written. A step is done
+   when its marker says ``done`` with the expected key; anything else must be redone.
+
+Concurrency: different clips may be written by different processes at once (each array and
+each chunk then has one writer). Attribute updates (`Dataset.update_attrs`, `Clip.mark_step`,
+...) re-read and rewrite the group's ``zarr.json`` under an exclusive ``flock`` on the group's
+folder, so steps of one clip running in parallel do not lose each other's markers. Never write
+one array from two processes. The store is a local (or POSIX-locking network) file system.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import fcntl
+import hashlib
+import json
+import math
+import os
+import re
+import shutil
+import traceback
+import uuid
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import zarr
+import zarr.errors
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from zarr.storage import LocalStore
+
+from embodiswap.storage import schema
+from embodiswap.storage.codecs import CodecSpec, parse_codec
+
+SCHEMA_VERSION: int = 1
+"""Version of the on-disk layout; a dataset with another version is refused by `Dataset.open`."""
+
+DEFAULT_IMAGE_CODEC = "jpeg:90"
+"""JPEG q90: 23x smaller than raw on real 640x480 frames at 44 dB PSNR, 1 ms a frame to encode;
+the numbers and the alternatives are in README.md "Storage codecs"."""
+
+IMAGE_CHUNK_BYTES = 2 * 2**20
+"""Raw bytes per chunk of an image array (two 640x480 RGB frames): reading one random frame
+then decodes at most a few frames, and a clip is not thousands of files."""
+
+ARRAY_CHUNK_BYTES = 16 * 2**20
+"""Raw bytes per chunk of other arrays: per-frame vectors fit in one chunk, masks and depth
+at 640x480 get 13 to 55 frames a chunk."""
+
+RESERVED_DATASET_ATTRS = ("schema_version", "created_by", "image_codec")
+STEP_STATUSES = ("done", "failed", "running")
+_NAME_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+
+
+class DatasetError(RuntimeError):
+    """A dataset or clip cannot be opened, read or written; the message says why and the fix."""
+
+
+class StepMarker(BaseModel):
+    """The record of one step of one clip, kept in the clip's ``steps`` attribute."""
+
+    model_config = ConfigDict(frozen=True, use_attribute_docstrings=True, extra="ignore")
+
+    key: str
+    """Cache key of the step's inputs, settings and code; a marker with another key is stale."""
+    status: Literal["done", "failed", "running"]
+    """``done``: all the step's arrays are written; ``failed``: see reason and error; ``running``."""
+    reason: str = ""
+    """Why the step failed (or a note on a done step), one line for people."""
+    seconds: float = 0.0
+    """Wall time the step took, seconds."""
+    finished_at: str = ""
+    """When the marker was written, ISO 8601 in UTC."""
+    error: dict[str, Any] | None = None
+    """For failures: ``{"type", "message", "where", "traceback_digest"}`` (see `describe_error`)."""
+
+
+class ClipAttrs(BaseModel):
+    """What a clip is: where it came from, what happens in it, its camera and size."""
+
+    model_config = ConfigDict(frozen=True, use_attribute_docstrings=True, extra="forbid")
+
+    source: str
+    """Clip source name and reference, e.g. ``"synthetic"`` or ``"epic:P01_01"``."""
+    action: str
+    """The action performed: open, close, pour, cut or place (other names are allowed)."""
+    hand: Literal["left", "right"]
+    """The dominant hand of the interaction."""
+    fps: float
+    """Frame rate, frames per second."""
+    K: list[list[float]]
+    """Camera intrinsics, 3x3, pixels."""
+    size: tuple[int, int]
+    """Image size (W, H) in pixels."""
+    num_frames: int
+    """Frame count T of every time-first array of the clip."""
+    content_hash: str = ""
+    """`content_hash` of the source arrays, part of every step's cache key."""
+    extra: dict[str, Any] = Field(default_factory=dict)
+    """Anything else the source knows (seed, original frame range, ...), JSON values only."""
+
+    @field_validator("fps")
+    @classmethod
+    def _fps_positive(cls, v: float) -> float:
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"fps must be a positive number, got {v}")
+        return v
+
+    @field_validator("K")
+    @classmethod
+    def _k_3x3(cls, v: list[list[float]]) -> list[list[float]]:
+        k = np.asarray(v, dtype=np.float64)
+        if k.shape != (3, 3) or not np.isfinite(k).all():
+            raise ValueError(f"K must be a finite 3x3 matrix, got shape {k.shape}")
+        return k.tolist()
+
+    @field_validator("size")
+    @classmethod
+    def _size_positive(cls, v: tuple[int, int]) -> tuple[int, int]:
+        if v[0] <= 0 or v[1] <= 0:
+            raise ValueError(f"size is (W, H) in pixels and must be positive, got {v}")
+        return v
+
+    @field_validator("num_frames")
+    @classmethod
+    def _frames_non_negative(cls, v: int) -> int:
+        if v < 0:
+            raise ValueError(f"num_frames must be >= 0, got {v}")
+        return v
+
+    @field_validator("extra")
+    @classmethod
+    def _extra_json(cls, v: dict[str, Any]) -> dict[str, Any]:
+        try:
+            return json.loads(json.dumps(v, allow_nan=False))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"extra must hold JSON values only: {exc}") from None
+
+    def to_attrs(self) -> dict[str, Any]:
+        """The fields as JSON values, as stored in the clip group's attributes."""
+        return self.model_dump(mode="json")
+
+
+def content_hash(arrays: Iterable[np.ndarray]) -> str:
+    """A stable SHA-256 hex digest of arrays: each one's dtype, shape and C-order bytes.
+
+    Args:
+        arrays: the arrays, in a fixed order (the order is part of the hash).
+
+    Returns:
+        64 hex characters; equal for equal arrays on any machine (dtype includes byte order).
+    """
+    digest = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        digest.update(f"{a.dtype.str}{a.shape};".encode())
+        digest.update(a.reshape(-1).view(np.uint8).data)
+    return digest.hexdigest()
+
+
+def describe_error(exc: BaseException) -> dict[str, Any]:
+    """The ``error`` dict of a failed step's marker.
+
+    Returns:
+        ``type`` (exception class name), ``message``, ``where`` (``file:line in function`` of
+        the innermost frame) and ``traceback_digest`` (12 hex characters of the SHA-256 of the
+        formatted traceback, so equal failures across clips group together).
+    """
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f"{Path(frames[-1].filename).name}:{frames[-1].lineno} in {frames[-1].name}" if frames else ""
+    text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    return {
+        "type": type(exc).__name__,
+        "message": str(exc),
+        "where": where,
+        "traceback_digest": hashlib.sha256(text.encode()).hexdigest()[:12],
+    }
+
+
+def default_chunk_frames(shape: tuple[int, ...], dtype: np.dtype, codec: CodecSpec) -> int:
+    """Frames per chunk for a time-first array: `IMAGE_CHUNK_BYTES` or `ARRAY_CHUNK_BYTES` raw."""
+    frame_bytes = max(1, int(np.prod(shape[1:], dtype=np.int64)) * np.dtype(dtype).itemsize)
+    target = IMAGE_CHUNK_BYTES if codec.is_image else ARRAY_CHUNK_BYTES
+    return int(max(1, min(target // frame_bytes, shape[0] if shape else 1)))
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _created_by() -> str:
+    try:
+        return f"embodiswap {metadata.version('embodiswap')}"
+    except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        return "embodiswap"
+
+
+def _check_name(name: str, what: str) -> list[str]:
+    parts = str(name).strip("/").split("/")
+    if not name or not all(_NAME_PART.match(p) for p in parts):
+        raise DatasetError(
+            f"invalid {what} {name!r}: use '/'-separated parts of letters, digits, '_', '-', '.' "
+            "that start with a letter or digit"
+        )
+    return parts
+
+
+def _read_node(folder: Path) -> dict[str, Any] | None:
+    """A Zarr v3 node's metadata from ``folder/zarr.json``, or None where there is none."""
+    try:
+        return json.loads((folder / "zarr.json").read_text())
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{folder / 'zarr.json'} is not valid JSON ({exc}); the store is damaged") from None
+
+
+@contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """An exclusive flock on a folder (the folder itself: zarr replaces files by renaming)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _replace_folder(new: Path, final: Path) -> None:
+    """Move ``new`` to ``final``; an old ``final`` is moved aside first, then removed."""
+    if final.exists():
+        old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex}")
+        os.rename(final, old)
+        os.rename(new, final)
+        shutil.rmtree(old)
+    else:
+        os.rename(new, final)
+
+
+class Dataset:
+    """A dataset of clips on disk. Get one with `Dataset.create` or `Dataset.open`.
+
+    Attributes:
+        path: the dataset folder (``<name>.zarr``), absolute.
+        mode: ``"r"`` (read only) or ``"r+"``.
+    """
+
+    def __init__(self, path: Path, mode: str) -> None:
+        self.path = path
+        self.mode = mode
+        self._store = LocalStore(path, read_only=(mode == "r"))
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.path)!r}, mode={self.mode!r})"
+
+    # -- constructors -------------------------------------------------------------------------
+
+    @classmethod
+    def create(cls, path: str | os.PathLike, *, attrs: dict | None = None, image_codec: str | None = None) -> Dataset:
+        """Create a dataset, or open the compatible one already at ``path`` (idempotent).
+
+        Args:
+            path: folder of the dataset, by convention ``<name>.zarr``.
+            attrs: JSON attributes for the root group (robot, pipeline settings, ...); on an
+                existing dataset they are merged into its attributes.
+            image_codec: codec spec for uint8 (T, H, W, 3) arrays (see storage/codecs.py); None
+                means the existing dataset's codec, or `DEFAULT_IMAGE_CODEC` for a new one.
+
+        Raises:
+            DatasetError: ``path`` holds something that is not a dataset, a dataset of another
+                schema version, or one with a different image codec; or bad ``attrs``/codec.
+        """
+        path = Path(path).expanduser().absolute()
+        attrs = dict(attrs or {})
+        bad = [k for k in attrs if k in RESERVED_DATASET_ATTRS]
+        if bad:
+            raise DatasetError(f"dataset attrs {bad} are set by embodiswap itself; rename them")
+        _check_json(attrs, f"attrs of dataset {path}")
+        spec = None if image_codec is None else _parse_codec(image_codec, f"dataset {path}")
+        if path.exists() and _read_node(path) is None and any(path.iterdir()):
+            raise DatasetError(
+                f"{path} exists and is not a dataset (no zarr.json): choose a new path or remove it"
+            )
+        if _read_node(path) is None:
+            root_attrs = {
+                "schema_version": SCHEMA_VERSION,
+                "created_by": _created_by(),
+                "image_codec": str(spec or parse_codec(DEFAULT_IMAGE_CODEC)),
+                **attrs,
+            }
+            store = LocalStore(path)
+            try:
+                zarr.create_group(store, attributes=root_attrs, zarr_format=3, overwrite=False)
+            except zarr.errors.ContainsGroupError:
+                pass  # another process created it just now: open it below like any existing one
+            else:
+                zarr.open_group(store, path="clips", mode="a", zarr_format=3)
+                return cls(path, "r+")
+        dataset = cls.open(path, "r+")
+        existing = dataset.image_codec
+        if spec is not None and str(spec) != existing:
+            raise DatasetError(
+                f"dataset {path} stores images as {existing!r}, not {str(spec)!r}: pass "
+                f"image_codec={existing!r} (or leave it out), or write to a new dataset"
+            )
+        changed = {k: v for k, v in attrs.items() if dataset.attrs.get(k) != v}
+        if changed:
+            dataset.update_attrs(**changed)
+        return dataset
+
+    @classmethod
+    def open(cls, path: str | os.PathLike, mode: str = "r+") -> Dataset:
+        """Open an existing dataset.
+
+        Args:
+            path: the dataset folder.
+            mode: ``"r"`` to read only, ``"r+"`` to read and write.
+
+        Raises:
+            DatasetError: no such folder, not a Zarr v3 group, not an embodiswap dataset, or
+                a schema version this code does not read.
+        """
+        if mode not in ("r", "r+"):
+            raise DatasetError(f"mode must be 'r' or 'r+', got {mode!r}")
+        path = Path(path).expanduser().absolute()
+        if not path.exists():
+            raise DatasetError(
+                f"no dataset at {path}: make one with `embodiswap synth --out {path}` or Dataset.create()"
+            )
+        node = _read_node(path) if path.is_dir() else None
+        if node is None:
+            hint = " (it looks like a Zarr v2 store; this reads Zarr v3)" if (path / ".zgroup").exists() else ""
+            raise DatasetError(f"{path} is not a dataset: no zarr.json in it{hint}; give the folder made by `embodiswap synth` or Dataset.create()")
+        if node.get("node_type") != "group":
+            raise DatasetError(f"{path} is a Zarr {node.get('node_type')}, not a dataset group; give the dataset's root folder")
+        version = node.get("attributes", {}).get("schema_version")
+        if version is None:
+            raise DatasetError(f"{path} is a Zarr group but not an embodiswap dataset (no schema_version attribute)")
+        if version != SCHEMA_VERSION:
+            raise DatasetError(
+                f"{path} has schema_version {version}; this embodiswap reads schema_version {SCHEMA_VERSION}. "
+                "Open it with the embodiswap version that wrote it, or re-create the dataset from its sources"
+            )
+        return cls(path, mode)
+
+    # -- dataset attributes -------------------------------------------------------------------
+
+    @property
+    def attrs(self) -> dict[str, Any]:
+        """The root group's attributes, read now (a copy; change them with `update_attrs`)."""
+        return dict((_read_node(self.path) or {}).get("attributes", {}))
+
+    @property
+    def image_codec(self) -> str:
+        """The codec spec of uint8 (T, H, W, 3) arrays written without an explicit codec."""
+        return str(self.attrs.get("image_codec", DEFAULT_IMAGE_CODEC))
+
+    def update_attrs(self, **kv: Any) -> None:
+        """Merge ``kv`` into the root attributes (the reserved ones cannot be changed)."""
+        self._require_writable()
+        bad = [k for k in kv if k in RESERVED_DATASET_ATTRS]
+        if bad:
+            raise DatasetError(f"dataset attrs {bad} are set by embodiswap itself and cannot be changed")
+        _check_json(kv, f"attrs of dataset {self.path}")
+        _update_group_attrs(self._store, self.path, "", lambda attrs: {**attrs, **kv})
+
+    # -- clips --------------------------------------------------------------------------------
+
+    def clip_ids(self) -> list[str]:
+        """The ids of all clips, sorted."""
+        clips = self.path / "clips"
+        if not clips.is_dir():
+            return []
+        return sorted(p.name for p in clips.iterdir() if not p.name.startswith(".") and (p / "zarr.json").is_file())
+
+    def has_clip(self, clip_id: str) -> bool:
+        """True when a clip with this id exists."""
+        return bool(_NAME_PART.match(str(clip_id))) and (self.path / "clips" / clip_id / "zarr.json").is_file()
+
+    def clip(self, clip_id: str) -> Clip:
+        """The clip with this id.
+
+        Raises:
+            DatasetError: no such clip; the message names the known ids.
+        """
+        if not self.has_clip(clip_id):
+            ids = self.clip_ids()
+            known = ", ".join(ids[:20]) + (f", ... ({len(ids)} in all)" if len(ids) > 20 else "")
+            raise DatasetError(f"no clip {clip_id!r} in {self.path}; known clips: {known or 'none'}")
+        return Clip(self, clip_id)
+
+    def clips(self) -> list[Clip]:
+        """All clips, sorted by id."""
+        return [Clip(self, i) for i in self.clip_ids()]
+
+    def create_clip(self, clip_id: str, attrs: ClipAttrs | dict) -> Clip:
+        """Create a clip, or return the existing one (idempotent).
+
+        An existing clip with the same attributes is left as it is. One whose attributes differ
+        (another source, frame count, content hash, ...) takes the new attributes and loses its
+        step markers, so every step is redone; its arrays stay until they are rewritten.
+
+        Args:
+            clip_id: letters, digits, ``_``, ``-``, ``.``; starting with a letter or digit.
+            attrs: the clip's `ClipAttrs` (or a dict of its fields).
+        """
+        self._require_writable()
+        _check_name(clip_id, "clip id")
+        if "/" in clip_id:
+            raise DatasetError(f"invalid clip id {clip_id!r}: no '/' allowed")
+        try:
+            info = attrs if isinstance(attrs, ClipAttrs) else ClipAttrs.model_validate(attrs)
+        except ValueError as exc:
+            raise DatasetError(f"clip {clip_id!r}: bad attributes: {exc}") from None
+        fields = info.to_attrs()
+        clip = Clip(self, clip_id)
+        if not self.has_clip(clip_id):
+            zarr.open_group(self._store, path="clips", mode="a", zarr_format=3)
+            try:
+                zarr.create_group(self._store, path=f"clips/{clip_id}", attributes={**fields, "steps": {}}, overwrite=False)
+                return clip
+            except zarr.errors.ContainsGroupError:
+                pass  # created by another process since the check
+
+        def renew(current: dict[str, Any]) -> dict[str, Any]:
+            if all(current.get(k) == v for k, v in fields.items()):
+                return current
+            return {**current, **fields, "steps": {}}
+
+        _update_group_attrs(self._store, clip._dir, f"clips/{clip_id}", renew)
+        return clip
+
+    def delete_clip(self, clip_id: str) -> None:
+        """Remove a clip and all its arrays (no error if it does not exist)."""
+        self._require_writable()
+        _check_name(clip_id, "clip id")
+        folder = self.path / "clips" / clip_id
+        if folder.exists():
+            trash = folder.with_name(f".{clip_id}.deleted-{uuid.uuid4().hex}")
+            os.rename(folder, trash)
+            shutil.rmtree(trash)
+
+    def _require_writable(self) -> None:
+        if self.mode != "r+":
+            raise DatasetError(f"{self.path} was opened read-only; open it with Dataset.open(path, mode='r+') to write")
+
+
+class Clip:
+    """One clip of a dataset: its attributes, arrays and step markers.
+
+    Attributes:
+        id: the clip id.
+        dataset: the dataset it belongs to.
+    """
+
+    def __init__(self, dataset: Dataset, clip_id: str) -> None:
+        self.dataset = dataset
+        self.id = clip_id
+        self._dir = dataset.path / "clips" / clip_id
+        self._zpath = f"clips/{clip_id}"
+
+    def __repr__(self) -> str:
+        return f"Clip({self.id!r} in {str(self.dataset.path)!r})"
+
+    # -- attributes ---------------------------------------------------------------------------
+
+    @property
+    def attrs(self) -> dict[str, Any]:
+        """The clip group's attributes, read now: the `ClipAttrs` fields, ``steps``, and more."""
+        node = _read_node(self._dir)
+        if node is None:
+            raise DatasetError(f"clip {self.id!r} no longer exists in {self.dataset.path}")
+        return dict(node.get("attributes", {}))
+
+    @property
+    def info(self) -> ClipAttrs:
+        """The clip's `ClipAttrs`, parsed from its attributes."""
+        attrs = self.attrs
+        try:
+            return ClipAttrs.model_validate({k: attrs[k] for k in ClipAttrs.model_fields if k in attrs})
+        except ValueError as exc:
+            raise DatasetError(f"clip {self.id!r} in {self.dataset.path} has bad attributes: {exc}") from None
+
+    def update_attrs(self, **kv: Any) -> None:
+        """Merge ``kv`` into the clip's attributes; `ClipAttrs` fields are validated.
+
+        Use `mark_step` for step markers; ``steps`` cannot be set here.
+        """
+        self.dataset._require_writable()
+        if "steps" in kv:
+            raise DatasetError(f"clip {self.id!r}: set step markers with mark_step(), not update_attrs(steps=...)")
+        _check_json(kv, f"attrs of clip {self.id!r}")
+
+        def merge(current: dict[str, Any]) -> dict[str, Any]:
+            merged = {**current, **kv}
+            try:
+                fields = ClipAttrs.model_validate({k: merged[k] for k in ClipAttrs.model_fields if k in merged}).to_attrs()
+            except ValueError as exc:
+                raise DatasetError(f"clip {self.id!r}: bad attributes: {exc}") from None
+            return {**merged, **{k: fields[k] for k in kv if k in fields}}
+
+        _update_group_attrs(self.dataset._store, self._dir, self._zpath, merge)
+
+    # -- arrays -------------------------------------------------------------------------------
+
+    def write_array(
+        self, name: str, data: np.ndarray, *, codec: str | None = None, chunk_frames: int | None = None
+    ) -> dict[str, Any]:
+        """Write a whole time-first array, replacing any array of that name.
+
+        The array is checked first (dtype, shape, values of known names: storage/schema.py),
+        then written into a hidden folder and renamed into place, so bad input or a crash never
+        damages what was stored before. Chunks span ``chunk_frames`` frames and the whole of
+        every other axis.
+
+        Args:
+            name: path in the clip, ``"group/array"``, e.g. ``"source/rgb"``.
+            data: the array, time first (``data.shape[0]`` is T for per-frame arrays).
+            codec: codec spec (storage/codecs.py); None picks by kind: uint8 (T, H, W, 3) take
+                the dataset's image codec, everything else ``zstd``.
+            chunk_frames: frames per chunk; None picks from the frame size (`default_chunk_frames`).
+
+        Returns:
+            A JSON reference: ``path`` (dataset), ``clip``, ``name``, ``shape``, ``dtype``,
+            ``codec``, ``chunk_frames`` and ``sha256`` (`content_hash` of ``data`` as given,
+            before any lossy encoding).
+
+        Raises:
+            DatasetError: bad name, data that break the known family's rule, a codec that
+                cannot store this array, or a read-only dataset.
+        """
+        self.dataset._require_writable()
+        parts = _check_name(name, "array name")
+        name = "/".join(parts)
+        data = np.asarray(data)
+        where = f"clip {self.id!r} in {self.dataset.path}: cannot write {name}"
+        if data.ndim == 0 or data.dtype.kind not in "biuf":
+            raise DatasetError(f"{where}: need a time-first numeric or bool array, got {data.dtype} shape {data.shape}")
+        info = self.info
+        problem = schema.check_array(name, data, num_frames=info.num_frames, size_wh=tuple(info.size))
+        if problem:
+            raise DatasetError(f"{where}: {problem}")
+        spec = self._codec_for(data, codec, where)
+        frames = default_chunk_frames(data.shape, data.dtype, spec) if chunk_frames is None else int(chunk_frames)
+        if frames < 1:
+            raise DatasetError(f"{where}: chunk_frames must be >= 1, got {chunk_frames}")
+        final = self._dir.joinpath(*parts)
+        node = _read_node(final)
+        if node is not None and node.get("node_type") != "array":
+            raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
+        group = zarr.open_group(self.dataset._store, path=self._zpath, mode="r+")
+        for part in parts[:-1]:
+            try:
+                group = group.require_group(part)
+            except (TypeError, zarr.errors.ContainsArrayError):
+                raise DatasetError(f"{where}: {part} is an array, not a group") from None
+        fam = schema.family(name)
+        temp = final.with_name(f".{final.name}.tmp-{uuid.uuid4().hex}")
+        try:
+            array = zarr.create_array(
+                LocalStore(temp),
+                shape=data.shape,
+                dtype=data.dtype,
+                chunks=(min(frames, max(1, data.shape[0])), *data.shape[1:]),
+                dimension_names=[d if isinstance(d, str) else None for d in fam.shape] if fam else None,
+                zarr_format=3,
+                **spec.zarr_codecs(),
+            )
+            array[...] = data
+            _replace_folder(temp, final)
+        except BaseException:
+            shutil.rmtree(temp, ignore_errors=True)
+            raise
+        return {
+            "path": str(self.dataset.path),
+            "clip": self.id,
+            "name": name,
+            "shape": list(data.shape),
+            "dtype": data.dtype.name,
+            "codec": str(spec),
+            "chunk_frames": frames,
+            "sha256": content_hash([data]),
+        }
+
+    def _codec_for(self, data: np.ndarray, codec: str | None, where: str) -> CodecSpec:
+        if codec is None:
+            is_image = data.dtype == np.uint8 and data.ndim == 4 and data.shape[3] == 3
+            return _parse_codec(self.dataset.image_codec if is_image else "zstd", where)
+        spec = _parse_codec(codec, where)
+        problem = spec.check_array(data.shape, data.dtype)
+        if problem:
+            raise DatasetError(f"{where}: {problem}; use codec='zstd' for this array")
+        return spec
+
+    def read_array(self, name: str, frames: slice | int | None = None) -> np.ndarray:
+        """Read an array, whole or a range of frames along time.
+
+        Args:
+            name: path in the clip, e.g. ``"source/rgb"``.
+            frames: a slice (or one index) along the time axis; None reads everything.
+
+        Raises:
+            DatasetError: no such array; the message lists the clip's arrays.
+        """
+        array = self._open_array(name)
+        return array[...] if frames is None else array[frames]
+
+    def array_info(self, name: str) -> dict[str, Any]:
+        """Shape, dtype, chunk shape and codec of a stored array, without reading it."""
+        array = self._open_array(name)
+        meta = array.metadata
+        codecs = [c.to_dict() for c in meta.codecs]
+        return {"name": name, "shape": list(array.shape), "dtype": str(array.dtype), "chunks": list(array.chunks), "codecs": codecs}
+
+    def _open_array(self, name: str) -> zarr.Array:
+        parts = _check_name(name, "array name")
+        if not self.has_array(name):
+            raise DatasetError(
+                f"clip {self.id!r} in {self.dataset.path} has no array {name!r}; it has: {', '.join(self.array_names()) or 'none'}"
+            )
+        return zarr.open_array(self.dataset._store, path=f"{self._zpath}/{'/'.join(parts)}", mode="r")
+
+    def has_array(self, name: str) -> bool:
+        """True when the clip has an array of this name."""
+        try:
+            parts = _check_name(name, "array name")
+        except DatasetError:
+            return False
+        node = _read_node(self._dir.joinpath(*parts))
+        return node is not None and node.get("node_type") == "array"
+
+    def array_names(self) -> list[str]:
+        """All arrays of the clip as sorted paths, e.g. ``["annotations/depth", "source/rgb"]``."""
+        names = []
+        for folder, dirs, _ in os.walk(self._dir):
+            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+            here = Path(folder)
+            node = _read_node(here) if here != self._dir else None
+            if node is not None and node.get("node_type") == "array":
+                names.append(here.relative_to(self._dir).as_posix())
+                dirs[:] = []  # chunk folders below
+        return sorted(names)
+
+    def delete(self, prefix: str) -> None:
+        """Remove a group or array of the clip, e.g. a step's group ``"render"``.
+
+        Step markers are not touched: clear the step's marker with `clear_step` too (or first).
+        Deleting something that does not exist is not an error.
+        """
+        self.dataset._require_writable()
+        target = self._dir.joinpath(*_check_name(prefix, "array or group name"))
+        if target.exists():
+            trash = target.with_name(f".{target.name}.deleted-{uuid.uuid4().hex}")
+            os.rename(target, trash)  # a half-removed array must never be seen as an array
+            shutil.rmtree(trash)
+
+    # -- steps --------------------------------------------------------------------------------
+
+    def steps(self) -> dict[str, StepMarker]:
+        """The markers of all steps that have one."""
+        return {k: StepMarker.model_validate(v) for k, v in self.attrs.get("steps", {}).items()}
+
+    def step(self, step: str) -> StepMarker | None:
+        """The marker of one step, or None."""
+        marker = self.attrs.get("steps", {}).get(step)
+        return None if marker is None else StepMarker.model_validate(marker)
+
+    def mark_step(
+        self,
+        step: str,
+        *,
+        key: str,
+        status: str = "done",
+        reason: str = "",
+        seconds: float = 0.0,
+        error: dict | None = None,
+    ) -> None:
+        """Record a step's state. Call it with ``status="done"`` only after all its arrays are written.
+
+        Args:
+            step: step name, e.g. ``"render"``.
+            key: the step's cache key.
+            status: ``done``, ``failed`` or ``running``.
+            reason: one line for people, required in spirit for ``failed``.
+            seconds: wall time of the step.
+            error: for failures, `describe_error` of the exception.
+        """
+        self.dataset._require_writable()
+        _check_name(step, "step name")
+        try:
+            marker = StepMarker(key=key, status=status, reason=reason, seconds=float(seconds), finished_at=_now(), error=error)
+        except ValueError as exc:
+            raise DatasetError(f"clip {self.id!r}: bad marker for step {step!r} (status is one of {STEP_STATUSES}): {exc}") from None
+        _check_json(marker.model_dump(mode="json"), f"marker of step {step!r}")
+        value = marker.model_dump(mode="json")
+        _update_group_attrs(
+            self.dataset._store, self._dir, self._zpath,
+            lambda attrs: {**attrs, "steps": {**attrs.get("steps", {}), step: value}},
+        )
+
+    def clear_step(self, step: str) -> None:
+        """Remove a step's marker (no error if it has none)."""
+        self.dataset._require_writable()
+
+        def drop(attrs: dict[str, Any]) -> dict[str, Any]:
+            return {**attrs, "steps": {k: v for k, v in attrs.get("steps", {}).items() if k != step}}
+
+        _update_group_attrs(self.dataset._store, self._dir, self._zpath, drop)
+
+
+def _parse_codec(spec: str, where: str) -> CodecSpec:
+    try:
+        return parse_codec(spec)
+    except ValueError as exc:
+        raise DatasetError(f"{where}: {exc}") from None
+
+
+def _check_json(value: Any, what: str) -> None:
+    try:
+        json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{what} must be JSON values (str, number, bool, None, list, dict): {exc}") from None
+
+
+def _update_group_attrs(store: LocalStore, folder: Path, zpath: str, change) -> None:
+    """Re-read a group's attributes under its folder's lock, apply ``change``, write if changed.
+
+    ``change`` returns the whole new attribute dict; it must keep every existing key (zarr
+    merges), which all callers do by replacing values such as ``steps`` as a whole.
+    """
+    with _locked(folder):
+        group = zarr.open_group(store, path=zpath, mode="r+")
+        current = group.attrs.asdict()
+        new = change(dict(current))
+        if new != current:
+            group.update_attributes(new)
