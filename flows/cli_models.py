@@ -1,0 +1,63 @@
+"""Command-line options generated from a pydantic model: one option per field, the field's
+docstring as its help, so the CLI and the dashboard form come from the same typed settings."""
+
+from __future__ import annotations
+
+import argparse
+import typing
+from typing import Any, Literal, get_args, get_origin
+
+from pydantic import BaseModel
+
+
+def _plain(annotation: Any) -> tuple[Any, bool]:
+    """The annotation without Optional, and whether it was optional."""
+    if get_origin(annotation) in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        args = [a for a in get_args(annotation) if a is not type(None)]
+        if len(args) == 1:
+            return args[0], True
+    return annotation, False
+
+
+class _Extend(argparse.Action):
+    """Extend a list option across repeats; the first use replaces the model's default."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        current = getattr(namespace, self.dest, None)
+        setattr(namespace, self.dest, (current if isinstance(current, list) else []) + list(values))
+
+
+def add_model_arguments(parser: argparse.ArgumentParser, model: type[BaseModel], *, skip: tuple[str, ...] = ()) -> None:
+    """Add `--field-name` options for the model's scalar, literal and list-of-str fields."""
+    for name, field in model.model_fields.items():
+        if name in skip:
+            continue
+        ann, _ = _plain(field.annotation)
+        flag = "--" + name.replace("_", "-")
+        help_ = (field.description or "").strip()
+        default = field.get_default(call_default_factory=True)
+        kw: dict[str, Any] = {"dest": name, "default": argparse.SUPPRESS, "help": f"{help_} (default: {default})"}
+        if get_origin(ann) is Literal:
+            kw["choices"] = list(get_args(ann))
+        elif ann is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        elif get_origin(ann) is list:
+            # repeatable and comma-separated: --backend hands=x --backend inpaint=y, or --actions open,pour
+            kw["type"] = lambda s: [x for x in s.split(",") if x]
+            kw["action"] = _Extend
+            kw["metavar"] = "A,B,..."
+        elif ann in (int, float, str):
+            kw["type"] = ann
+        else:
+            kw["type"] = str
+        if field.is_required():
+            kw.pop("default")
+            kw["required"] = True
+            kw["help"] = help_
+        parser.add_argument(flag, **kw)
+
+
+def model_from_args(model: type[BaseModel], args: argparse.Namespace, **extra: Any) -> BaseModel:
+    """Build the model from the options that were given (the rest keep their defaults)."""
+    given = {k: v for k, v in vars(args).items() if k in model.model_fields}
+    return model.model_validate({**given, **extra})

@@ -1,0 +1,130 @@
+"""`embodiswap info PATH [--json]`: a dataset's clips and the state of each step."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from typing import Any
+
+from embodiswap.storage.dataset import RESERVED_DATASET_ATTRS, STEP_STATUSES, Dataset, DatasetError
+
+MISSING = "missing"
+"""Summary state of a step that a clip has no marker for (while other clips have one)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    parser.add_argument("path", help="the dataset folder (<name>.zarr)")
+    parser.add_argument("--json", action="store_true", help="print one machine-readable JSON object instead of tables")
+
+
+def describe(dataset: Dataset) -> dict[str, Any]:
+    """A JSON-able report of a dataset: its clips, each clip's steps, and counts.
+
+    Returns:
+        ``{"path", "schema_version", "image_codec", "attrs", "clips": [{"id", "source", "action",
+        "hand", "size", "num_frames", "arrays", "steps": {step: {status, reason, seconds}}}],
+        "summary": {"clips", "frames", "actions": {action: n}, "steps": {step: {state: n}}}}``.
+        A clip whose attributes cannot be read has ``"error"`` instead of its attributes.
+    """
+    attrs = dataset.attrs
+    clips = []
+    for clip in dataset.clips():
+        entry: dict[str, Any] = {"id": clip.id}
+        try:
+            info = clip.info
+            entry.update(source=info.source, action=info.action, hand=info.hand, size=list(info.size), num_frames=info.num_frames)
+            entry["steps"] = {
+                name: {"status": m.status, "reason": m.reason, "seconds": round(m.seconds, 3)}
+                for name, m in sorted(clip.steps().items())
+            }
+        except DatasetError as exc:
+            entry.update(error=str(exc), steps={})
+        entry["arrays"] = clip.array_names()
+        clips.append(entry)
+    step_names = sorted({s for c in clips for s in c["steps"]})
+    step_counts = {
+        s: dict(Counter(c["steps"][s]["status"] if s in c["steps"] else MISSING for c in clips)) for s in step_names
+    }
+    return {
+        "path": str(dataset.path),
+        "schema_version": attrs.get("schema_version"),
+        "image_codec": attrs.get("image_codec"),
+        "attrs": {k: v for k, v in attrs.items() if k not in RESERVED_DATASET_ATTRS},
+        "clips": clips,
+        "summary": {
+            "clips": len(clips),
+            "frames": sum(c.get("num_frames", 0) for c in clips),
+            "actions": dict(sorted(Counter(c.get("action", "?") for c in clips).items())),
+            "steps": step_counts,
+        },
+    }
+
+
+_STYLE = {"done": "green", "failed": "bold red", "running": "yellow", MISSING: "dim"}
+
+
+def _print_tables(report: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    summary = report["summary"]
+    console.print(
+        f"[bold]{report['path']}[/]  schema {report['schema_version']}, images {report['image_codec']}, "
+        f"{summary['clips']} clips, {summary['frames']} frames"
+    )
+    steps = list(summary["steps"])
+    table = Table(title="clips")
+    for column in ("clip", "action", "hand", "size", "frames", *steps):
+        table.add_column(column, justify="right" if column == "frames" else "left")
+    problems = []
+    for clip in report["clips"]:
+        if "error" in clip:
+            table.add_row(clip["id"], "[red]bad attributes[/]", "", "", "", *["" for _ in steps])
+            problems.append((clip["id"], "attributes", clip["error"]))
+            continue
+        cells = []
+        for step in steps:
+            marker = clip["steps"].get(step)
+            if marker is None:
+                cells.append(f"[{_STYLE[MISSING]}]-[/]")
+                continue
+            cells.append(f"[{_STYLE[marker['status']]}]{marker['status']}[/] {marker['seconds']:.1f}s")
+            if marker["status"] == "failed":
+                problems.append((clip["id"], step, marker["reason"] or "(no reason given)"))
+        w, h = clip["size"]
+        table.add_row(clip["id"], clip["action"], clip["hand"], f"{w}x{h}", str(clip["num_frames"]), *cells)
+    console.print(table)
+    if problems:
+        failed = Table(title="failures")
+        for column in ("clip", "step", "reason"):
+            failed.add_column(column)
+        for row in problems:
+            failed.add_row(*row)
+        console.print(failed)
+    if steps:
+        counts = Table(title="steps")
+        states = [*STEP_STATUSES, MISSING]
+        counts.add_column("step")
+        for state in states:
+            counts.add_column(state, justify="right")
+        for step, by_state in summary["steps"].items():
+            counts.add_row(step, *[str(by_state.get(state, 0)) for state in states])
+        console.print(counts)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the report; exit status 2 when the path is not a readable dataset."""
+    try:
+        report = describe(Dataset.open(args.path, mode="r"))
+    except DatasetError as exc:
+        print(f"embodiswap info: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print_tables(report)
+    return 0

@@ -1,0 +1,61 @@
+"""Prefect with no setup, and without its noise in the user's terminal.
+
+Where `PREFECT_API_URL` is set, flows report to that server; otherwise Prefect starts its
+embedded (ephemeral) server. Prefect's own log lines and the embedded server's tracebacks go
+to a log file (`<dataset>.logs/prefect.log`) unless the user asks for them (`--verbose`).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+
+def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
+    """Call before importing prefect: silence analytics and route Prefect's logs to a file."""
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("DO_NOT_TRACK", "1")
+    os.environ.setdefault("PREFECT_UI_ENABLED", "false") if not os.environ.get("PREFECT_API_URL") else None
+    if verbose:
+        return
+    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+    import prefect  # noqa: F401  (sets up Prefect's logging, which we then redirect)
+
+    handler: logging.Handler
+    if log_file is not None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(log_file)
+    else:
+        handler = logging.NullHandler()
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    for name in ("prefect", "asyncio", "sqlalchemy", "uvicorn", "docket", "httpx", ""):
+        lg = logging.getLogger(name)
+        for h in list(lg.handlers):
+            if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler):
+                lg.removeHandler(h)
+        lg.addHandler(handler)
+        if name:
+            lg.propagate = False
+
+
+def task_runner(kind: str, workers: int, address: str | None = None):
+    """The task runner for a run: threads, processes or Dask (local cluster or an address)."""
+    if kind == "threads":
+        from prefect.task_runners import ThreadPoolTaskRunner
+
+        return ThreadPoolTaskRunner(max_workers=workers)
+    if kind == "processes":
+        from prefect.task_runners import ProcessPoolTaskRunner
+
+        return ProcessPoolTaskRunner(max_workers=workers)
+    if kind == "dask":
+        try:
+            from prefect_dask import DaskTaskRunner
+        except ImportError as exc:
+            raise SystemExit(f"--runner dask needs prefect-dask: pip install 'embodiswap[dask]' ({exc})") from exc
+        if address:
+            return DaskTaskRunner(address=address)
+        return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True,
+                                              "dashboard_address": None})
+    raise ValueError(f"unknown runner {kind!r}; known: threads, processes, dask")

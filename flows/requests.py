@@ -1,0 +1,155 @@
+"""What a user asks `embodiswap run` (or the dashboard's form) for, as one typed model.
+
+`RunRequest` is validated the same way from the command line and from the web form; it
+becomes the list of clips to process and the `PipelineSettings` of the run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from embodiswap.tasks.settings import ACTIONS, PipelineSettings
+
+# Embedded defaults per source: synthetic clips carry exact ground truth; real video does not.
+DEFAULT_BACKENDS: dict[str, dict[str, str]] = {
+    "synthetic": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations"},
+    "dataset": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations"},
+    "video": {"segment": "grabcut", "hands": "mediapipe", "depth": "none", "inpaint": "temporal"},
+}
+
+
+def parse_size(text: str | None) -> tuple[int, int] | None:
+    """'640x480' -> (640, 480)."""
+    if text in (None, ""):
+        return None
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise ValueError(f"size {text!r} is not WIDTHxHEIGHT, e.g. 640x480") from None
+    if w <= 0 or h <= 0 or w > 8192 or h > 8192:
+        raise ValueError(f"size {text!r} is out of range (1..8192 per side)")
+    return w, h
+
+
+class RunRequest(BaseModel):
+    """A dataset run: where, which robot, which clips, which backends, how to execute."""
+
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
+
+    out: str
+    """Path of the Zarr dataset to create or continue (e.g. data/kitchen.zarr)."""
+    robot: str = "ur10_2f85"
+    """Built-in robot name (see `embodiswap robots list`) or a path to a URDF."""
+    source: Literal["synthetic", "video", "dataset"] = "synthetic"
+    """Where clips come from: procedural synthetic demonstrations, a video file or image folder, or the clips already in the dataset."""
+    actions: list[str] = Field(default_factory=lambda: ["open", "close", "pour", "cut", "place"])
+    """Synthetic: the actions to make clips of."""
+    clips: int = 1
+    """Synthetic: clips per action."""
+    frames: str | None = None
+    """Synthetic: frames per clip (e.g. 48). Video: START:STOP[:STEP] (or N for the first N frames)."""
+    size: str | None = None
+    """Frame size WIDTHxHEIGHT (synthetic default 320x240; video default: the video's own)."""
+    seed: int = 0
+    """Synthetic: random seed of scenes and motions."""
+    hand: Literal["right", "left", "auto"] = "right"
+    """The dominant hand (video: auto decides from the hands seen)."""
+    video: str | None = None
+    """Video: an mp4 (or other video) file, or a folder of images."""
+    intrinsics: str | None = None
+    """Video: a camera intrinsics JSON file (e.g. ../shared/data/camera/hd1080_intrinsics.json)."""
+    fov_deg: float | None = None
+    """Video: horizontal field of view, used when no intrinsics file is given."""
+    action: str | None = None
+    """Video: the action the clip shows (open, close, pour, cut, place)."""
+    backend: list[str] = Field(default_factory=list)
+    """Backends as STEP=NAME, e.g. hands=mediapipe,inpaint=opencv (defaults depend on the source)."""
+    runner: Literal["threads", "processes", "dask"] = "threads"
+    """Task runner: threads (cheapest), processes (PyBullet rendering in parallel), or a Dask cluster."""
+    workers: int = 2
+    """Parallel workers of the task runner."""
+    dask_address: str | None = None
+    """Dask: the scheduler address (tcp://host:8786); a local cluster is started when unset."""
+    only_failed: bool = False
+    """Retry only the clips that have a failed step."""
+
+    @field_validator("actions")
+    @classmethod
+    def _actions(cls, v: list[str]) -> list[str]:
+        bad = [a for a in v if a not in ACTIONS]
+        if bad:
+            raise ValueError(f"unknown action(s) {', '.join(bad)}; known: {', '.join(ACTIONS)}")
+        return v
+
+    @field_validator("size")
+    @classmethod
+    def _size(cls, v: str | None) -> str | None:
+        parse_size(v)
+        return v
+
+    @model_validator(mode="after")
+    def _source(self) -> "RunRequest":
+        if self.source == "video":
+            if not self.video:
+                raise ValueError("--source video needs --video PATH (an mp4 or a folder of images)")
+            if self.action is not None and self.action not in ACTIONS:
+                raise ValueError(f"unknown action {self.action!r}; known: {', '.join(ACTIONS)}")
+        if self.clips < 1 or self.workers < 1:
+            raise ValueError("--clips and --workers must be at least 1")
+        self.backend_choices()
+        return self
+
+    def backend_choices(self) -> dict[str, str]:
+        choices = dict(DEFAULT_BACKENDS[self.source])
+        for item in self.backend:
+            step, sep, name = item.partition("=")
+            if not sep or not name:
+                raise ValueError(f"--backend {item!r} is not STEP=NAME, e.g. hands=mediapipe")
+            if step not in choices:
+                raise ValueError(f"--backend {item!r}: {step!r} has no backends; steps with backends: {', '.join(choices)}")
+            choices[step] = name
+        return choices
+
+    def pipeline_settings(self, base: PipelineSettings | None = None) -> PipelineSettings:
+        base = base or PipelineSettings()
+        return base.model_validate({**base.model_dump(), "robot": self.robot}).with_backends(self.backend_choices())
+
+
+def synthetic_clips(req: RunRequest) -> list[dict[str, Any]]:
+    """One entry per synthetic clip: id, source spec and the clip attributes it will have."""
+    from embodiswap.storage.sources import synthetic
+
+    settings = synthetic.SynthSettings(
+        actions=req.actions, clips=req.clips, frames=int(req.frames or 48), size=req.size or "320x240",
+        hand=req.hand if req.hand != "auto" else "right", seed=req.seed,
+    )
+    return synthetic.clip_entries(settings)
+
+
+def video_clips(req: RunRequest) -> list[dict[str, Any]]:
+    from embodiswap.storage.sources import video_source
+
+    return [video_source.clip_entry(req.video, intrinsics=req.intrinsics, fov_deg=req.fov_deg, frames=req.frames,
+                                    size=parse_size(req.size), action=req.action or "place", hand=req.hand)]
+
+
+def dataset_clips(req: RunRequest) -> list[dict[str, Any]]:
+    from embodiswap.storage.dataset import Dataset
+
+    ds = Dataset.open(req.out)
+    return [{"clip_id": cid, "source": {"kind": "dataset"}, "attrs": None} for cid in ds.clip_ids()]
+
+
+def clip_entries(req: RunRequest) -> list[dict[str, Any]]:
+    """The clips a request covers; a continued dataset keeps the clips it already has."""
+    new = {"synthetic": synthetic_clips, "video": video_clips, "dataset": dataset_clips}[req.source](req)
+    if req.source != "dataset" and Path(req.out).exists():
+        from embodiswap.storage.dataset import Dataset
+
+        have = {e["clip_id"] for e in new}
+        new += [{"clip_id": c, "source": {"kind": "dataset"}, "attrs": None}
+                for c in Dataset.open(req.out).clip_ids() if c not in have]
+    return new

@@ -1,0 +1,218 @@
+"""The machinery every pipeline step shares: cache keys, completion markers, failure records.
+
+A step is a function `compute(ctx) -> dict | None` that reads its inputs through `storage`,
+calls a backend or a pure function and writes its arrays. `run_step` wraps it:
+
+1. If the clip's marker for the step holds the job's key with status "done", nothing runs
+   (the step is done: the marker, not the presence of chunks, says so).
+2. Otherwise the step's old arrays are removed, `compute` runs, and only after all its arrays
+   are written is the marker set, so a crash mid-step leaves the step not done, never half done.
+3. An exception is recorded on the clip (step, type, message, traceback digest, one-line
+   reason) and re-raised as `StepFailed`, so the flow marks that clip failed and goes on.
+
+`make_task` turns a step into a Prefect task whose cache key is the step key and whose result
+is a small JSON reference (`StepRef`), never the arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import traceback
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel
+
+from embodiswap.models.protocols import ClipFrames
+from embodiswap.storage.dataset import Clip, Dataset
+from embodiswap.tasks.settings import PipelineSettings
+
+# Bump a step's version when its code changes what it writes: its key, and its dependents', change.
+CODE_VERSION = "0.1"
+
+
+class StepJob(BaseModel):
+    """What a task needs to run one step on one clip (small, JSON)."""
+
+    dataset: str
+    clip_id: str
+    step: str
+    key: str
+    settings: dict[str, Any]
+    source: dict[str, Any] = {}
+
+
+class StepRef(BaseModel):
+    """What a task returns: where its outputs are, never the arrays themselves."""
+
+    dataset: str
+    clip_id: str
+    step: str
+    key: str
+    status: Literal["done", "failed"]
+    arrays: dict[str, list[int]] = {}
+    seconds: float = 0.0
+    cached: bool = False
+    reason: str = ""
+
+
+class StepFailed(RuntimeError):
+    """A step failed on a clip; the message names the clip, the step and the reason."""
+
+
+def canonical_hash(obj: Any) -> str:
+    """sha256 of the canonical JSON of `obj` (sorted keys), hex, 24 characters."""
+    blob = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:24]
+
+
+def step_key(step: str, version: str, clip_hash: str, upstream: Mapping[str, str], settings: Any) -> str:
+    """The cache key of a step: its code version, the clip's content, its upstream keys and settings."""
+    return f"{step}-" + canonical_hash(
+        {"step": step, "code": f"{CODE_VERSION}/{version}", "clip": clip_hash, "up": dict(upstream), "settings": settings}
+    )
+
+
+class LazyArrays(Mapping):
+    """A read-only mapping of a clip's arrays under a prefix, read from storage on first access."""
+
+    def __init__(self, clip: Clip, prefix: str) -> None:
+        self._clip, self._prefix = clip, prefix.rstrip("/") + "/"
+        self._names = [n[len(self._prefix):] for n in clip.array_names() if n.startswith(self._prefix)]
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._names:
+            raise KeyError(name)
+        if name not in self._cache:
+            self._cache[name] = self._clip.read_array(self._prefix + name)
+        return self._cache[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+
+@dataclass
+class StepContext:
+    """What `compute` gets: the clip, the settings and the job."""
+
+    clip: Clip
+    settings: PipelineSettings
+    job: StepJob
+
+    @cached_property
+    def frames(self) -> ClipFrames:
+        """The clip's source frames, intrinsics and ground truth (read lazily) for backends."""
+        info = self.clip.info
+        return ClipFrames(
+            clip_id=self.clip.id,
+            rgb=self.clip.read_array("source/rgb"),
+            K=np.asarray(info.K, dtype=np.float64),
+            fps=float(info.fps),
+            hand=info.hand,
+            annotations=LazyArrays(self.clip, "annotations"),
+        )
+
+    def read(self, name: str) -> np.ndarray:
+        """One array of the clip, e.g. "hands/keypoints_3d"."""
+        return self.clip.read_array(name)
+
+    def write(self, name: str, data: np.ndarray) -> None:
+        """Write one array of this step (its name must start with the step's group)."""
+        self.clip.write_array(name, data)
+
+
+def one_line(exc: BaseException) -> str:
+    """A one-line reason for a failure: the exception type and the first line of its message."""
+    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {msg}"[:300]
+
+
+def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], outputs: str) -> StepRef:
+    """Run `compute` for one clip unless its marker already holds `job.key`.
+
+    Args:
+        job: the step job (dataset path, clip, step, key, settings).
+        compute: writes the step's arrays; may return extra clip attributes to record.
+        outputs: the group the step writes (removed before recomputing, so no stale array survives).
+    """
+    clip = Dataset.open(job.dataset).clip(job.clip_id)
+    marker = clip.step(job.step)
+    if marker is not None and marker.status == "done" and marker.key == job.key:
+        return StepRef(dataset=job.dataset, clip_id=job.clip_id, step=job.step, key=job.key, status="done",
+                       arrays=_shapes(clip, outputs), seconds=marker.seconds, cached=True)
+    clip.clear_step(job.step)
+    if outputs:
+        clip.delete(outputs)
+    t0 = time.perf_counter()
+    try:
+        ctx = StepContext(clip=clip, settings=PipelineSettings.model_validate(job.settings), job=job)
+        extra = compute(ctx) or {}
+        if extra:
+            clip.update_attrs(**extra)
+    except Exception as exc:
+        seconds = time.perf_counter() - t0
+        tb = traceback.format_exc()
+        reason = one_line(exc)
+        clip.mark_step(job.step, key=job.key, status="failed", reason=reason, seconds=seconds, error={
+            "type": type(exc).__name__, "message": str(exc)[:2000],
+            "traceback_digest": hashlib.sha256(tb.encode()).hexdigest()[:16], "traceback_tail": tb[-2000:],
+        })
+        raise StepFailed(f"clip {job.clip_id}: step {job.step} failed: {reason}") from exc
+    seconds = time.perf_counter() - t0
+    clip.mark_step(job.step, key=job.key, status="done", seconds=seconds)
+    return StepRef(dataset=job.dataset, clip_id=job.clip_id, step=job.step, key=job.key, status="done",
+                   arrays=_shapes(clip, outputs), seconds=seconds)
+
+
+def _shapes(clip: Clip, prefix: str) -> dict[str, list[int]]:
+    if not prefix:
+        return {}
+    out = {}
+    for name in clip.array_names():
+        if name.startswith(prefix.rstrip("/") + "/"):
+            out[name] = list(clip.array(name).shape) if hasattr(clip, "array") else []
+    return out
+
+
+def _job_key(_ctx: Any, inputs: dict[str, Any]) -> str:
+    job = inputs["job"]
+    return job.key if isinstance(job, StepJob) else job["key"]
+
+
+def make_task(step: str, compute: Callable[[StepContext], dict | None], outputs: str):
+    """The Prefect task of a step: keyed by the step key, returning a JSON `StepRef`.
+
+    Upstream references are taken as arguments only so that Prefect orders the DAG; the step
+    reads its inputs from storage.
+    """
+    from prefect import task
+
+    def fn(job: StepJob, *upstream: StepRef) -> StepRef:
+        return run_step(job, compute, outputs)
+
+    fn.__name__ = fn.__qualname__ = f"{step}_step"
+    return task(
+        fn,
+        name=step,
+        cache_key_fn=_job_key,
+        persist_result=True,
+        result_serializer="json",
+        task_run_name=lambda: _run_name(step),
+    )
+
+
+def _run_name(step: str) -> str:
+    from prefect.runtime import task_run
+
+    job = task_run.parameters.get("job")
+    clip_id = job.clip_id if isinstance(job, StepJob) else (job or {}).get("clip_id", "?")
+    return f"{step}[{clip_id}]"

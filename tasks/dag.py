@@ -1,0 +1,55 @@
+"""The per-clip DAG: every step module, in an order that respects its upstream steps.
+
+```
+ingest --+--> hands --+--> segment ---> inpaint ------------------+
+         |            +--> depth -----------------------------------+--> blend --> labels --> inspect
+         |            +--> retarget ---> ik ---> render ------------+        |
+         +--------------------------------------------------------> (quality: errors against ground truth)
+```
+`segment` and `depth` take the hands because the embedded defaults grow the mask from the
+keypoints and anchor depth on the hand (the paper's SAM2 is prompted from them too).
+"""
+
+from __future__ import annotations
+
+import importlib
+from functools import lru_cache
+from types import ModuleType
+
+from embodiswap.tasks.base import step_key
+from embodiswap.tasks.settings import PipelineSettings
+
+STEP_NAMES: tuple[str, ...] = (
+    "ingest", "hands", "segment", "depth", "inpaint", "retarget", "ik", "render", "blend", "labels", "quality", "inspect",
+)  # fmt: skip
+
+
+@lru_cache(maxsize=None)
+def step_module(step: str) -> ModuleType:
+    """The module of a step (`embodiswap.tasks.<step>`), which defines STEP, VERSION, UPSTREAM,
+    OUTPUTS, settings_of(settings), compute(ctx) and task."""
+    if step not in STEP_NAMES:
+        raise KeyError(f"unknown step {step!r}; steps: {', '.join(STEP_NAMES)}")
+    return importlib.import_module(f"embodiswap.tasks.{step}")
+
+
+def upstream(step: str) -> tuple[str, ...]:
+    return tuple(step_module(step).UPSTREAM)
+
+
+def downstream(step: str) -> set[str]:
+    """Every step that depends on `step`, directly or not."""
+    out: set[str] = set()
+    for s in STEP_NAMES:
+        if step in upstream(s) or out.intersection(upstream(s)):
+            out.add(s)
+    return out
+
+
+def clip_keys(clip_hash: str, settings: PipelineSettings) -> dict[str, str]:
+    """The cache key of every step of a clip, all known before anything runs."""
+    keys: dict[str, str] = {}
+    for s in STEP_NAMES:
+        mod = step_module(s)
+        keys[s] = step_key(s, mod.VERSION, clip_hash, {u: keys[u] for u in mod.UPSTREAM}, mod.settings_of(settings))
+    return keys

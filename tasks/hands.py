@@ -1,0 +1,48 @@
+"""hands: the dominant hand's 21 keypoints in 2D and metric 3D, and the camera poses."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.models.protocols import HandTrack
+from embodiswap.models.registry import load_backend
+from embodiswap.tasks.base import StepContext, make_task
+
+STEP = "hands"
+VERSION = "1"
+UPSTREAM = ("ingest",)
+OUTPUTS = "hands"
+
+
+def settings_of(settings) -> dict:
+    return settings.hands.model_dump()
+
+
+def read_track(ctx: StepContext) -> HandTrack:
+    """The hands step's outputs as a HandTrack (for the steps downstream)."""
+    valid = ctx.read("hands/valid")
+    return HandTrack(
+        keypoints_2d=ctx.read("hands/keypoints_2d"),
+        keypoints_3d=ctx.read("hands/keypoints_3d"),
+        valid=valid,
+        camera_pose=ctx.read("hands/camera_pose"),
+        hand=ctx.clip.attrs.get("hands_dominant", ctx.clip.info.hand),
+        confidence=ctx.read("hands/confidence") if ctx.clip.has_array("hands/confidence") else valid.astype(np.float32),
+    )
+
+
+def compute(ctx: StepContext) -> dict:
+    backend = load_backend("hands", ctx.settings.hands.name, **ctx.settings.hands.options)
+    track: HandTrack = backend(ctx.frames)
+    T = ctx.frames.num_frames
+    if track.keypoints_3d.shape != (T, 21, 3):
+        raise ValueError(f"hands backend {ctx.settings.hands.name!r} returned keypoints_3d of shape {track.keypoints_3d.shape}, expected ({T}, 21, 3)")
+    ctx.write("hands/keypoints_2d", np.asarray(track.keypoints_2d, np.float32))
+    ctx.write("hands/keypoints_3d", np.asarray(track.keypoints_3d, np.float32))
+    ctx.write("hands/valid", np.asarray(track.valid, bool))
+    ctx.write("hands/camera_pose", np.asarray(track.camera_pose, np.float64))
+    ctx.write("hands/confidence", np.asarray(track.confidence, np.float32))
+    return {"hands_dominant": track.hand, "hands_detection_rate": float(np.mean(track.valid)) if T else 0.0}
+
+
+task = make_task(STEP, compute, OUTPUTS)

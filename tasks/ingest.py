@@ -1,0 +1,88 @@
+"""ingest: bring a clip's frames (and the source's ground truth, if any) into the dataset.
+
+Sources: `synthetic` (the procedural human, exact ground truth), `video` (an mp4 or a folder
+of images with intrinsics) and `dataset` (a clip already in the store, e.g. made by
+`embodiswap synth`; ingest then only checks that its frames read back).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from embodiswap.tasks.base import StepContext, canonical_hash, make_task
+
+STEP = "ingest"
+VERSION = "1"
+UPSTREAM: tuple[str, ...] = ()
+OUTPUTS = ""  # ingest owns source/ and annotations/, which it writes whole (never deleted first)
+
+
+def settings_of(settings) -> dict:
+    return {}
+
+
+def file_digest(path: str | Path) -> str:
+    """sha256 of a file or, for a folder of images, of its image files in name order."""
+    p = Path(path)
+    files = sorted(f for f in p.iterdir() if f.is_file()) if p.is_dir() else [p]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode())
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()[:24]
+
+
+def source_hash(source: dict[str, Any], clip_attrs: dict | None = None) -> str:
+    """The clip's content hash, known before anything is decoded or rendered.
+
+    Synthetic clips are a deterministic function of their spec; videos are their file bytes
+    plus how they are decoded; a clip already in the dataset carries the hash it was written with.
+    """
+    kind = source["kind"]
+    if kind == "synthetic":
+        from embodiswap.storage.sources import synthetic
+
+        return canonical_hash({"spec": source, "generator": getattr(synthetic, "GENERATOR_VERSION", "1")})
+    if kind == "video":
+        files = {"video": file_digest(source["path"])}
+        if source.get("intrinsics"):
+            files["intrinsics"] = file_digest(source["intrinsics"])
+        return canonical_hash({"spec": {k: v for k, v in source.items() if k not in ("path", "intrinsics")}, **files})
+    if kind == "dataset":
+        h = (clip_attrs or {}).get("content_hash")
+        if not h:
+            raise ValueError("a clip already in the dataset must carry a content_hash attribute")
+        return h
+    raise ValueError(f"unknown source kind {kind!r}; known: synthetic, video, dataset")
+
+
+def compute(ctx: StepContext) -> dict:
+    src = ctx.job.source
+    kind = src["kind"]
+    if kind == "dataset":
+        rgb = ctx.read("source/rgb")  # reads every chunk: a corrupt array fails here, alone
+        if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.dtype != np.uint8:
+            raise ValueError(f"source/rgb has shape {rgb.shape} {rgb.dtype}; expected (T, H, W, 3) uint8")
+        if rgb.shape[0] != ctx.clip.info.num_frames:
+            raise ValueError(f"source/rgb has {rgb.shape[0]} frames but the clip says {ctx.clip.info.num_frames}")
+        return {}
+    if kind == "synthetic":
+        from embodiswap.storage.sources import synthetic
+
+        synthetic.write_clip_arrays(ctx.clip, src)
+        return {}
+    if kind == "video":
+        from embodiswap.storage.sources import video_source
+
+        video_source.write_clip_arrays(ctx.clip, src)
+        return {}
+    raise ValueError(f"unknown source kind {kind!r}")
+
+
+task = make_task(STEP, compute, OUTPUTS)

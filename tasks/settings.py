@@ -1,0 +1,107 @@
+"""Typed settings of the pipeline: one model per step, from which the CLI and the dashboard form
+are generated and each step's cache key is made.
+
+A step's key covers only its own settings (plus its upstream keys), so changing one setting
+recomputes that step and what depends on it, nothing else.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from embodiswap.models.registry import backend_names
+
+ACTIONS: tuple[str, ...] = ("open", "close", "pour", "cut", "place")
+
+
+class _Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
+
+
+class BackendChoice(_Settings):
+    """A perception backend by name, with its options (weights paths and the like)."""
+
+    name: str
+    """Registered backend name, e.g. `annotations`, `mediapipe`."""
+    options: dict[str, Any] = Field(default_factory=dict)
+    """Keyword settings passed to the backend's constructor."""
+
+
+class RetargetSettings(_Settings):
+    smoothing: Literal["none", "slerp", "one_euro"] = "none"
+    """Temporal smoothing of the hand pose before IK (off by default: it lags fast motions)."""
+    smoothing_strength: float = 0.5
+    """0 keeps the raw poses, 1 smooths the most (meaning depends on the filter)."""
+
+
+class IKSettings(_Settings):
+    max_position_error_m: float = 0.005
+    """Frames whose IK position error exceeds this are kept and marked invalid."""
+    max_orientation_error_deg: float = 2.0
+    """Frames whose IK orientation error exceeds this are kept and marked invalid."""
+    base: list[list[float]] | None = None
+    """A fixed robot base pose T_world_base (4x4). None chooses it per clip (reachability)."""
+
+
+class RenderSettings(_Settings):
+    renderer: Literal["auto", "tiny", "egl"] = "auto"
+    """PyBullet renderer: TinyRenderer (always), EGL (where the machine has it), or the best present."""
+    feather_px: int = 0
+    """Soften the robot's silhouette over this many pixels when compositing (0: hard edge)."""
+
+
+class LabelSettings(_Settings):
+    lookahead_s: dict[str, float] = Field(
+        default_factory=lambda: {"open": 0.2, "close": 0.2, "cut": 0.3, "place": 0.4, "pour": 0.5}
+    )
+    """Look-ahead per action, seconds: short for fast motions (open, close), long for pour (PAPER.md 4)."""
+    location_noise_m: dict[str, float] = Field(default_factory=lambda: {"pour": 0.02})
+    """Std of the Gaussian noise added to the action location per action (the paper's noisy pour)."""
+    noise_seed: int = 0
+    """Seed of the location noise, so labels are reproducible."""
+
+
+class InspectSettings(_Settings):
+    enabled: bool = True
+    """Write a Rerun recording per clip."""
+    jpeg_quality: int = 85
+    """JPEG quality of the images in the recording."""
+
+
+class PipelineSettings(_Settings):
+    """Everything that decides the pipeline's outputs, step by step."""
+
+    robot: str = "ur10_2f85"
+    """Built-in robot name or a path to a URDF."""
+    segment: BackendChoice = BackendChoice(name="annotations")
+    """Body segmentation backend."""
+    hands: BackendChoice = BackendChoice(name="annotations")
+    """3D hand (and camera) backend."""
+    depth: BackendChoice = BackendChoice(name="annotations")
+    """Metric depth backend."""
+    inpaint: BackendChoice = BackendChoice(name="annotations")
+    """Inpainting backend that removes the actor."""
+    retarget: RetargetSettings = RetargetSettings()
+    ik: IKSettings = IKSettings()
+    render: RenderSettings = RenderSettings()
+    labels: LabelSettings = LabelSettings()
+    inspect: InspectSettings = InspectSettings()
+
+    @field_validator("segment", "hands", "depth", "inpaint")
+    @classmethod
+    def _known_backend(cls, v: BackendChoice, info) -> BackendChoice:
+        known = backend_names(info.field_name)
+        if v.name not in known:
+            raise ValueError(f"unknown {info.field_name} backend {v.name!r}; known: {', '.join(known)}")
+        return v
+
+    def with_backends(self, choices: dict[str, str]) -> "PipelineSettings":
+        """A copy with some backends replaced by name, e.g. {"hands": "mediapipe"}."""
+        upd = {}
+        for step, name in choices.items():
+            if step not in ("segment", "hands", "depth", "inpaint"):
+                raise ValueError(f"--backend {step}={name}: {step!r} has no backends; steps with backends: segment, hands, depth, inpaint")
+            upd[step] = BackendChoice(name=name)
+        return self.model_validate({**self.model_dump(), **{k: v.model_dump() for k, v in upd.items()}})
