@@ -1,0 +1,203 @@
+"""The policy: a frozen backbone (V-JEPA encoder + predictor by default) and the attention probe.
+
+`Policy.forward(frames (B, 3, S, S), proprio (B, 4, 4), location (B, 3)) -> (B, 9)`.
+The training helpers here are trainer-agnostic (no loop, no files): `make_optimizer`,
+`cosine_lr`, `training_step`, and `TrainSettings` with the paper's recipe as defaults
+(PAPER.md section 7). The train flow owns the loop, the data, checkpoints and logging.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+from torch import nn
+
+from embodiswap.models.policy.backbones import Backbone, build_backbone
+from embodiswap.models.policy.probe import ActionInputs, AttentionProbe, ProbeSettings, l1_loss
+
+TrainPart = Literal["predictor+probe", "probe"]
+
+
+class TrainSettings(BaseModel):
+    """The training recipe; the defaults are the paper's.
+
+    Attributes:
+        epochs: passes over the training frames.
+        batch_size: frames per step.
+        lr: peak learning rate (AdamW).
+        final_lr: learning rate at the end of the cosine decay.
+        weight_decay: AdamW weight decay.
+        warmup_steps: linear warm-up steps before the cosine (the paper names none: 0).
+        train: "predictor+probe" (robot experiments) or "probe" (the backbone comparison);
+            the encoder is always frozen.
+        grad_clip: clip the gradient norm to this (0: off; the paper names none).
+        seed: seed for initialisation, sampling and augmentation.
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    epochs: int = Field(40, ge=1, description="passes over the training frames")
+    batch_size: int = Field(32, ge=1, description="frames per step")
+    lr: float = Field(1e-3, gt=0, description="peak learning rate (AdamW)")
+    final_lr: float = Field(1e-7, ge=0, description="learning rate at the end of the cosine decay")
+    weight_decay: float = Field(0.01, ge=0, description="AdamW weight decay")
+    warmup_steps: int = Field(0, ge=0, description="linear warm-up steps (the paper names none)")
+    train: TrainPart = Field("predictor+probe", description="'predictor+probe' or 'probe'; encoder frozen")
+    grad_clip: float = Field(0.0, ge=0, description="gradient-norm clip, 0 for none")
+    seed: int = Field(0, description="seed for init, sampling and augmentation")
+
+
+class Policy(nn.Module):
+    """Backbone + attention probe, predicting the 9-number relative pose."""
+
+    def __init__(self, backbone: Backbone, inputs: ActionInputs, probe: ProbeSettings | None = None, train: TrainPart = "predictor+probe"):
+        """
+        Args:
+            backbone: a built backbone (see `backbones.build_backbone`).
+            inputs: the action's proprio / location modes (`probe.action_inputs(action)`).
+            probe: probe size.
+            train: which parts learn; everything else is frozen and kept in eval mode (so frozen
+                BatchNorm statistics never drift).
+        """
+        super().__init__()
+        self.backbone = backbone
+        self.inputs = inputs
+        self.probe = AttentionProbe(backbone.info.token_dim, probe)
+        self.train_part = train
+        tunable = backbone.tunable_modules() if train == "predictor+probe" else []
+        for p in backbone.parameters():
+            p.requires_grad_(False)
+        for m in tunable:
+            for p in m.parameters():
+                p.requires_grad_(True)
+        self.train(False)
+
+    def train(self, mode: bool = True) -> Policy:
+        """Train mode for the learning parts only; the frozen backbone stays in eval mode."""
+        super().train(mode)
+        self.backbone.train(False)
+        if self.train_part == "predictor+probe":
+            for m in self.backbone.tunable_modules():
+                m.train(mode)
+        return self
+
+    def forward(self, frames: torch.Tensor, proprio: torch.Tensor | None = None, location: torch.Tensor | None = None) -> torch.Tensor:
+        """Predict the relative pose.
+
+        Args:
+            frames: the backbone's input: (B, 3, S, S) frames in [0, 1], (B, 3, T, S, S) clips, or
+                (B, N, D) precomputed features (see `backbones`).
+            proprio: (B, 4, 4) current gripper pose in the camera frame, metres.
+            location: (B, 3) action location in the camera frame, metres.
+
+        Returns:
+            (B, 9): translation (metres) + 6D rotation of T_current^-1 T_future.
+        """
+        tokens = self.backbone(frames)  # (B, N, D)
+        return self.probe(tokens, proprio, location, self.inputs)
+
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        """The parameters the optimiser updates."""
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def describe(self) -> dict[str, Any]:
+        """Facts for reports: backbone, whether pretrained, parameter counts, inputs."""
+        total = sum(p.numel() for p in self.parameters())
+        trainable = sum(p.numel() for p in self.trainable_parameters())
+        info = self.backbone.info
+        return {
+            "backbone": info.name,
+            "pretrained": info.pretrained,
+            "weights": info.weights,
+            "input": info.input,
+            "img_size": info.img_size,
+            "train": self.train_part,
+            "proprio": self.inputs.proprio.value,
+            "location": self.inputs.location.value,
+            "parameters": total,
+            "trainable_parameters": trainable,
+        }
+
+
+def build_policy(
+    backbone: str,
+    inputs: ActionInputs,
+    weights: str | Path | None = None,
+    allow_random: bool = False,
+    probe: ProbeSettings | None = None,
+    train: TrainPart = "predictor+probe",
+    **backbone_settings: Any,
+) -> Policy:
+    """Build a policy from a backbone name (see `backbones.backbone_names()`)."""
+    bb = build_backbone(backbone, weights=weights, allow_random=allow_random, **backbone_settings)
+    return Policy(bb, inputs, probe, train)
+
+
+def cosine_lr(step: int, total_steps: int, settings: TrainSettings) -> float:
+    """Learning rate at `step` (0-based): linear warm-up, then cosine from lr to final_lr at the last step."""
+    if step < settings.warmup_steps:
+        return settings.lr * (step + 1) / settings.warmup_steps
+    span = max(total_steps - 1 - settings.warmup_steps, 1)
+    progress = min(max(step - settings.warmup_steps, 0) / span, 1.0)
+    return settings.final_lr + 0.5 * (settings.lr - settings.final_lr) * (1 + math.cos(math.pi * progress))
+
+
+def make_optimizer(policy: Policy, settings: TrainSettings) -> torch.optim.AdamW:
+    """AdamW over the trainable parameters; no weight decay on norms, biases and learned tokens."""
+    decay, no_decay = [], []
+    for name, p in policy.named_parameters():
+        if not p.requires_grad:
+            continue
+        (no_decay if p.dim() < 2 or "token" in name or "placeholder" in name or "queries" in name else decay).append(p)
+    groups = [
+        {"params": decay, "weight_decay": settings.weight_decay},
+        {"params": no_decay, "weight_decay": 0.0},
+    ]
+    return torch.optim.AdamW(groups, lr=settings.lr)
+
+
+def set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
+    """Set the learning rate of every parameter group."""
+    for g in optimizer.param_groups:
+        g["lr"] = lr
+
+
+def training_step(
+    policy: Policy,
+    optimizer: torch.optim.Optimizer,
+    batch: dict[str, torch.Tensor],
+    lr: float | None = None,
+    grad_clip: float = 0.0,
+) -> float:
+    """One optimisation step on a batch; returns the L1 loss before the step.
+
+    Args:
+        policy: the policy (put in train mode here).
+        optimizer: from `make_optimizer`.
+        batch: "frames" (backbone input), "label" (B, 9), and "proprio" (B, 4, 4) / "location" (B, 3)
+            where the action uses them.
+        lr: learning rate for this step (from `cosine_lr`); None keeps the optimiser's.
+        grad_clip: clip the gradient norm to this (0: off).
+    """
+    policy.train(True)
+    if lr is not None:
+        set_lr(optimizer, lr)
+    pred = policy(batch["frames"], batch.get("proprio"), batch.get("location"))
+    loss = l1_loss(pred, batch["label"].to(pred.dtype))
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(), grad_clip)
+    optimizer.step()
+    return float(loss.detach())
+
+
+@torch.no_grad()
+def predict(policy: Policy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Predictions (B, 9) in eval mode."""
+    policy.train(False)
+    return policy(batch["frames"], batch.get("proprio"), batch.get("location"))

@@ -1,0 +1,204 @@
+"""The attention probe: backbone tokens + proprioception + action location -> the 9-number label.
+
+PAPER.md section 7: the predictor's tokens, a proprioception token (the current 4x4 gripper pose
+through a linear layer) and a location token (the action's 3D point through a linear layer) are
+concatenated; learned queries read them through two cross-attention layers, then attend to each
+other through two self-attention layers, and a linear head gives translation (3) + 6D rotation (6).
+
+Per action (PAPER.md section 6) each extra input is used, replaced by a learned placeholder token
+(the network sees that the input is absent, and nothing leaks from it), or, for the location,
+perturbed by Gaussian noise (the paper feeds a noisy location estimate for pour).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import torch
+import torch.nn.functional as F
+from pydantic import BaseModel, ConfigDict, Field
+from torch import nn
+
+from embodiswap.models.policy.vjepa import Block
+
+
+class InputMode(str, Enum):
+    """How an extra input (proprioception, location) reaches the probe."""
+
+    USE = "use"
+    PLACEHOLDER = "placeholder"
+    NOISY = "noisy"
+
+
+class ActionInputs(BaseModel):
+    """Which extra inputs one action feeds the probe.
+
+    Attributes:
+        proprio: "use" the current gripper pose, or a "placeholder".
+        location: "use" the action location, a "placeholder", or a "noisy" one.
+        location_noise_m: standard deviation of the noise added to each location coordinate, metres
+            (only with location = "noisy").
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    proprio: InputMode = Field(InputMode.USE, description="'use' the gripper pose or a 'placeholder'")
+    location: InputMode = Field(InputMode.USE, description="'use', 'placeholder' or 'noisy' location")
+    location_noise_m: float = Field(0.05, ge=0.0, description="location noise std in metres (noisy mode)")
+
+    def model_post_init(self, __context) -> None:
+        if self.proprio is InputMode.NOISY:
+            raise ValueError("proprio can be 'use' or 'placeholder', not 'noisy'")
+
+
+# PAPER.md section 6: the location is a placeholder for open, close and cut and a noisy estimate
+# for pour; proprioception is used for every action but place. The noise level for pour is not in
+# the paper: 5 cm is our choice, a setting.
+ACTION_INPUTS: dict[str, ActionInputs] = {
+    "open": ActionInputs(proprio="use", location="placeholder"),
+    "close": ActionInputs(proprio="use", location="placeholder"),
+    "cut": ActionInputs(proprio="use", location="placeholder"),
+    "pour": ActionInputs(proprio="use", location="noisy", location_noise_m=0.05),
+    "place": ActionInputs(proprio="placeholder", location="use"),
+}
+# The backbone comparison (Table I) trains the probe without proprioception or location.
+NO_EXTRA_INPUTS = ActionInputs(proprio="placeholder", location="placeholder")
+
+
+def action_inputs(action: str) -> ActionInputs:
+    """The paper's input table entry for an action (open, close, pour, cut, place)."""
+    if action not in ACTION_INPUTS:
+        raise KeyError(f"unknown action {action!r}; known: {', '.join(ACTION_INPUTS)}")
+    return ACTION_INPUTS[action]
+
+
+class ProbeSettings(BaseModel):
+    """Size of the attention probe.
+
+    Attributes:
+        dim: probe width; backbone tokens are projected to it.
+        num_heads: attention heads.
+        num_queries: learned queries; the head reads their mean.
+        cross_layers: cross-attention layers (queries attend to the tokens).
+        self_layers: self-attention layers among the queries.
+        mlp_ratio: MLP hidden width over `dim`.
+        proprio_numbers: 12 (the top three rows of the 4x4 pose) or 16 (all of it).
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    dim: int = Field(384, description="probe width; backbone tokens are projected to it")
+    num_heads: int = Field(8, description="attention heads")
+    num_queries: int = Field(4, description="learned queries; the head reads their mean")
+    cross_layers: int = Field(2, description="cross-attention layers")
+    self_layers: int = Field(2, description="self-attention layers among the queries")
+    mlp_ratio: float = Field(4.0, description="MLP hidden width over dim")
+    proprio_numbers: int = Field(12, description="12 (top 3 rows of the pose) or 16 numbers")
+
+    def model_post_init(self, __context) -> None:
+        if self.proprio_numbers not in (12, 16):
+            raise ValueError(f"proprio_numbers must be 12 or 16, got {self.proprio_numbers}")
+        if self.dim % self.num_heads:
+            raise ValueError(f"probe dim {self.dim} is not divisible by {self.num_heads} heads")
+
+
+class CrossAttentionBlock(nn.Module):
+    """Queries attend to a token sequence (pre-norm), then an MLP on the queries."""
+
+    def __init__(self, dim: int, num_heads: int, mlp_ratio: float):
+        super().__init__()
+        self.norm_q = nn.LayerNorm(dim, eps=1e-6)
+        self.norm_kv = nn.LayerNorm(dim, eps=1e-6)
+        self.attn = nn.MultiheadAttention(dim, num_heads, batch_first=True)
+        self.norm2 = nn.LayerNorm(dim, eps=1e-6)
+        self.mlp = nn.Sequential(nn.Linear(dim, int(dim * mlp_ratio)), nn.GELU(), nn.Linear(int(dim * mlp_ratio), dim))
+
+    def forward(self, q: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        kv = self.norm_kv(tokens)
+        q = q + self.attn(self.norm_q(q), kv, kv, need_weights=False)[0]
+        return q + self.mlp(self.norm2(q))
+
+
+class AttentionProbe(nn.Module):
+    """Learned-query attention probe over backbone tokens plus the proprio and location tokens."""
+
+    def __init__(self, token_dim: int, settings: ProbeSettings | None = None):
+        """
+        Args:
+            token_dim: width D of the backbone's tokens.
+            settings: probe size.
+        """
+        super().__init__()
+        s = settings or ProbeSettings()
+        self.settings = s
+        # The input projection: any backbone's width to the probe's.
+        self.token_proj = nn.Linear(token_dim, s.dim)
+        self.proprio_proj = nn.Linear(s.proprio_numbers, s.dim)
+        self.location_proj = nn.Linear(3, s.dim)
+        self.proprio_placeholder = nn.Parameter(torch.zeros(1, 1, s.dim))
+        self.location_placeholder = nn.Parameter(torch.zeros(1, 1, s.dim))
+        # Type embeddings tell the probe which token is which: the attention itself is order-free.
+        self.type_embed = nn.Parameter(torch.zeros(3, s.dim))
+        self.queries = nn.Parameter(torch.zeros(1, s.num_queries, s.dim))
+        self.cross = nn.ModuleList(CrossAttentionBlock(s.dim, s.num_heads, s.mlp_ratio) for _ in range(s.cross_layers))
+        self.self_attn = nn.ModuleList(Block(s.dim, s.num_heads, s.mlp_ratio) for _ in range(s.self_layers))
+        self.norm = nn.LayerNorm(s.dim, eps=1e-6)
+        self.head = nn.Linear(s.dim, 9)
+        for p in (self.proprio_placeholder, self.location_placeholder, self.type_embed, self.queries):
+            nn.init.trunc_normal_(p, std=0.02)
+
+    def forward(
+        self,
+        tokens: torch.Tensor,
+        proprio: torch.Tensor | None = None,
+        location: torch.Tensor | None = None,
+        inputs: ActionInputs = ActionInputs(),
+    ) -> torch.Tensor:
+        """Predict the label.
+
+        Args:
+            tokens: (B, N, token_dim) backbone tokens.
+            proprio: (B, 4, 4) current gripper pose in the camera frame (metres); may be None when
+                `inputs.proprio` is "placeholder".
+            location: (B, 3) action location in the camera frame (metres); may be None when
+                `inputs.location` is "placeholder".
+            inputs: the action's input modes.
+
+        Returns:
+            (B, 9): translation (metres) then the 6D rotation, raw (not re-orthonormalised).
+        """
+        b = tokens.shape[0]
+        x = self.token_proj(tokens) + self.type_embed[0]  # (B, N, dim)
+        p = self._proprio_token(proprio, inputs, b, x) + self.type_embed[1]  # (B, 1, dim)
+        loc = self._location_token(location, inputs, b, x) + self.type_embed[2]  # (B, 1, dim)
+        kv = torch.cat([x, p, loc], dim=1)  # (B, N + 2, dim)
+        q = self.queries.expand(b, -1, -1)  # (B, Q, dim)
+        for blk in self.cross:
+            q = blk(q, kv)
+        for blk in self.self_attn:
+            q = blk(q)
+        return self.head(self.norm(q).mean(dim=1))  # (B, 9)
+
+    def _proprio_token(self, proprio, inputs: ActionInputs, b: int, like: torch.Tensor) -> torch.Tensor:
+        if inputs.proprio is InputMode.PLACEHOLDER:
+            return self.proprio_placeholder.expand(b, -1, -1).to(like.dtype)
+        if proprio is None:
+            raise ValueError("the probe is set to use proprioception but got none (pass proprio (B, 4, 4))")
+        flat = proprio.reshape(b, 16)[:, : self.settings.proprio_numbers].to(like.dtype)
+        return self.proprio_proj(flat).unsqueeze(1)
+
+    def _location_token(self, location, inputs: ActionInputs, b: int, like: torch.Tensor) -> torch.Tensor:
+        if inputs.location is InputMode.PLACEHOLDER:
+            return self.location_placeholder.expand(b, -1, -1).to(like.dtype)
+        if location is None:
+            raise ValueError(f"the probe is set to location={inputs.location.value!r} but got none (pass location (B, 3))")
+        location = location.to(like.dtype)
+        if inputs.location is InputMode.NOISY:
+            # Noise in training and evaluation alike: at deployment the location is an estimate.
+            location = location + inputs.location_noise_m * torch.randn_like(location)
+        return self.location_proj(location).unsqueeze(1)
+
+
+def l1_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The training loss: mean absolute error over the 9 numbers, (B, 9) x2 -> scalar."""
+    return F.l1_loss(pred, target)
