@@ -1,0 +1,49 @@
+"""PyBullet helpers shared by IK and rendering: a quiet import and quiet URDF loading.
+
+PyBullet prints its build time on import and a warning per link without inertia straight to
+the C stdout, which would flood every CLI summary and test log; we silence the file descriptors.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+
+
+@contextlib.contextmanager
+def quiet_fds():
+    """Silence C-level stdout/stderr inside the block."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = []
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            saved.append((fd, os.dup(fd)))
+            os.dup2(devnull, fd)
+        os.close(devnull)
+    except OSError:  # no real file descriptors (some test runners): just run loudly
+        pass
+    try:
+        yield
+    finally:
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def pybullet():
+    """The pybullet module, imported without its banner."""
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    with quiet_fds():
+        import pybullet as pb
+    return pb
+
+
+def load_urdf(pb, client: int, path: str, **kw) -> int:
+    """loadURDF without the per-link warnings; raises a clear error if PyBullet refuses the file."""
+    with quiet_fds():
+        body = pb.loadURDF(path, physicsClientId=client, **kw)
+    return body

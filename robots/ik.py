@@ -1,0 +1,358 @@
+"""Inverse kinematics for whole trajectories: batched restarts to start, seeded tracking after.
+
+- The first frame, and any frame after tracking was lost, is solved by pytorch-kinematics in
+  one batch with `restarts` random starts (plus the last good solution when there is one).
+- Every other frame is PyBullet IK seeded from the previous frame (fast, and it stays on the
+  same branch of the solution set, so joints do not flip), then polished by a few damped
+  least-squares steps until it meets the bounds.
+- Joint limits always hold. Every frame gets its position error (m) and orientation error
+  (geodesic angle, rad). A frame over a bound, or whose joints jump more than
+  `max_joint_step_rad` from the previous valid frame, is marked invalid with the reason; its
+  joints are the best attempt, so a renderer can still show it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from embodiswap.robots.robot import Robot
+from embodiswap.robots.spec import IKSettings
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Joint trajectory for a tool-pose trajectory.
+
+    Attributes:
+        joints: (T, J) float64 arm joint values (rad or m), in `robot.joint_names` order.
+        error: (T, 2) float64 [position error m, orientation error rad] against the target.
+        valid: (T,) bool, within the bounds and without a jump.
+        reason: T strings, "" for valid frames, else why the frame is invalid.
+        method: T strings, "batch" or "track": which solver produced the frame.
+    """
+
+    joints: np.ndarray
+    error: np.ndarray
+    valid: np.ndarray
+    reason: list[str]
+    method: list[str]
+
+    @property
+    def success_rate(self) -> float:
+        """Fraction of valid frames."""
+        return float(np.mean(self.valid)) if len(self.valid) else 0.0
+
+
+def pose_error(T: np.ndarray, T_target: np.ndarray) -> np.ndarray:
+    """(..., 2) [position error m, geodesic orientation error rad] between poses (..., 4, 4)."""
+    dp = np.linalg.norm(T[..., :3, 3] - T_target[..., :3, 3], axis=-1)
+    R = np.swapaxes(T[..., :3, :3], -1, -2) @ T_target[..., :3, :3]
+    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return np.stack([dp, np.arccos(cos)], axis=-1)
+
+
+def _rot_log(R: np.ndarray) -> np.ndarray:
+    """Axis-angle vectors (N, 3) of rotations (N, 3, 3), robust near 0 and pi."""
+    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    ang = np.arccos(cos)
+    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
+    s = np.sin(ang)
+    small = s < 1e-6
+    out = np.where(small[:, None], 0.5 * v, v * (ang / np.where(small, 1.0, 2 * s))[:, None])
+    near_pi = small & (ang > 3.0)
+    for i in np.flatnonzero(near_pi):
+        w, V = np.linalg.eigh((R[i] + R[i].T) / 2)
+        out[i] = V[:, np.argmax(w)] * ang[i]
+    return out
+
+
+def _wrap_near(q: np.ndarray, ref: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Shift revolute values by whole turns towards `ref`, staying inside the limits."""
+    q = q.copy()
+    for k in (-1, 1):
+        for _ in range(2):
+            cand = q + k * 2 * np.pi
+            better = (np.abs(cand - ref) < np.abs(q - ref)) & (cand >= limits[:, 0]) & (cand <= limits[:, 1])
+            q = np.where(better, cand, q)
+    return q
+
+
+class _Solver:
+    """Per-robot IK state: the PyBullet client for tracking and the revolute mask."""
+
+    def __init__(self, robot: Robot):
+        from embodiswap.robots._pybullet import load_urdf, pybullet
+
+        pb = pybullet()
+        self.robot = robot
+        self.pb = pb
+        self.client = pb.connect(pb.DIRECT)
+        self.body = load_urdf(pb, self.client, str(robot.urdf.path), useFixedBase=True)
+        names = {}
+        for i in range(pb.getNumJoints(self.body, physicsClientId=self.client)):
+            info = pb.getJointInfo(self.body, i, physicsClientId=self.client)
+            names[info[1].decode()] = (i, info[2], info[12].decode())
+        self.movable = [i for i, t, _ in sorted(names.values()) if t != pb.JOINT_FIXED]
+        self.arm = [names[n][0] for n in robot.joint_names]
+        self.arm_slot = [self.movable.index(i) for i in self.arm]
+        link_index = {child: i for i, _, child in names.values()}
+        self.tool = link_index[robot.tool_link]
+        self.revolute = np.array([j.type != "prismatic" for j in robot.arm_joints])
+        lim = robot.joint_limits
+        n = len(self.movable)
+        self.lower, self.upper = np.full(n, -2 * np.pi), np.full(n, 2 * np.pi)
+        self.lower[self.arm_slot], self.upper[self.arm_slot] = lim[:, 0], lim[:, 1]
+        self.ranges = self.upper - self.lower
+        # PyBullet's base frame is the URDF root link frame; the arm base may be a child of it.
+        self.T_root_base = np.eye(4)
+        if robot.base_link != robot.urdf.root:
+            import yourdfpy
+
+            model = yourdfpy.URDF.load(str(robot.urdf.path), load_meshes=False, build_collision_scene_graph=False)
+            self.T_root_base = model.get_transform(robot.base_link, robot.urdf.root)
+
+    def close(self) -> None:
+        if self.client is not None and self.pb.isConnected(self.client):
+            self.pb.disconnect(self.client)
+        self.client = None
+
+    def set_q(self, q: np.ndarray) -> None:
+        for idx, v in zip(self.arm, q):
+            self.pb.resetJointState(self.body, idx, float(v), physicsClientId=self.client)
+
+    def tool_pose(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tool (4, 4) from PyBullet's forward kinematics."""
+        self.set_q(q)
+        st = self.pb.getLinkState(self.body, self.tool, computeForwardKinematics=True, physicsClientId=self.client)
+        T = np.eye(4)
+        T[:3, :3] = np.array(self.pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        T[:3, 3] = st[4]
+        return np.linalg.inv(self.T_root_base) @ T
+
+    def track(self, T_target: np.ndarray, q_seed: np.ndarray, iterations: int) -> np.ndarray:
+        """PyBullet IK seeded from q_seed; returns arm joints (J,) inside the limits."""
+        pb = self.pb
+        T_root = self.T_root_base @ T_target
+        quat = _quat_xyzw(T_root[:3, :3])
+        self.set_q(q_seed)
+        rest = np.zeros(len(self.movable))
+        rest[self.arm_slot] = q_seed
+        sol = pb.calculateInverseKinematics(
+            self.body, self.tool, T_root[:3, 3].tolist(), quat.tolist(),
+            lowerLimits=self.lower.tolist(), upperLimits=self.upper.tolist(), jointRanges=self.ranges.tolist(),
+            restPoses=rest.tolist(), maxNumIterations=iterations, residualThreshold=1e-7, physicsClientId=self.client,
+        )
+        q = np.asarray(sol, dtype=np.float64)[self.arm_slot]
+        lim = self.robot.joint_limits
+        q = np.where(self.revolute, _wrap_near(q, q_seed, lim), q)
+        return np.clip(q, lim[:, 0], lim[:, 1])
+
+
+def _quat_xyzw(R: np.ndarray) -> np.ndarray:
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = np.copysign(x, R[2, 1] - R[1, 2])
+    y = np.copysign(y, R[0, 2] - R[2, 0])
+    z = np.copysign(z, R[1, 0] - R[0, 1])
+    q = np.array([x, y, z, w])
+    return q / np.linalg.norm(q)
+
+
+def _solver(robot: Robot) -> _Solver:
+    s = robot.__dict__.get("_ik_solver")
+    if s is None or s.client is None:
+        s = _Solver(robot)
+        robot.__dict__["_ik_solver"] = s
+    return s
+
+
+def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, settings: IKSettings) -> np.ndarray:
+    """Damped least-squares steps (batched) from q (N, J) towards T_target (N, 4, 4), within limits."""
+    import torch
+
+    q = np.array(q, dtype=np.float64, copy=True)
+    lim = robot.joint_limits
+    tol = np.array([settings.max_position_error_m, settings.max_orientation_error_rad]) * 0.05
+    active = np.ones(len(q), dtype=bool)
+    for _ in range(iterations):
+        idx = np.flatnonzero(active)
+        if not len(idx):
+            break
+        qt = torch.from_numpy(q[idx])
+        with torch.no_grad():
+            J = robot.chain.jacobian(qt).numpy()  # (n, 6, J)
+            T = robot.chain.forward_kinematics(qt).get_matrix().numpy()
+        err = pose_error(T, T_target[idx])
+        done = (err[:, 0] < tol[0]) & (err[:, 1] < tol[1])
+        active[idx[done]] = False
+        idx, J, T = idx[~done], J[~done], T[~done]
+        if not len(idx):
+            break
+        e = np.concatenate([T_target[idx, :3, 3] - T[:, :3, 3],
+                            _rot_log(T_target[idx, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2))], axis=-1)
+        lam2 = 1e-4 + 1e-2 * np.sum(e**2, axis=-1)
+        qi = q[idx]
+        free = np.ones_like(qi, dtype=bool)
+        for _pass in range(2):
+            # Active set: a joint held at its limit and pushed outward drops out of the step,
+            # so the others do the work instead of the whole step being clipped away.
+            Jf = J * free[:, None, :]
+            JJt = Jf @ np.swapaxes(Jf, -1, -2) + lam2[:, None, None] * np.eye(6)
+            dq = np.einsum("nij,nj->ni", np.swapaxes(Jf, -1, -2), np.linalg.solve(JJt, e[..., None])[..., 0])
+            blocked = ((qi <= lim[:, 0] + 1e-9) & (dq < 0)) | ((qi >= lim[:, 1] - 1e-9) & (dq > 0))
+            if not blocked.any():
+                break
+            free &= ~blocked
+        step = np.max(np.abs(dq), axis=-1, keepdims=True)
+        dq *= np.minimum(1.0, 0.5 / np.maximum(step, 1e-12))
+        q[idx] = np.clip(q[idx] + dq, lim[:, 0], lim[:, 1])
+    return q
+
+
+def solve_poses(
+    robot: Robot,
+    T_base_tool: np.ndarray,
+    settings: IKSettings | None = None,
+    seeds: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Solve independent poses in one batch with random restarts (pytorch-kinematics).
+
+    Args:
+        robot: the robot.
+        T_base_tool: (N, 4, 4) target tool poses in the base frame.
+        settings: IK settings (default: the robot's).
+        seeds: (N, J) preferred configurations, tried first; among solutions within the bounds
+            the one nearest the seed wins (so consecutive frames stay on one branch).
+
+    Returns:
+        joints (N, J) float64 and error (N, 2) [m, rad].
+    """
+    import pytorch_kinematics as pk
+    import torch
+
+    settings = settings or robot.spec.ik
+    T_target = np.asarray(T_base_tool, dtype=np.float64).reshape(-1, 4, 4)
+    N, J = len(T_target), robot.dof
+    if N == 0:
+        return np.zeros((0, J)), np.zeros((0, 2))
+    rng = np.random.default_rng(settings.seed)
+    lim = robot.joint_limits
+    bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
+    best_q = np.zeros((N, J))
+    best_e = np.full((N, 2), np.inf)
+    todo = np.arange(N)
+    for attempt in range(3):
+        M = settings.restarts
+        starts = rng.uniform(lim[:, 0], lim[:, 1], size=(len(todo), M, J))
+        if seeds is not None:
+            # Half the starts near the seed: the nearest solution is usually next to it.
+            sd = np.asarray(seeds, dtype=np.float64).reshape(N, J)[todo]
+            near = sd[:, None] + rng.normal(0.0, 0.3, size=(len(todo), M // 2, J))
+            starts[:, : M // 2] = np.clip(near, lim[:, 0], lim[:, 1])
+            starts[:, 0] = sd
+        ik = pk.PseudoInverseIK(
+            robot.chain, max_iterations=settings.batch_iterations, retry_configs=torch.from_numpy(starts[0]),
+            joint_limits=torch.from_numpy(lim), early_stopping_any_converged=False,
+            early_stopping_no_improvement="all", pos_tolerance=bound[0] * 0.2, rot_tolerance=bound[1] * 0.2,
+            lr=0.5, enforce_joint_limits=True,
+        )
+        ik.initial_config = torch.from_numpy(starts)  # per-problem starts (n, M, J)
+        sol = ik.solve(pk.Transform3d(matrix=torch.from_numpy(T_target[todo])))
+        cand = np.clip(sol.solutions.numpy(), lim[:, 0], lim[:, 1])  # (n, M, J)
+        with torch.no_grad():
+            Tc = robot.fk(cand.reshape(-1, J)).reshape(len(todo), M, 4, 4)
+        err = pose_error(Tc, T_target[todo][:, None])
+        ok = np.all(err <= bound, axis=-1)
+        score = err[..., 0] / bound[0] + err[..., 1] / bound[1]
+        if seeds is not None:
+            dist = np.abs(cand - np.asarray(seeds).reshape(N, J)[todo][:, None]).max(-1)
+            score = np.where(ok, dist, 1e6 + score)
+        else:
+            # No preference given: the solution farthest from its joint limits leaves the most
+            # room to track the frames that follow.
+            room = np.min(np.minimum(cand - lim[:, 0], lim[:, 1] - cand) / (lim[:, 1] - lim[:, 0]), axis=-1)
+            score = np.where(ok, -room, 1e6 + score)
+        pick = np.argmin(score, axis=1)
+        q = cand[np.arange(len(todo)), pick]
+        q = refine(robot, q, T_target[todo], settings.refine_iterations, settings)
+        e = pose_error(robot.fk(q), T_target[todo])
+        better = (e[:, 0] / bound[0] + e[:, 1] / bound[1]) < (best_e[todo, 0] / bound[0] + best_e[todo, 1] / bound[1])
+        best_q[todo[better]], best_e[todo[better]] = q[better], e[better]
+        todo = todo[~np.all(best_e[todo] <= bound, axis=-1)]
+        if not len(todo):
+            break
+    return best_q, best_e
+
+
+def solve_trajectory(
+    robot: Robot,
+    T_base_tool: np.ndarray,
+    valid: np.ndarray | None = None,
+    settings: IKSettings | None = None,
+    q_init: np.ndarray | None = None,
+) -> IKResult:
+    """Joint trajectory for a tool-pose trajectory.
+
+    Args:
+        robot: the robot.
+        T_base_tool: (T, 4, 4) target tool poses in the robot base frame.
+        valid: (T,) bool, frames that have a target (others are skipped and marked invalid,
+            their joints held from the last solved frame).
+        settings: IK settings (default: the robot's spec).
+        q_init: (J,) configuration preferred for the first frame (e.g. a home pose).
+
+    Returns:
+        IKResult with joints (T, J), error (T, 2), valid (T,), reason and method per frame.
+    """
+    settings = settings or robot.spec.ik
+    T_target = np.asarray(T_base_tool, dtype=np.float64).reshape(-1, 4, 4)
+    n, J = len(T_target), robot.dof
+    has = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).reshape(n)
+    bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
+    solver = _solver(robot)
+    joints = np.zeros((n, J))
+    error = np.full((n, 2), np.nan)
+    ok = np.zeros(n, dtype=bool)
+    reason, method = [""] * n, [""] * n
+    q_prev: np.ndarray | None = None  # last valid solution
+    tracking = False
+    seed0 = None if q_init is None else np.asarray(q_init, dtype=np.float64).reshape(1, J)
+    for t in range(n):
+        if not has[t] or not np.all(np.isfinite(T_target[t])):
+            joints[t] = q_prev if q_prev is not None else np.mean(robot.joint_limits, axis=1)
+            reason[t], method[t] = "no target (input frame invalid)", "none"
+            tracking = False
+            continue
+        q = None
+        if tracking:
+            q = solver.track(T_target[t], q_prev, settings.tracking_iterations)
+            e = pose_error(solver.tool_pose(q), T_target[t])
+            if np.any(e > bound):
+                q = refine(robot, q[None], T_target[t][None], settings.refine_iterations, settings)[0]
+                e = pose_error(robot.fk(q)[0], T_target[t])
+            if np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad:
+                method[t] = "track"
+            else:
+                q = None  # tracking lost: re-solve with restarts, seeded with the last good frame
+        if q is None:
+            seed = q_prev[None] if q_prev is not None else seed0
+            qs, es = solve_poses(robot, T_target[t][None], settings, seeds=seed)
+            q, e = qs[0], es[0]
+            method[t] = "batch"
+        joints[t], error[t] = q, e
+        if np.any(e > bound):
+            reason[t] = (f"IK error {e[0] * 1000:.2f} mm / {np.rad2deg(e[1]):.2f} deg over the bound "
+                         f"{bound[0] * 1000:.2f} mm / {settings.max_orientation_error_deg:.2f} deg (target unreachable?)")
+        elif q_prev is not None and tracking and np.max(np.abs(q - q_prev)) > settings.max_joint_step_rad:
+            k = int(np.argmax(np.abs(q - q_prev)))
+            reason[t] = (f"joint {robot.joint_names[k]!r} jumps {abs(q[k] - q_prev[k]):.3f} from the previous frame "
+                         f"(bound {settings.max_joint_step_rad}): a flip")
+        if reason[t]:
+            tracking = False
+        else:
+            ok[t], q_prev, tracking = True, q, True
+    return IKResult(joints=joints, error=error, valid=ok, reason=reason, method=method)

@@ -1,0 +1,317 @@
+"""A robot: a checked URDF plus its spec, with forward kinematics of the arm chain.
+
+The arm chain runs from `base_link` to `tool_link` through movable, non-mimic joints: those are
+the J joints that IK solves for and that `joints (T, J)` arrays hold. Every other movable joint
+belongs to the gripper and is driven by the aperture (mimic joints follow their leaders).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from embodiswap.robots.spec import GripperSpec, RobotSpec
+from embodiswap.robots.urdf import JointInfo, ResolvedURDF, URDFError, resolve_urdf
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+# Continuous joints have no limits; sampling and IK use one turn each way.
+CONTINUOUS_RANGE = (-2 * np.pi, 2 * np.pi)
+
+
+def builtin_robots() -> dict[str, Path]:
+    """Built-in robot name -> its folder (every `robots/assets/<name>/robot.json`)."""
+    return {p.parent.name: p.parent for p in sorted(ASSETS.glob("*/robot.json"))}
+
+
+def _builtin_spec(name: str) -> tuple[RobotSpec, Path]:
+    folder = builtin_robots()[name]
+    spec = RobotSpec.model_validate(json.loads((folder / "robot.json").read_text()))
+    if spec.urdf is None:
+        raise URDFError(folder / "robot.json", "built-in robot has no 'urdf' field", "add the URDF path to robot.json")
+    if spec.urdf.startswith("pybullet_data:"):
+        import pybullet_data
+
+        urdf = Path(pybullet_data.getDataPath()) / spec.urdf.split(":", 1)[1]
+    else:
+        urdf = folder / spec.urdf
+    return spec, urdf
+
+
+def _subtree_depth(urdf: ResolvedURDF, link: str, count_mimic: bool) -> int:
+    """Most movable joints on any path from `link` down to a leaf."""
+    best = 0
+    for j in urdf.child_joints(link):
+        step = int(j.movable and (count_mimic or j.mimic is None))
+        best = max(best, step + _subtree_depth(urdf, j.child, count_mimic))
+    return best
+
+
+def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
+    """The end of the longest movable chain: where the arm stops and the gripper begins.
+
+    Walk down from the base, always into the child with the most movable joints below it, and
+    stop at a link whose two deepest movable branches are equally deep (fingers of a gripper
+    are symmetric; the arm against a side branch is not) or below which nothing moves.
+    """
+    link = base_link or urdf.root
+    while True:
+        branches = []
+        for j in urdf.child_joints(link):
+            depth = int(j.movable) + _subtree_depth(urdf, j.child, count_mimic=True)
+            if depth > 0:
+                branches.append((depth, j))
+        if not branches:
+            break
+        branches.sort(key=lambda b: -b[0])
+        if len(branches) >= 2 and branches[0][0] == branches[1][0]:
+            break
+        link = branches[0][1].child
+    path = [j for j in urdf.path_to(link) if j.movable and j.mimic is None]
+    if not path:
+        raise URDFError(urdf.source, "no movable joint between the root and any link: nothing for IK to move",
+                        "give a URDF of an arm (revolute/prismatic joints), or pass --tool-link")
+    # Step back up over the fixed joints that end in a leaf is not done: the branch link is the
+    # gripper's base, a frame IK can reach; users name a TCP link with --tool-link.
+    return link
+
+
+@dataclass
+class Robot:
+    """A loaded robot. Build with `load_robot`.
+
+    Attributes:
+        spec: its settings (with the tool link and gripper curve filled in).
+        urdf: the resolved URDF.
+        base_link: root of the arm chain.
+        tool_link: the link IK drives.
+        arm_joints: the J joints of the chain, base to tool.
+        gripper_joints: driven gripper joints (spec.gripper.joints).
+    """
+
+    spec: RobotSpec
+    urdf: ResolvedURDF
+    base_link: str
+    tool_link: str
+    arm_joints: list[JointInfo]
+    gripper_joints: list[str]
+    _chain: object = field(default=None, repr=False)
+
+    @property
+    def name(self) -> str:
+        """Display name."""
+        return self.spec.name or self.urdf.name
+
+    @property
+    def dof(self) -> int:
+        """J, the number of arm joints."""
+        return len(self.arm_joints)
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the J arm joints, base to tool."""
+        return [j.name for j in self.arm_joints]
+
+    @cached_property
+    def joint_limits(self) -> np.ndarray:
+        """(J, 2) lower and upper limits (rad or m); continuous joints get one turn each way."""
+        lim = np.array([[j.lower, j.upper] for j in self.arm_joints], dtype=np.float64)
+        lim[~np.isfinite(lim[:, 0]), 0] = CONTINUOUS_RANGE[0]
+        lim[~np.isfinite(lim[:, 1]), 1] = CONTINUOUS_RANGE[1]
+        return lim
+
+    @property
+    def T_tool_hand(self) -> np.ndarray:
+        """(4, 4) pose of the hand frame in the tool frame."""
+        return np.asarray(self.spec.T_tool_hand, dtype=np.float64)
+
+    def tool_from_hand(self, T_x_hand: np.ndarray) -> np.ndarray:
+        """Tool poses (..., 4, 4) that put the robot's hand frame on the given hand poses.
+
+        T_x_tool = T_x_hand @ inv(T_tool_hand), in whatever frame x the hand poses are given.
+        """
+        return np.asarray(T_x_hand, dtype=np.float64) @ np.linalg.inv(self.T_tool_hand)
+
+    @property
+    def gripper(self) -> GripperSpec:
+        """The calibrated gripper map."""
+        return self.spec.gripper
+
+    def gripper_joint_values(self, aperture_m: float) -> dict[str, float]:
+        """Values of every gripper joint (driven and mimic) for one aperture, metres."""
+        values = dict(zip(self.gripper_joints, self.gripper.joint_values(aperture_m).tolist()))
+        for j in self.urdf.joints.values():
+            if j.mimic is not None and j.name not in values:
+                leader = j.mimic
+                if leader in values:
+                    values[j.name] = j.multiplier * values[leader] + j.offset
+        return values
+
+    @property
+    def chain(self):
+        """The pytorch-kinematics serial chain base -> tool (float64, CPU)."""
+        if self._chain is None:
+            import pytorch_kinematics as pk
+            import torch
+
+            from pytorch_kinematics.urdf_parser_py.xml_reflection import core
+
+            # Its parser reports every tag it does not model (PyBullet's <contact>, ...) on stdout.
+            saved, core.on_error = core.on_error, lambda *a, **k: None
+            try:
+                chain = pk.build_serial_chain_from_urdf(
+                    self.urdf.path.read_bytes(), end_link_name=self.tool_link, root_link_name=self.base_link
+                )
+            finally:
+                core.on_error = saved
+            self._chain = chain.to(dtype=torch.float64)
+            names = self._chain.get_joint_parameter_names(exclude_fixed=True)
+            if list(names) != self.joint_names:
+                raise URDFError(self.urdf.source, f"pytorch-kinematics reads the chain joints as {names}, expected {self.joint_names}",
+                                "report this URDF as a bug")
+        return self._chain
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """Tool poses in the base frame, T_base_tool (N, 4, 4), for joints q (N, J)."""
+        import torch
+
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        with torch.no_grad():
+            m = self.chain.forward_kinematics(torch.from_numpy(q)).get_matrix()
+        return m.numpy().astype(np.float64)
+
+    def sample_joints(self, n: int, rng: np.random.Generator, shrink: float = 0.0) -> np.ndarray:
+        """(n, J) joint configurations uniform inside the limits (pulled in by `shrink` of the range)."""
+        lo, hi = self.joint_limits.T
+        pad = shrink * (hi - lo) / 2
+        return rng.uniform(lo + pad, hi - pad, size=(n, self.dof))
+
+
+def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str) -> GripperSpec:
+    """Aperture curve from forward kinematics: sweep the gripper joints from lower to upper limit
+    and take the distance between the two moving leaf links whose distance changes most."""
+    if not joints:
+        return GripperSpec(kind=kind, joints=[], curve=[(0.0, []), (0.1, [])])
+    import yourdfpy
+
+    model = yourdfpy.URDF.load(str(urdf.path), load_meshes=False, build_collision_scene_graph=False)
+    moved = {}
+    for lk in urdf.links:
+        chain = urdf.path_to(lk)
+        if any(j.name in joints or (j.mimic in joints) for j in chain):
+            moved[lk] = chain
+    leaves = [lk for lk in moved if not urdf.child_joints(lk)] or list(moved)
+    if len(leaves) < 2:
+        leaves = list(moved)
+    lims = np.array([[urdf.joints[n].lower, urdf.joints[n].upper] for n in joints])
+    lims[~np.isfinite(lims)] = np.sign(lims[~np.isfinite(lims)]) * np.pi
+    ts = np.linspace(0.0, 1.0, 17)
+    names = model.actuated_joint_names
+    pos = np.zeros((len(ts), len(leaves), 3))
+    for i, t in enumerate(ts):
+        cfg = np.zeros(len(names))
+        for n, (lo, hi) in zip(joints, lims):
+            cfg[names.index(n)] = lo + t * (hi - lo)
+        model.update_cfg(cfg)
+        for k, lk in enumerate(leaves):
+            pos[i, k] = model.get_transform(lk, urdf.root)[:3, 3]
+    best, best_range, best_d = None, -1.0, None
+    for a in range(len(leaves)):
+        for b in range(a + 1, len(leaves)):
+            d = np.linalg.norm(pos[:, a] - pos[:, b], axis=-1)
+            if d.max() - d.min() > best_range:
+                best, best_range, best_d = (a, b), d.max() - d.min(), d
+    if best_d is None or best_range < 1e-4:
+        raise URDFError(urdf.source, f"gripper joints {joints} do not move any two links apart",
+                        "give the gripper curve in the robot spec (gripper.curve)")
+    curve = [(float(d), [float(lo + t * (hi - lo)) for lo, hi in lims]) for d, t in zip(best_d, ts)]
+    # Keep a monotonic curve (a four-bar linkage can turn back near its ends).
+    curve.sort(key=lambda p: p[0])
+    mono = [curve[0]]
+    for p in curve[1:]:
+        if p[0] > mono[-1][0] + 1e-6:
+            mono.append(p)
+    return GripperSpec(kind=kind, joints=joints, curve=mono)
+
+
+def load_robot(
+    name_or_urdf: str | os.PathLike,
+    spec: RobotSpec | None = None,
+    *,
+    tool_link: str | None = None,
+    package_paths: list[str | os.PathLike] = (),
+) -> Robot:
+    """Load a built-in robot by name or any URDF by path.
+
+    Args:
+        name_or_urdf: a name from `builtin_robots()` or a URDF path.
+        spec: settings; a built-in robot's own spec is the default, and given fields override it
+            only when `spec` is None (pass a full spec to replace it).
+        tool_link: overrides `spec.tool_link`.
+        package_paths: extra folders for `package://` meshes.
+
+    Returns:
+        The robot, with its tool link and gripper curve resolved.
+
+    Raises:
+        URDFError: the URDF cannot be used (the message names the file and the fix).
+    """
+    key = str(name_or_urdf)
+    if key in builtin_robots():
+        base_spec, urdf_path = _builtin_spec(key)
+        spec = spec or base_spec
+        pkg = list(base_spec.package_paths)
+    else:
+        urdf_path = Path(key)
+        if not urdf_path.exists() and not key.endswith(".urdf"):
+            raise URDFError(key, "neither a built-in robot nor a file",
+                            f"use one of {sorted(builtin_robots())} or the path of a .urdf file")
+        spec = spec or RobotSpec()
+        pkg = []
+    pkg += list(spec.package_paths) + [str(p) for p in package_paths]
+    urdf = resolve_urdf(urdf_path, pkg)
+    if tool_link is not None:
+        spec = spec.model_copy(update={"tool_link": tool_link})
+
+    base = spec.base_link or urdf.root
+    if base not in urdf.links:
+        raise URDFError(urdf.source, f"base link {base!r} is not in the URDF", f"use one of {list(urdf.links)[:8]}...")
+    tool = spec.tool_link or auto_tool_link(urdf, base)
+    if tool not in urdf.links:
+        raise URDFError(urdf.source, f"tool link {tool!r} is not in the URDF",
+                        f"pass --tool-link with one of: {', '.join(urdf.links)}")
+    full = urdf.path_to(tool)
+    base_path = urdf.path_to(base)
+    if full[: len(base_path)] != base_path:
+        raise URDFError(urdf.source, f"tool link {tool!r} is not below base link {base!r}", "choose a tool link under the base")
+    chain = full[len(base_path):]
+    for j in chain:
+        if j.mimic is not None:
+            raise URDFError(urdf.source, f"arm joint {j.name!r} (between base and tool) is a mimic joint",
+                            "choose a tool link whose chain has only independent joints")
+    arm = [j for j in chain if j.movable]
+    if not arm:
+        raise URDFError(urdf.source, f"no movable joint between {base!r} and tool link {tool!r}: no movable chain to the tool",
+                        f"pass --tool-link with a link at the end of the arm (auto-detection would pick {auto_tool_link(urdf, base)!r})"
+                        if spec.tool_link else "give an arm URDF with revolute or prismatic joints")
+
+    arm_names = {j.name for j in arm}
+    gripper = spec.gripper
+    joints = list(gripper.joints) or [j.name for j in urdf.joints.values() if j.movable and j.mimic is None and j.name not in arm_names]
+    for n in joints:
+        if n not in urdf.joints:
+            raise URDFError(urdf.source, f"gripper joint {n!r} is not in the URDF", "fix gripper.joints in the robot spec")
+    if not gripper.curve:
+        gripper = _calibrate_gripper(urdf, joints, gripper.kind)
+    elif not gripper.joints:
+        gripper = gripper.model_copy(update={"joints": joints})
+    for a, q in gripper.curve:
+        if len(q) != len(gripper.joints):
+            raise URDFError(urdf.source, f"gripper curve point at {a} m has {len(q)} values for {len(gripper.joints)} joints",
+                            "give one value per gripper joint in each curve point")
+    spec = spec.model_copy(update={"tool_link": tool, "base_link": base, "gripper": gripper})
+    return Robot(spec=spec, urdf=urdf, base_link=base, tool_link=tool, arm_joints=arm, gripper_joints=list(gripper.joints))
