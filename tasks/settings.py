@@ -37,12 +37,12 @@ class RetargetSettings(_Settings):
 
 
 class IKSettings(_Settings):
-    max_position_error_m: float = 0.005
-    """Frames whose IK position error exceeds this are kept and marked invalid."""
-    max_orientation_error_deg: float = 2.0
-    """Frames whose IK orientation error exceeds this are kept and marked invalid."""
+    max_position_error_m: float | None = None
+    """Frames whose IK position error exceeds this are kept and marked invalid (None: the robot spec's, 1 mm)."""
+    max_orientation_error_deg: float | None = None
+    """Frames whose IK orientation error exceeds this are kept and marked invalid (None: the robot spec's, 0.6 deg)."""
     base: list[list[float]] | None = None
-    """A fixed robot base pose T_world_base (4x4). None chooses it per clip (reachability)."""
+    """A fixed robot base pose T_world_base (4x4). None chooses it per clip (reachability with margin)."""
 
 
 class RenderSettings(_Settings):

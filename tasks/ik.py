@@ -1,0 +1,54 @@
+"""ik: place the robot base for the clip, then solve the joints that put the tool on the
+retargeted gripper poses. Unreachable frames are kept, marked invalid with the reason."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.tasks.base import StepContext, make_task
+from embodiswap.tasks.robot_io import robot_for, robot_identity
+
+STEP = "ik"
+VERSION = "1"
+UPSTREAM = ("retarget",)
+OUTPUTS = "ik"
+
+
+def settings_of(settings) -> dict:
+    return {**settings.ik.model_dump(), "robot": robot_identity(settings.robot)}
+
+
+def compute(ctx: StepContext) -> dict:
+    from embodiswap.robots.ik import solve_trajectory
+    from embodiswap.robots.placement import place_base
+
+    robot = robot_for(ctx.settings.robot)
+    s = ctx.settings.ik
+    T_camera_gripper = ctx.read("retarget/gripper_pose")
+    valid = ctx.read("retarget/valid")
+    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_tool = robot.tool_from_hand(T_world_camera @ T_camera_gripper)
+    ik_settings = robot.spec.ik.model_copy(update={k: v for k, v in {
+        "max_position_error_m": s.max_position_error_m, "max_orientation_error_deg": s.max_orientation_error_deg,
+    }.items() if v is not None})
+    placement_settings = robot.spec.placement
+    if s.base is not None:
+        placement_settings = placement_settings.model_copy(update={"T_world_base": s.base})
+    placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings)
+    T_base_tool = np.linalg.inv(placement.T_world_base) @ T_world_tool
+    result = solve_trajectory(robot, T_base_tool, valid, ik_settings)
+    reasons = sorted(set(result.reason) - {""})
+    codes = np.array([0 if r == "" else 1 + reasons.index(r) for r in result.reason], dtype=np.uint8)
+    ctx.write("ik/joints", result.joints.astype(np.float64))
+    ctx.write("ik/error", np.nan_to_num(result.error, nan=np.inf).astype(np.float64))
+    ctx.write("ik/valid", np.asarray(result.valid, dtype=bool))
+    ctx.write("ik/reason", codes)
+    return {
+        "ik_base_pose": np.asarray(placement.T_world_base).tolist(),
+        "ik_reach_margin_m": float(placement.margin_m),
+        "ik_reasons": ["ok", *reasons],
+        "ik_valid_fraction": result.success_rate,
+    }
+
+
+task = make_task(STEP, compute, OUTPUTS)

@@ -1,0 +1,105 @@
+"""labels: pair each frame with the relative future gripper pose (PAPER.md sections 4 and 6).
+
+For frame n and look-ahead k (per action, in seconds, from settings), m = n + k:
+- `labels/relative_pose` (T, 9) float32: T_rel = inv(T_world_gripper[n]) @ T_world_gripper[m],
+  its translation (metres, in the current gripper frame) and the 6D of its rotation. Poses are
+  taken in the world frame (camera pose times the camera-frame gripper pose), so head motion
+  between n and m does not leak into the label.
+- `labels/proprio` (T, 4, 4) float64: the current gripper pose T_camera_gripper[n].
+- `labels/location` (T, 3) float32: the action location in the current camera frame: the
+  target point for place and pour (pour with seeded Gaussian noise, as in the paper); zeros
+  as the paper's placeholder for open, close and cut (`labels_location` attribute says which).
+- `labels/valid` (T,) bool and `labels/reason` (T,) uint8 (codes in the `labels_reasons`
+  attribute): a label is valid only if m lies in the clip and both n and m have a hand and a
+  reachable, accurate IK solution.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.models.policy.geometry import relative_pose_label
+from embodiswap.tasks.base import StepContext, make_task
+
+STEP = "labels"
+VERSION = "1"
+UPSTREAM = ("retarget", "ik")
+OUTPUTS = "labels"
+
+REASONS = ("ok", "future beyond the clip", "no hand now", "no hand in the future", "IK invalid now", "IK invalid in the future")
+TARGET_ACTIONS = ("place", "pour")
+
+
+def settings_of(settings) -> dict:
+    return settings.labels.model_dump()
+
+
+def lookahead_frames(action: str, fps: float, lookahead_s: dict[str, float]) -> int:
+    """Look-ahead in frames (at least 1) for an action at a frame rate."""
+    if action not in lookahead_s:
+        raise ValueError(f"no look-ahead is set for action {action!r}; set labels.lookahead_s.{action} (seconds)")
+    return max(1, int(round(lookahead_s[action] * fps)))
+
+
+def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid: np.ndarray, k: int):
+    """Relative-pose labels with their validity and reason codes (pure).
+
+    Args:
+        T_world_gripper: (T, 4, 4) gripper poses in the world frame.
+        hand_valid: (T,) a hand was found.
+        ik_valid: (T,) the robot reached the pose.
+        k: look-ahead in frames.
+
+    Returns:
+        relative_pose (T, 9) float32, valid (T,) bool, reason (T,) uint8 (index into REASONS).
+    """
+    T = T_world_gripper.shape[0]
+    rel = np.zeros((T, 9), dtype=np.float32)
+    rel[:, 3] = rel[:, 7] = 1.0  # the identity's 6D where no label exists
+    reason = np.zeros(T, dtype=np.uint8)
+    n = np.arange(T)
+    m = n + k
+    inside = m < T
+    mm = np.minimum(m, T - 1)
+    checks = [(~inside, 1), (~hand_valid[n], 2), (~hand_valid[mm], 3), (~ik_valid[n], 4), (~ik_valid[mm], 5)]
+    for bad, code in reversed(checks):  # the first failing reason in REASONS order wins
+        reason[bad] = code
+    valid = reason == 0
+    if valid.any():
+        rel[valid] = relative_pose_label(T_world_gripper[n[valid]], T_world_gripper[m[valid]]).astype(np.float32)
+    return rel, valid, reason
+
+
+def compute(ctx: StepContext) -> dict:
+    info = ctx.clip.info
+    s = ctx.settings.labels
+    T_camera_gripper = ctx.read("retarget/gripper_pose")
+    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_gripper = T_world_camera @ T_camera_gripper
+    k = lookahead_frames(info.action, info.fps, s.lookahead_s)
+    rel, valid, reason = compute_labels(T_world_gripper, ctx.read("retarget/valid"), ctx.read("ik/valid"), k)
+
+    T = rel.shape[0]
+    location = np.zeros((T, 3), dtype=np.float32)
+    kind = "placeholder"
+    if info.action in TARGET_ACTIONS and ctx.clip.has_array("annotations/target_point"):
+        p_world = np.append(ctx.read("annotations/target_point").astype(np.float64), 1.0)
+        p_cam = np.einsum("tij,j->ti", np.linalg.inv(T_world_camera), p_world)[:, :3]
+        sigma = s.location_noise_m.get(info.action, 0.0)
+        if sigma > 0:
+            rng = np.random.default_rng([s.noise_seed, int.from_bytes(ctx.clip.id.encode()[:8].ljust(8, b"\0"), "little")])
+            p_cam = p_cam + rng.normal(0.0, sigma, size=p_cam.shape)
+            kind = f"target + noise {sigma} m"
+        else:
+            kind = "target"
+        location = p_cam.astype(np.float32)
+    ctx.write("labels/relative_pose", rel)
+    ctx.write("labels/proprio", T_camera_gripper.astype(np.float64))
+    ctx.write("labels/location", location)
+    ctx.write("labels/valid", valid)
+    ctx.write("labels/reason", reason)
+    return {"labels_lookahead_frames": k, "labels_location": kind, "labels_reasons": list(REASONS),
+            "labels_valid_fraction": float(valid.mean()) if T else 0.0}
+
+
+task = make_task(STEP, compute, OUTPUTS)

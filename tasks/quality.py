@@ -1,0 +1,127 @@
+"""quality: each stage's error against the source's ground truth (synthetic clips, HOI4D).
+
+Measured per clip and stored in its `quality` attribute:
+- gripper pose from the estimated keypoints against the pose from the true keypoints (mm, deg);
+- the robot mask of the composite against a render at the true pose (IoU), on a few frames;
+- inpainting inside the true body mask against the true background (PSNR, dB);
+- labels against labels made from the true poses (translation mm, rotation deg).
+With the `annotations` backends these are (near) exact; with real backends they measure them.
+Clips without ground truth skip it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.tasks.base import StepContext, make_task
+from embodiswap.tasks.robot_io import robot_for, robot_identity
+
+STEP = "quality"
+VERSION = "1"
+UPSTREAM = ("blend", "labels")
+OUTPUTS = ""
+IOU_FRAMES = 6  # render-at-true-pose costs an IK solve and a render per frame: a sample is enough
+
+
+def settings_of(settings) -> dict:
+    return {"robot": robot_identity(settings.robot), "retarget": settings.retarget.model_dump(),
+            "labels": settings.labels.model_dump(), "renderer": settings.render.renderer}
+
+
+def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Translation (m) and rotation (deg) differences between pose arrays (N, 4, 4)."""
+    dt = np.linalg.norm(T_a[:, :3, 3] - T_b[:, :3, 3], axis=-1)
+    tr = np.einsum("nij,nij->n", T_a[:, :3, :3], T_b[:, :3, :3])
+    return dt, np.degrees(np.arccos(np.clip((tr - 1) / 2, -1, 1)))
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    """Peak signal-to-noise ratio (dB) of uint8 pixel sets; inf when identical."""
+    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)) if a.size else 0.0
+    return float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse))
+
+
+def _stat(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return round(float(np.median(x)), 4) if x.size else None
+
+
+def compute(ctx: StepContext) -> dict:
+    from embodiswap.robots import retarget as rt
+    from embodiswap.tasks.labels import compute_labels, lookahead_frames
+
+    clip = ctx.clip
+    if not clip.has_array("annotations/keypoints_3d"):
+        return {"quality": None}
+    info = clip.info
+    robot = robot_for(ctx.settings.robot)
+    s = ctx.settings
+    true_valid = ctx.read("annotations/hand_valid")
+    T_true, _ = rt.retarget_trajectory(ctx.read("annotations/keypoints_3d").astype(np.float64), hand=info.hand,
+                                       valid=true_valid, gripper=robot.gripper, smoothing=s.retarget.smoothing,
+                                       strength=s.retarget.smoothing_strength)
+    T_est = ctx.read("retarget/gripper_pose")
+    est_valid = ctx.read("retarget/valid")
+    both = true_valid & est_valid
+    dt, dr = pose_errors(T_est[both], T_true[both]) if both.any() else (np.array([]), np.array([]))
+    out: dict = {
+        "frames": int(len(both)), "hand_frames_true": int(true_valid.sum()), "hand_frames_found": int(est_valid.sum()),
+        "gripper_pos_err_mm": _stat(dt * 1000), "gripper_rot_err_deg": _stat(dr),
+    }
+
+    gt_mask = ctx.read("annotations/mask")
+    if clip.has_array("annotations/background_rgb"):
+        bg_true = ctx.read("annotations/background_rgb")
+        bg_est = ctx.read("inpaint/rgb")
+        out["inpaint_psnr_db"] = round(psnr(bg_est[gt_mask], bg_true[gt_mask]), 2) if gt_mask.any() else None
+
+    # Labels from the true poses, through the same code path.
+    T_world_camera_true = ctx.read("annotations/camera_pose")
+    k = lookahead_frames(info.action, info.fps, s.labels.lookahead_s)
+    ik_valid = ctx.read("ik/valid")
+    lab_true, v_true, _ = compute_labels(T_world_camera_true @ T_true, true_valid, ik_valid, k)
+    lab_est, v_est = ctx.read("labels/relative_pose"), ctx.read("labels/valid")
+    lv = v_true & v_est
+    if lv.any():
+        from embodiswap.models.policy.geometry import label_to_pose
+
+        lt, lr = pose_errors(label_to_pose(lab_est[lv].astype(np.float64)), label_to_pose(lab_true[lv].astype(np.float64)))
+        out["label_trans_err_mm"], out["label_rot_err_deg"] = _stat(lt * 1000), _stat(lr)
+    out["label_valid_true"], out["label_valid_est"] = int(v_true.sum()), int(v_est.sum())
+
+    out["robot_mask_iou"] = _mask_iou_at_true_pose(ctx, robot, T_true, true_valid & ik_valid)
+    return {"quality": out}
+
+
+def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.ndarray, frames_ok: np.ndarray) -> float | None:
+    """Mean IoU of the rendered robot mask against the robot rendered at the true pose."""
+    from embodiswap.robots.camera import PinholeCamera
+    from embodiswap.robots.ik import solve_poses
+    from embodiswap.robots.render import RobotRenderer
+
+    idx = np.flatnonzero(frames_ok)
+    if idx.size == 0:
+        return None
+    idx = idx[np.linspace(0, idx.size - 1, min(IOU_FRAMES, idx.size)).round().astype(int)]
+    info = ctx.clip.info
+    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_camera_true = ctx.read("annotations/camera_pose")
+    T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"])
+    T_base_tool = np.linalg.inv(T_world_base) @ robot.tool_from_hand(T_world_camera_true[idx] @ T_camera_gripper_true[idx])
+    q, err = solve_poses(robot, T_base_tool, seeds=ctx.read("ik/joints")[idx])
+    aperture = ctx.read("retarget/aperture")
+    masks = ctx.read("render/mask")
+    W, H = info.size
+    renderer = RobotRenderer(robot, PinholeCamera(np.asarray(info.K), W, H), renderer=ctx.settings.render.renderer)
+    ious = []
+    try:
+        for j, t in enumerate(idx):
+            _, _, m_true = renderer.render(q[j], float(aperture[t]), T_world_base, T_world_camera[t])
+            union = np.logical_or(m_true, masks[t]).sum()
+            ious.append(1.0 if union == 0 else np.logical_and(m_true, masks[t]).sum() / union)
+    finally:
+        renderer.close()
+    return round(float(np.mean(ious)), 4)
+
+
+task = make_task(STEP, compute, OUTPUTS)
