@@ -117,7 +117,7 @@ class StepContext:
             rgb=self.clip.read_array("source/rgb"),
             K=np.asarray(info.K, dtype=np.float64),
             fps=float(info.fps),
-            hand=info.hand,
+            hand=None if info.extra.get("hand_requested") == "auto" else info.hand,
             annotations=LazyArrays(self.clip, "annotations"),
         )
 
@@ -179,7 +179,7 @@ def _shapes(clip: Clip, prefix: str) -> dict[str, list[int]]:
     out = {}
     for name in clip.array_names():
         if name.startswith(prefix.rstrip("/") + "/"):
-            out[name] = list(clip.array(name).shape) if hasattr(clip, "array") else []
+            out[name] = list(clip.array_info(name)["shape"])
     return out
 
 
