@@ -1,0 +1,55 @@
+"""`embodiswap inspect`: open a clip's Rerun recording (or serve it to a browser)."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", help="the dataset (.zarr) or a recording (.rrd)")
+    parser.add_argument("--clip", help="the clip id (default: the first clip with a recording)")
+    parser.add_argument("--serve", action="store_true", help="serve the web viewer and print its URL instead of opening the native viewer")
+    parser.add_argument("--port", type=int, default=0, help="web viewer port with --serve (default: a free one)")
+
+
+def find_recording(path: Path, clip: str | None) -> Path:
+    from embodiswap.tasks.inspect import recording_path
+
+    if path.suffix == ".rrd" and path.is_file():
+        return path
+    if clip:
+        rrd = recording_path(path, clip)
+        if not rrd.is_file():
+            raise SystemExit(f"embodiswap inspect: clip {clip} of {path} has no recording at {rrd}; run `embodiswap run --out {path} ...` (its inspect step writes it)")
+        return rrd
+    folder = recording_path(path, "x").parent
+    found = sorted(folder.glob("*.rrd")) if folder.is_dir() else []
+    if not found:
+        raise SystemExit(f"embodiswap inspect: no recordings in {folder}; run `embodiswap run --out {path} ...` first")
+    return found[0]
+
+
+def run(args: argparse.Namespace) -> int:
+    rrd = find_recording(Path(args.path), args.clip)
+    if not args.serve:
+        exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+        print(f"opening {rrd} in the Rerun viewer (use --serve on a machine without a display)")
+        return subprocess.call([exe, str(rrd)])
+    from embodiswap.flows.viewer import serve_folder, start_web_viewer, viewer_url
+
+    files = serve_folder(rrd.parent)
+    rrd_url = f"http://127.0.0.1:{files.server_address[1]}/{rrd.name}"
+    port = start_web_viewer(args.port)
+    print(f"Rerun web viewer: {viewer_url(port, rrd_url)}", flush=True)
+    print("Ctrl-C to stop", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        files.shutdown()
+    return 0
