@@ -3,9 +3,10 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+MEDIAPIPE_TASK := $(VENV)/share/embodiswap/hand_landmarker.task
 DEMO_OUT ?= out/demo
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench clean mediapipe-model
 
 $(STAMP): pyproject.toml setup.py Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -13,7 +14,16 @@ $(STAMP): pyproject.toml setup.py Makefile
 	# the CPU build of torch that lies on this machine's disk, before anything can ask for torch
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[test,dask]'
+	$(MAKE) mediapipe-model
 	touch $(STAMP)
+
+# The embedded hand backend: mediapipe without its opencv-contrib-python dependency (see the
+# `hands` extra in pyproject.toml), and its hand model bundle built from the 0.10.21 wheel.
+mediapipe-model: $(MEDIAPIPE_TASK)
+
+$(MEDIAPIPE_TASK):
+	$(BIN)/pip install -q --no-deps "mediapipe>=1.2,<1.3"
+	$(BIN)/python -m embodiswap.models.hands.build_mediapipe_model --out $@
 
 venv: $(STAMP)
 

@@ -7,7 +7,7 @@ from types import ModuleType
 
 # import name -> (extra that provides it, pip line)
 OPTIONAL: dict[str, tuple[str, str]] = {
-    "mediapipe": ("hands", "pip install 'embodiswap[hands]' (then `make mediapipe-model`)"),
+    "mediapipe": ("hands", "make mediapipe-model (it runs pip install --no-deps 'mediapipe>=1.2,<1.3' and builds the hand model bundle)"),
     "sam2": ("sam2", "pip install 'embodiswap[sam2]'"),
     "transformers": ("depth", "pip install 'embodiswap[depth]'"),
     "diffusers": ("inpaint", "pip install 'embodiswap[inpaint]'"),

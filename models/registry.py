@@ -13,16 +13,21 @@ from typing import Any
 BACKENDS: dict[str, dict[str, str]] = {
     "hands": {
         "annotations": "embodiswap.models.hands.annotations:AnnotationHands",
+        "mediapipe": "embodiswap.models.hands.mediapipe:MediaPipeHands",
     },
     "segment": {
         "annotations": "embodiswap.models.segmentation.annotations:AnnotationMask",
+        "grabcut": "embodiswap.models.segmentation.grabcut:GrabCutMask",
     },
     "depth": {
         "annotations": "embodiswap.models.depth.annotations:AnnotationDepth",
+        "none": "embodiswap.models.depth.none:NoDepth",
+        "hand-anchored": "embodiswap.models.depth.anchored:HandAnchoredDepth",
     },
     "inpaint": {
         "annotations": "embodiswap.models.inpainting.annotations:AnnotationBackground",
         "opencv": "embodiswap.models.inpainting.opencv:OpenCVInpaint",
+        "temporal": "embodiswap.models.inpainting.temporal:TemporalInpaint",
     },
 }
 

@@ -1,0 +1,222 @@
+"""Hand geometry shared by the hand backends: 2D-to-metric-3D lifting, handedness, tracking.
+
+Pure numpy/OpenCV on arrays; nothing here knows which detector made the keypoints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP = 0, 5, 9, 17
+# joints beyond the knuckles of the four fingers: they curl towards the palm side
+FINGER_JOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)
+
+
+def project(points_3d: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Pinhole projection of (..., 3) camera-frame points to (..., 2) pixels."""
+    p = points_3d @ np.asarray(K, dtype=np.float64).T
+    return p[..., :2] / p[..., 2:3]
+
+
+def backproject(uv: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(..., 2) pixels at depths (...,) metres along the optical axis -> (..., 3) camera frame."""
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    x = (uv[..., 0] - cx) / fx * depth_m
+    y = (uv[..., 1] - cy) / fy * depth_m
+    return np.stack([x, y, depth_m], axis=-1)
+
+
+def solve_translation(world: np.ndarray, uv: np.ndarray, K: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    """Translation t (3,) such that K (R @ world_i + t) projects onto uv_i, in least squares.
+
+    With the rotation fixed the projection equations are linear in t:
+    fx t_x - (u - cx) t_z = (u - cx) Z - fx X, and the same for y.
+    """
+    P = world @ (np.eye(3) if R is None else R).T
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    du, dv = uv[:, 0] - cx, uv[:, 1] - cy
+    n = len(P)
+    A = np.zeros((2 * n, 3))
+    b = np.zeros(2 * n)
+    A[:n, 0], A[:n, 2], b[:n] = fx, -du, du * P[:, 2] - fx * P[:, 0]
+    A[n:, 1], A[n:, 2], b[n:] = fy, -dv, dv * P[:, 2] - fy * P[:, 1]
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+@dataclass(frozen=True)
+class Lift:
+    """One hand lifted to the camera frame.
+
+    Attributes:
+        keypoints_3d: (21, 3) metres, camera frame.
+        R: (3, 3) rotation of the world landmarks into the camera frame.
+        t: (3,) translation, metres.
+        reprojection_px: mean distance between the projected fit and the 2D keypoints.
+    """
+
+    keypoints_3d: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    reprojection_px: float
+
+
+def lift_to_camera(
+    uv: np.ndarray,
+    world_m: np.ndarray,
+    K: np.ndarray,
+    *,
+    refine_rotation: bool = True,
+    max_rotation_deg: float = 60.0,
+    snap_to_2d: bool = True,
+) -> Lift:
+    """Place a metric hand-centred 3D hand (MediaPipe's world landmarks) in the camera frame.
+
+    The world landmarks are roughly camera-aligned, so the translation is first solved with
+    the rotation fixed to identity (linear, never flips); then `cv2.solvePnP` refines rotation
+    and translation from there, kept only if it stays in front of the camera, turns less than
+    `max_rotation_deg` and reprojects better.
+
+    Args:
+        uv: (21, 2) keypoints, pixels.
+        world_m: (21, 3) metric hand shape, metres, any origin.
+        K: (3, 3) intrinsics.
+        refine_rotation: run the PnP refinement.
+        max_rotation_deg: reject PnP solutions that rotate the shape more than this.
+        snap_to_2d: keep each keypoint's fitted depth but move it onto its 2D ray, so the
+            3D keypoints reproject exactly onto the detections (the robot then lands where the
+            hand is seen; the fitted shape decides only depth).
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    world = np.asarray(world_m, dtype=np.float64)
+    K = np.asarray(K, dtype=np.float64)
+    R = np.eye(3)
+    t = solve_translation(world, uv, K)
+
+    def error(R_: np.ndarray, t_: np.ndarray) -> float:
+        P = world @ R_.T + t_
+        if (P[:, 2] <= 1e-3).any():
+            return np.inf
+        return float(np.linalg.norm(project(P, K) - uv, axis=1).mean())
+
+    err = error(R, t)
+    if refine_rotation and np.isfinite(err):
+        ok, rvec, tvec = cv2.solvePnP(
+            world, uv, K, None, rvec=np.zeros((3, 1)), tvec=t.reshape(3, 1).copy(),
+            useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE,
+        )  # fmt: skip
+        if ok:
+            R2 = cv2.Rodrigues(rvec)[0]
+            angle = np.degrees(np.linalg.norm(rvec))
+            err2 = error(R2, tvec.ravel())
+            if angle <= max_rotation_deg and err2 < err:
+                R, t, err = R2, tvec.ravel(), err2
+    P = world @ R.T + t
+    if snap_to_2d and np.isfinite(err):
+        P = backproject(uv, np.maximum(P[:, 2], 1e-3), K)
+    return Lift(P.astype(np.float64), R, t, err)
+
+
+def chirality(points_3d: np.ndarray) -> float:
+    """Handedness from 3D shape: > 0 for a right hand, < 0 for a left hand, near 0 if unsure.
+
+    The palm normal n = (index_mcp - wrist) x (pinky_mcp - wrist) points out of the palm for a
+    right hand and out of the back for a left hand (a reflection swaps them), and the finger
+    joints curl towards the palm. So the sign of the fingers' mean offset along n tells the
+    hand whatever its rotation; the value is that offset over the palm size (a flat hand is
+    near 0). It needs a true 3D shape (the detector's metric landmarks), not a flat one.
+    """
+    p = np.asarray(points_3d, dtype=np.float64)
+    a, b = p[INDEX_MCP] - p[WRIST], p[PINKY_MCP] - p[WRIST]
+    n = np.cross(a, b)
+    norm = np.linalg.norm(n)
+    if norm < 1e-12:
+        return 0.0
+    n /= norm
+    palm = p[[WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP]].mean(axis=0)
+    size = np.linalg.norm(p[MIDDLE_MCP] - p[WRIST]) + 1e-9
+    return float(((p[list(FINGER_JOINTS)] - palm) @ n).mean() / size)
+
+
+def side_cue(uv: np.ndarray, width: int) -> float:
+    """Egocentric prior in [-1, 1]: > 0 when the forearm comes from the right of the image.
+
+    In first-person video the right arm enters from the right and the left from the left; the
+    forearm runs from the wrist away from the middle knuckle.
+    """
+    wrist, mcp = uv[WRIST], uv[MIDDLE_MCP]
+    d = wrist - mcp
+    along = d[0] / (np.linalg.norm(d) + 1e-9)
+    offset = (wrist[0] - width / 2) / (width / 2)
+    return float(np.clip(0.5 * along + 0.5 * offset, -1.0, 1.0))
+
+
+# ----------------------------------------------------------------------------- tracking
+
+
+@dataclass
+class Detection:
+    """One hand found in one frame (what a detector gives, after lifting)."""
+
+    frame: int
+    uv: np.ndarray  # (21, 2) pixels
+    xyz: np.ndarray  # (21, 3) metres, camera frame
+    score: float  # [0, 1]
+    chirality: float
+    side: float
+
+
+@dataclass
+class Track:
+    """Detections of one hand over time."""
+
+    detections: list[Detection] = field(default_factory=list)
+
+    @property
+    def last(self) -> Detection:
+        return self.detections[-1]
+
+    def handedness_score(self, side_weight: float = 1.0, chirality_weight: float = 0.25) -> float:
+        """> 0 right, < 0 left: the egocentric side prior, with 3D chirality as the tie-breaker.
+
+        The side prior leads because the detector's 3D shape is not always right about which
+        side of the hand faces the camera: on the real photo ../shared/data/images/
+        wilor_ego_kitchen.jpg its landmarks give the (clearly right) tong hand a left-handed
+        chirality. Chirality decides when the side is ambiguous (a hand near the centre with
+        a vertical forearm).
+        """
+        c = np.tanh(np.array([d.chirality for d in self.detections]) / 0.3)
+        s = np.array([d.side for d in self.detections])
+        return float(side_weight * s.mean() + chirality_weight * c.mean())
+
+
+def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float = 0.25, max_gap: int = 5) -> list[Track]:
+    """Link detections into tracks by 2D position, greedily nearest first.
+
+    Args:
+        per_frame: detections of each frame.
+        width: image width; a jump larger than `max_jump * width` (per frame of gap, capped)
+            starts a new track.
+        max_gap: frames a track may miss before it ends.
+    """
+    tracks: list[Track] = []
+    for t, dets in enumerate(per_frame):
+        live = [tr for tr in tracks if t - tr.last.frame <= max_gap + 1]
+        pairs = []
+        for i, d in enumerate(dets):
+            for j, tr in enumerate(live):
+                gap = t - tr.last.frame
+                dist = np.linalg.norm(d.uv.mean(0) - tr.last.uv.mean(0))
+                if dist <= max_jump * width * min(gap, 3):
+                    pairs.append((dist, i, j))
+        used_d, used_t = set(), set()
+        for _, i, j in sorted(pairs):
+            if i in used_d or j in used_t:
+                continue
+            live[j].detections.append(dets[i])
+            used_d.add(i)
+            used_t.add(j)
+        tracks += [Track([d]) for i, d in enumerate(dets) if i not in used_d]
+    return tracks

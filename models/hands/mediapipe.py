@@ -1,0 +1,303 @@
+"""The embedded CPU hand backend: MediaPipe's hand landmarker, lifted to metric 3D and tracked.
+
+Per frame the landmarker gives up to `num_hands` hands as 21 image keypoints (the MANO /
+OpenPose order of `KEYPOINT_NAMES`) and 21 metric, hand-centred "world" landmarks. Each hand is
+placed in the camera frame by fitting the world landmarks to the image keypoints with K
+(`lifting.lift_to_camera`). Hands are linked over time by position, labelled left or right by
+3D chirality and the egocentric side prior (the detector's own label is unreliable: it assumes
+a mirrored selfie image and flips between frames), and the dominant hand of the clip is kept,
+smoothed, with short gaps filled.
+
+The model bundle is built at set-up time by `make mediapipe-model`
+(`python -m embodiswap.models.hands.build_mediapipe_model`); nothing downloads at run time.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from embodiswap.models.hands.build_mediapipe_model import DEFAULT_OUT as DEFAULT_MODEL_PATH
+from embodiswap.models.hands.lifting import (
+    MIDDLE_MCP,
+    WRIST,
+    Detection,
+    Track,
+    associate,
+    backproject,
+    chirality,
+    lift_to_camera,
+    side_cue,
+)
+from embodiswap.models.optional import require
+from embodiswap.models.protocols import ClipFrames, HandTrack
+
+HANDS = ("left", "right")
+
+
+class MissingModelError(FileNotFoundError):
+    """The MediaPipe hand landmarker bundle has not been built."""
+
+
+class MediaPipeHands:
+    """MediaPipe hand landmarker + metric lift + tracking + geometric handedness.
+
+    Args:
+        model_path: the `hand_landmarker.task` bundle; default
+            `<venv>/share/embodiswap/hand_landmarker.task`, where `make mediapipe-model` puts it.
+        hand: "left", "right", or "auto" (the clip's source hand if it says, else the hand
+            present in most frames, the more moving one when both are about equally present).
+        num_hands: most hands looked for per frame.
+        min_detection_confidence: palm detector threshold. Low (0.2) because egocentric hands
+            are often cut by the border; false positives die in tracking (`min_track_frames`).
+        min_presence_confidence: landmark model's hand-presence threshold.
+        min_tracking_confidence: threshold to keep following a hand between frames.
+        video_mode: use MediaPipe's video mode (reuses the previous frame's hand region; finds
+            more hands in a clip) instead of independent images.
+        max_side_px: frames larger than this are shrunk for the detector (it works at 192-224 px
+            inside anyway); keypoints come back at full resolution.
+        refine_rotation: refine the 3D fit's rotation by PnP (see `lift_to_camera`).
+        smooth_sigma_frames: Gaussian smoothing of keypoints over time (0 = off).
+        fill_gap_frames: gaps of at most this many frames inside a track are interpolated
+            (marked valid, with half the neighbours' confidence); longer gaps stay invalid.
+        min_track_frames: tracks shorter than this are dropped as false detections (clips
+            shorter than this keep every track).
+    """
+
+    def __init__(
+        self,
+        model_path: str | Path | None = None,
+        hand: str = "auto",
+        num_hands: int = 2,
+        min_detection_confidence: float = 0.2,
+        min_presence_confidence: float = 0.2,
+        min_tracking_confidence: float = 0.3,
+        video_mode: bool = True,
+        max_side_px: int = 960,
+        refine_rotation: bool = True,
+        smooth_sigma_frames: float = 1.0,
+        fill_gap_frames: int = 3,
+        min_track_frames: int = 3,
+    ) -> None:
+        if hand not in (*HANDS, "auto"):
+            raise ValueError(f"hand must be 'left', 'right' or 'auto', not {hand!r}")
+        self.model_path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
+        self.hand = hand
+        self.num_hands = num_hands
+        self.thresholds = (min_detection_confidence, min_presence_confidence, min_tracking_confidence)
+        self.video_mode = video_mode
+        self.max_side_px = max_side_px
+        self.refine_rotation = refine_rotation
+        self.smooth_sigma_frames = smooth_sigma_frames
+        self.fill_gap_frames = fill_gap_frames
+        self.min_track_frames = min_track_frames
+
+    # ------------------------------------------------------------------ detector
+
+    def _landmarker(self):
+        require("mediapipe", what="the 'mediapipe' hands backend")
+        from mediapipe.tasks.python import vision
+        from mediapipe.tasks.python.core import base_options
+
+        if not self.model_path.is_file():
+            raise MissingModelError(
+                f"the 'mediapipe' hands backend needs the hand landmarker bundle {self.model_path}, which does not "
+                "exist. Build it (no weights download at run time) with `make mediapipe-model`, i.e. "
+                f"`python -m embodiswap.models.hands.build_mediapipe_model --out {self.model_path}` (it takes the "
+                "two hand models out of the mediapipe 0.10.21 wheel from PyPI), or pass model_path=<your .task file>"
+            )
+        det, pres, trk = self.thresholds
+        options = vision.HandLandmarkerOptions(
+            base_options=base_options.BaseOptions(model_asset_path=str(self.model_path)),
+            running_mode=vision.RunningMode.VIDEO if self.video_mode else vision.RunningMode.IMAGE,
+            num_hands=self.num_hands,
+            min_hand_detection_confidence=det,
+            min_hand_presence_confidence=pres,
+            min_tracking_confidence=trk,
+        )
+        return vision.HandLandmarker.create_from_options(options)
+
+    def detect(self, clip: ClipFrames) -> list[list[Detection]]:
+        """Every hand of every frame, lifted to the camera frame (no tracking yet)."""
+        import mediapipe as mp
+
+        W, H = clip.size
+        K = np.asarray(clip.K, dtype=np.float64)
+        scale = min(1.0, self.max_side_px / max(W, H))
+        per_frame: list[list[Detection]] = []
+        landmarker = self._landmarker()
+        try:
+            for t, frame in enumerate(clip.rgb):
+                if scale < 1.0:
+                    frame = cv2.resize(frame, (round(W * scale), round(H * scale)), interpolation=cv2.INTER_AREA)
+                image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(frame))
+                if self.video_mode:
+                    result = landmarker.detect_for_video(image, int(round(t * 1000.0 / max(clip.fps, 1e-3))))
+                else:
+                    result = landmarker.detect(image)
+                dets = []
+                for lms, world, label in zip(result.hand_landmarks, result.hand_world_landmarks, result.handedness):
+                    # normalised image coordinates -> pixels with centres at integers (K's convention)
+                    uv = np.array([[p.x * W - 0.5, p.y * H - 0.5] for p in lms], dtype=np.float64)
+                    world_m = np.array([[p.x, p.y, p.z] for p in world], dtype=np.float64)
+                    lift = lift_to_camera(uv, world_m, K, refine_rotation=self.refine_rotation)
+                    if not np.isfinite(lift.reprojection_px):
+                        continue
+                    hand_px = np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST]) + 1e-6
+                    fit = 1.0 / (1.0 + (lift.reprojection_px / (0.25 * hand_px)) ** 2)
+                    score = float(label[0].score) if label else 1.0
+                    dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W)))
+                per_frame.append(dets)
+        finally:
+            landmarker.close()
+        return per_frame
+
+    # ------------------------------------------------------------------ clip
+
+    def __call__(self, clip: ClipFrames) -> HandTrack:
+        per_frame = self.detect(clip)
+        return track_hands(
+            per_frame,
+            num_frames=clip.num_frames,
+            width=clip.size[0],
+            K=np.asarray(clip.K, dtype=np.float64),
+            hand=self.hand if self.hand != "auto" else (clip.hand or "auto"),
+            fps=clip.fps,
+            smooth_sigma_frames=self.smooth_sigma_frames,
+            fill_gap_frames=self.fill_gap_frames,
+            min_track_frames=self.min_track_frames,
+        )
+
+
+def label_tracks(tracks: list[Track]) -> list[str]:
+    """Left/right for each track: by its handedness score, two hands seen together differ.
+
+    Tracks are labelled most certain first; a track that shares most of its frames with an
+    already labelled track of the same label takes the other label (one person has one hand
+    of each), unless that clashes too.
+    """
+    order = sorted(range(len(tracks)), key=lambda i: -abs(tracks[i].handedness_score()))
+    labels: dict[int, str] = {}
+    for i in order:
+        frames = {d.frame for d in tracks[i].detections}
+        label = "right" if tracks[i].handedness_score() >= 0 else "left"
+
+        def clash(lab: str) -> bool:
+            return any(
+                labels[j] == lab and len(frames & {d.frame for d in tracks[j].detections}) > 0.5 * len(frames)
+                for j in labels
+            )
+
+        if clash(label) and not clash(HANDS[1 - HANDS.index(label)]):
+            label = HANDS[1 - HANDS.index(label)]
+        labels[i] = label
+    return [labels[i] for i in range(len(tracks))]
+
+
+def track_hands(
+    per_frame: list[list[Detection]],
+    *,
+    num_frames: int,
+    width: int,
+    K: np.ndarray,
+    hand: str = "auto",
+    fps: float = 30.0,
+    smooth_sigma_frames: float = 1.0,
+    fill_gap_frames: int = 3,
+    min_track_frames: int = 3,
+) -> HandTrack:
+    """Turn per-frame detections into the dominant hand's track (see `MediaPipeHands`)."""
+    T = num_frames
+    tracks = associate(per_frame, width)
+    keep = min(min_track_frames, T)
+    tracks = [tr for tr in tracks if len(tr.detections) >= keep]
+    labels = label_tracks(tracks)
+
+    per_hand: dict[str, list[Detection | None]] = {h: [None] * T for h in HANDS}
+    for tr, lab in zip(tracks, labels):
+        for d in tr.detections:
+            cur = per_hand[lab][d.frame]
+            if cur is None or d.score > cur.score:
+                per_hand[lab][d.frame] = d
+
+    if hand == "auto":
+        hand = dominant_hand(per_hand, fps)
+    dets = per_hand[hand]
+
+    uv = np.zeros((T, 21, 2))
+    z = np.ones((T, 21))
+    conf = np.zeros(T)
+    valid = np.zeros(T, dtype=bool)
+    for t, d in enumerate(dets):
+        if d is not None:
+            uv[t], z[t], conf[t], valid[t] = d.uv, d.xyz[:, 2], d.score, True
+    uv, z, conf, valid = fill_gaps(uv, z, conf, valid, fill_gap_frames)
+    if smooth_sigma_frames > 0:
+        uv = smooth_valid(uv, valid, smooth_sigma_frames)
+        z = smooth_valid(z, valid, smooth_sigma_frames)
+    xyz = backproject(uv, np.maximum(z, 1e-3), K)
+    uv[~valid], xyz[~valid] = 0.0, 0.0
+    return HandTrack(
+        keypoints_2d=uv.astype(np.float32),
+        keypoints_3d=xyz.astype(np.float32),
+        valid=valid,
+        camera_pose=np.tile(np.eye(4), (T, 1, 1)),
+        hand=hand,
+        confidence=np.clip(conf, 0, 1).astype(np.float32),
+    )
+
+
+def dominant_hand(per_hand: dict[str, list[Detection | None]], fps: float) -> str:
+    """The hand present in most frames; within 10% of each other, the one whose wrist moves more."""
+    presence = {h: sum(d is not None for d in v) for h, v in per_hand.items()}
+
+    def motion_m(h: str) -> float:
+        wrists = [d.xyz[WRIST] for d in per_hand[h] if d is not None]
+        return float(sum(np.linalg.norm(b - a) for a, b in zip(wrists, wrists[1:])))
+
+    a, b = presence["left"], presence["right"]
+    if max(a, b) == 0:
+        return "right"
+    if abs(a - b) <= 0.1 * max(a, b):
+        return "left" if motion_m("left") > motion_m("right") else "right"
+    return "left" if a > b else "right"
+
+
+def fill_gaps(
+    uv: np.ndarray, z: np.ndarray, conf: np.ndarray, valid: np.ndarray, max_gap: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Linearly interpolate runs of at most `max_gap` invalid frames between two valid ones."""
+    uv, z, conf, valid = uv.copy(), z.copy(), conf.copy(), valid.copy()
+    idx = np.flatnonzero(valid)
+    for a, b in zip(idx, idx[1:]):
+        gap = b - a - 1
+        if 0 < gap <= max_gap:
+            for t in range(a + 1, b):
+                w = (t - a) / (b - a)
+                uv[t] = (1 - w) * uv[a] + w * uv[b]
+                z[t] = (1 - w) * z[a] + w * z[b]
+                conf[t] = 0.5 * min(conf[a], conf[b])
+                valid[t] = True
+    return uv, z, conf, valid
+
+
+def smooth_valid(x: np.ndarray, valid: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing along time (axis 0) that averages only valid frames of the same run."""
+    T = len(x)
+    radius = max(1, int(round(3 * sigma)))
+    offsets = np.arange(-radius, radius + 1)
+    weights = np.exp(-0.5 * (offsets / sigma) ** 2)
+    run = np.cumsum(~valid)  # frames of one valid run share a value
+    out = x.copy()
+    for t in np.flatnonzero(valid):
+        acc = np.zeros_like(x[t])
+        total = 0.0
+        for o, w in zip(offsets, weights):
+            s = t + o
+            if 0 <= s < T and valid[s] and run[s] == run[t]:
+                acc += w * x[s]
+                total += w
+        out[t] = acc / total
+    return out

@@ -1,0 +1,165 @@
+"""The embedded CPU body mask: GrabCut seeded by the hand keypoints, kept consistent over time.
+
+Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
+- sure foreground: the skeleton's bones drawn thick, and the first part of the forearm axis;
+- probable foreground: the keypoints' convex hull dilated, and a forearm band running from the
+  wrist away from the middle knuckle to the image border (the sleeve is part of the actor);
+- probable background: a ring around those; sure background: everything farther.
+GrabCut then grows the mask over the skin and sleeve colours. Over time, each frame's mask
+is averaged with its neighbours' masks shifted by the hand's 2D motion (a vote of three), which
+removes one-frame flicker. Frames with no hand get an empty mask.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from embodiswap.models.protocols import HAND_BONES, ClipFrames, HandTrack
+
+WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP = 0, 5, 9, 17
+
+
+class GrabCutMask:
+    """Hand and forearm mask by GrabCut from keypoint seeds.
+
+    Args:
+        iterations: GrabCut iterations per frame.
+        work_px: the region around the hand is resized so its longer side is at most this many
+            pixels before GrabCut (cost grows with area; the mask is upsampled back).
+        bone_width: sure-foreground bone thickness, as a fraction of the hand size (wrist to
+            middle knuckle in pixels).
+        hull_dilate: probable-foreground growth of the keypoint hull, fraction of hand size.
+        forearm: add the forearm band (set False for gloves or cropped hands).
+        forearm_width: forearm band width as a fraction of the palm width (index to pinky
+            knuckle); wider than the palm because a sleeve is.
+        background_margin: ring of probable background beyond the probable foreground, fraction
+            of hand size; beyond it is sure background.
+        temporal: vote each frame's mask with its neighbours' (motion-compensated).
+    """
+
+    def __init__(
+        self,
+        iterations: int = 3,
+        work_px: int = 256,
+        bone_width: float = 0.16,
+        hull_dilate: float = 0.35,
+        forearm: bool = True,
+        forearm_width: float = 1.4,
+        background_margin: float = 0.6,
+        temporal: bool = True,
+    ) -> None:
+        self.iterations = iterations
+        self.work_px = work_px
+        self.bone_width = bone_width
+        self.hull_dilate = hull_dilate
+        self.forearm = forearm
+        self.forearm_width = forearm_width
+        self.background_margin = background_margin
+        self.temporal = temporal
+
+    def seeds(self, uv: np.ndarray, height: int, width: int) -> np.ndarray:
+        """(H, W) uint8 GrabCut labels (cv2.GC_*) for one frame's keypoints (21, 2) pixels."""
+        hand_px = max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+        palm_px = max(float(np.linalg.norm(uv[INDEX_MCP] - uv[PINKY_MCP])), 0.5 * hand_px)
+        probable = np.zeros((height, width), np.uint8)
+        sure = np.zeros((height, width), np.uint8)
+        pts = np.round(uv).astype(np.int32)
+        cv2.fillConvexPoly(probable, cv2.convexHull(pts), 1)
+        grow = max(1, int(round(self.hull_dilate * hand_px)))
+        probable = cv2.dilate(probable, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1,) * 2))
+        bone = max(1, int(round(self.bone_width * hand_px)))
+        for a, b in HAND_BONES:
+            cv2.line(sure, tuple(map(int, pts[a])), tuple(map(int, pts[b])), 1, bone)
+        if self.forearm:
+            d = uv[WRIST] - uv[MIDDLE_MCP]
+            d = d / (np.linalg.norm(d) + 1e-9)
+            end = uv[WRIST] + d * 2.0 * (width + height)  # well past the border
+            band = max(1, int(round(self.forearm_width * palm_px)))
+            cv2.line(probable, tuple(map(int, uv[WRIST])), tuple(map(int, np.clip(end, -1e5, 1e5))), 1, band)
+            near = uv[WRIST] + d * 0.6 * hand_px
+            cv2.line(sure, tuple(map(int, uv[WRIST])), tuple(map(int, near)), 1, max(1, bone))
+        ring = max(2, int(round(self.background_margin * hand_px)))
+        maybe_bg = cv2.dilate(probable, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring + 1,) * 2))
+        labels = np.full((height, width), cv2.GC_BGD, np.uint8)
+        labels[maybe_bg > 0] = cv2.GC_PR_BGD
+        labels[probable > 0] = cv2.GC_PR_FGD
+        labels[sure > 0] = cv2.GC_FGD
+        return labels
+
+    def frame_mask(self, rgb: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """(H, W) bool mask of one frame from its keypoints (21, 2) pixels."""
+        H, W = rgb.shape[:2]
+        labels = self.seeds(uv, H, W)
+        ys, xs = np.nonzero(labels != cv2.GC_BGD)
+        if len(xs) == 0:
+            return np.zeros((H, W), bool)
+        x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+        crop_rgb, crop_lab = rgb[y0:y1, x0:x1], labels[y0:y1, x0:x1]
+        ch, cw = crop_lab.shape
+        scale = min(1.0, self.work_px / max(ch, cw))
+        if scale < 1.0:
+            size = (max(1, round(cw * scale)), max(1, round(ch * scale)))
+            crop_rgb = cv2.resize(crop_rgb, size, interpolation=cv2.INTER_AREA)
+            crop_lab = cv2.resize(crop_lab, size, interpolation=cv2.INTER_NEAREST)
+        fg = np.isin(crop_lab, (cv2.GC_FGD, cv2.GC_PR_FGD))
+        bg = np.isin(crop_lab, (cv2.GC_BGD, cv2.GC_PR_BGD))
+        if fg.any() and bg.any():
+            bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+            work = crop_lab.copy()
+            cv2.grabCut(np.ascontiguousarray(crop_rgb[:, :, ::-1]), work, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
+            crop_mask = np.isin(work, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.uint8)
+        else:
+            crop_mask = fg.astype(np.uint8)
+        crop_mask = keep_seeded(crop_mask, crop_lab == cv2.GC_FGD)
+        if scale < 1.0:
+            crop_mask = cv2.resize(crop_mask, (cw, ch), interpolation=cv2.INTER_LINEAR)
+        out = np.zeros((H, W), bool)
+        out[y0:y1, x0:x1] = crop_mask > 0
+        return out
+
+    def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:
+        T, (W, H) = clip.num_frames, clip.size
+        valid = np.asarray(hands.valid, dtype=bool)
+        uv = np.asarray(hands.keypoints_2d, dtype=np.float64)
+        masks = np.zeros((T, H, W), bool)
+        for t in np.flatnonzero(valid):
+            masks[t] = self.frame_mask(clip.rgb[t], uv[t])
+        if self.temporal and T > 1:
+            masks = temporal_vote(masks, uv, valid)
+        return masks
+
+
+def keep_seeded(mask: np.ndarray, sure: np.ndarray) -> np.ndarray:
+    """Keep the connected components of `mask` (uint8) that touch a sure-foreground pixel."""
+    n, comp = cv2.connectedComponents(mask, connectivity=8)
+    if n <= 2:
+        return mask
+    keep = np.unique(comp[sure & (mask > 0)])
+    keep = keep[keep > 0]
+    return np.isin(comp, keep).astype(np.uint8)
+
+
+def _shift(mask: np.ndarray, dxy: np.ndarray) -> np.ndarray:
+    M = np.array([[1.0, 0.0, dxy[0]], [0.0, 1.0, dxy[1]]])
+    return cv2.warpAffine(mask.astype(np.uint8), M, mask.shape[::-1], flags=cv2.INTER_NEAREST) > 0
+
+
+def temporal_vote(masks: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Weighted vote (1, 2, 1) of each valid frame's mask with its valid neighbours'.
+
+    A neighbour's mask is first shifted by the hand's mean 2D keypoint motion between the two
+    frames, so a moving hand is not smeared. Frames without a hand stay empty.
+    """
+    T = len(masks)
+    out = masks.copy()
+    for t in np.flatnonzero(valid):
+        acc = 2.0 * masks[t]
+        total = 2.0
+        for s in (t - 1, t + 1):
+            if 0 <= s < T and valid[s]:
+                acc = acc + _shift(masks[s], uv[t].mean(0) - uv[s].mean(0))
+                total += 1.0
+        # a majority of three; a frame alone (total 2) or at a run end (3) keeps its own pixels
+        out[t] = acc / total > 0.5
+    return out
