@@ -1,0 +1,151 @@
+"""The dataset flow end to end on synthetic clips: outputs, resume, partial recompute, faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from embodiswap.models.policy.geometry import apply_label
+from embodiswap.storage.dataset import Dataset
+from embodiswap.tasks.dag import STEP_NAMES
+from embodiswap.tasks.inspect import recording_path
+
+ARGS = ["--robot", "ur10_2f85", "--source", "synthetic", "--actions", "open,pour", "--clips", "1",
+        "--frames", "10", "--size", "160x120", "--seed", "3"]
+EXE = str(Path(sys.executable).parent / "embodiswap")
+
+
+def run_cli(out: Path, *extra: str, check: bool = True) -> dict:
+    proc = subprocess.run([EXE, "run", "--out", str(out), *ARGS, *extra, "--json"], capture_output=True, text=True,
+                          env={**os.environ}, timeout=900)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"embodiswap run failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout[proc.stdout.index("{"):])
+
+
+@pytest.fixture(scope="module")
+def finished(prefect_server, tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("run") / "r.zarr"
+    return out, run_cli(out)
+
+
+def arrays_of(ds: Dataset) -> dict[str, np.ndarray]:
+    return {f"{c}/{n}": ds.clip(c).read_array(n) for c in ds.clip_ids() for n in ds.clip(c).array_names()}
+
+
+def test_run_makes_every_output(finished):
+    out, summary = finished
+    assert summary["clip_states"] == {"done": 2, "failed": 0, "partial": 0}
+    ds = Dataset.open(out)
+    assert len(ds.clip_ids()) == 2
+    for cid in ds.clip_ids():
+        clip = ds.clip(cid)
+        assert clip.read_array("composite/rgb").shape == (10, 120, 160, 3)
+        assert clip.read_array("labels/relative_pose").shape == (10, 9)
+        assert clip.read_array("labels/proprio").shape == (10, 4, 4)
+        assert clip.read_array("labels/location").shape == (10, 3)
+        assert recording_path(out, cid).stat().st_size > 10_000
+        assert all(m.status == "done" for m in clip.steps().values())
+        # the robot is drawn where the hand was: robot pixels in the composite differ from the background
+        mask = clip.read_array("render/mask")
+        assert mask.any()
+        comp, bg = clip.read_array("composite/rgb"), clip.read_array("inpaint/rgb")
+        assert np.array_equal(comp[~mask], bg[~mask])
+
+
+def test_quality_is_exact_with_annotation_backends(finished):
+    _, summary = finished
+    for cid, c in summary["clips"].items():
+        q = c["quality"]
+        assert q["gripper_pos_err_mm"] == 0.0 and q["gripper_rot_err_deg"] == 0.0, cid
+        assert q["robot_mask_iou"] == pytest.approx(1.0, abs=1e-3), cid
+        assert q["inpaint_psnr_db"] == float("inf"), cid
+
+
+def test_labels_apply_to_the_current_pose_give_the_future_pose(finished):
+    out, _ = finished
+    ds = Dataset.open(out)
+    for cid in ds.clip_ids():
+        clip = ds.clip(cid)
+        k = clip.attrs["labels_lookahead_frames"]
+        rel, valid = clip.read_array("labels/relative_pose"), clip.read_array("labels/valid")
+        Tw = clip.read_array("hands/camera_pose") @ clip.read_array("retarget/gripper_pose")
+        assert valid.any()
+        for n in np.flatnonzero(valid):
+            np.testing.assert_allclose(apply_label(Tw[n], rel[n].astype(np.float64)), Tw[n + k], atol=2e-4)
+        assert not valid[-k:].any()  # the future lies beyond the clip
+
+
+def test_second_run_recomputes_nothing(finished):
+    out, _ = finished
+    again = run_cli(out)
+    assert again["steps_ran"] == 0
+    assert again["steps_cached"] == 2 * len(STEP_NAMES)
+
+
+def test_changing_one_setting_recomputes_only_its_dependents(finished, tmp_path):
+    out, _ = finished
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(out, copy)
+    summary = run_cli(copy, "--set", "render.feather_px=2")
+    # blend and what depends on it (quality, inspect), per clip; nothing upstream
+    assert summary["steps_ran"] == 2 * 3
+    assert summary["steps_cached"] == 2 * (len(STEP_NAMES) - 3)
+
+
+def test_corrupt_source_fails_alone(finished, tmp_path):
+    out, _ = finished
+    copy = tmp_path / "corrupt.zarr"
+    shutil.copytree(out, copy)
+    ds = Dataset.open(copy)
+    bad, good = ds.clip_ids()
+    chunk = next(p for p in (copy / "clips" / bad / "source" / "rgb").rglob("*") if p.is_file() and p.name != "zarr.json")
+    chunk.write_bytes(b"not a chunk" * 10)
+    proc = subprocess.run([EXE, "run", "--out", str(copy), "--source", "dataset", "--json"], capture_output=True, text=True, timeout=900)
+    summary = json.loads(proc.stdout[proc.stdout.index("{"):])
+    assert summary["clips"][bad]["state"] == "failed"
+    assert summary["clips"][bad]["failed_step"] == "ingest"
+    assert summary["clips"][good]["state"] == "done"
+    info = subprocess.run([EXE, "info", str(copy), "--json"], capture_output=True, text=True, timeout=300)
+    assert summary["clips"][bad]["reason"] and summary["clips"][bad]["reason"][:20] in info.stdout
+
+
+def test_sigkill_mid_run_then_resume_equals_uninterrupted(finished, tmp_path):
+    out, _ = finished
+    killed = tmp_path / "killed.zarr"
+    proc = subprocess.Popen([EXE, "run", "--out", str(killed), *ARGS, "--json"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 600
+    try:
+        while time.time() < deadline:  # kill once some, but not all, steps are done
+            if killed.exists():
+                try:
+                    ds = Dataset.open(killed, mode="r")
+                    done = sum(m.status == "done" for c in ds.clip_ids() for m in ds.clip(c).steps().values())
+                except Exception:
+                    done = 0
+                if done >= 4:
+                    break
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    ds = Dataset.open(killed, mode="r")
+    done = sum(m.status == "done" for c in ds.clip_ids() for m in ds.clip(c).steps().values())
+    assert 0 < done < 2 * len(STEP_NAMES), "the kill should land mid-run"
+    summary = run_cli(killed)
+    assert summary["clip_states"]["done"] == 2
+    assert summary["steps_cached"] >= done - 1
+    ref, got = arrays_of(Dataset.open(out)), arrays_of(Dataset.open(killed))
+    assert ref.keys() == got.keys()
+    for name in ref:
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)

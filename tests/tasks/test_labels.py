@@ -1,0 +1,49 @@
+"""Labels against poses composed by hand (pure; no storage)."""
+
+import numpy as np
+
+from embodiswap.models.policy.geometry import apply_label, rotation_about
+from embodiswap.tasks.labels import REASONS, compute_labels, lookahead_frames
+
+
+def _pose(R, t):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def test_label_is_the_future_pose_in_the_current_frame():
+    rng = np.random.default_rng(0)
+    T = 8
+    poses = np.stack([_pose(rotation_about(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
+    rel, valid, reason = compute_labels(poses, np.ones(T, bool), np.ones(T, bool), k=3)
+    assert valid.tolist() == [True] * 5 + [False] * 3
+    assert all(REASONS[r] == "future beyond the clip" for r in reason[5:])
+    for n in range(5):
+        # composed by hand: the future pose seen from the current gripper
+        expected = np.linalg.inv(poses[n]) @ poses[n + 3]
+        np.testing.assert_allclose(rel[n, :3], expected[:3, 3], atol=1e-5)
+        np.testing.assert_allclose(rel[n, 3:6], expected[:3, 0], atol=1e-5)
+        np.testing.assert_allclose(rel[n, 6:9], expected[:3, 1], atol=1e-5)
+        # applying the label to the current pose gives the future pose
+        np.testing.assert_allclose(apply_label(poses[n], rel[n].astype(np.float64)), poses[n + 3], atol=1e-5)
+
+
+def test_invalid_hand_or_ik_marks_both_ends():
+    T = 6
+    poses = np.repeat(np.eye(4)[None], T, axis=0)
+    hand = np.array([1, 1, 0, 1, 1, 1], bool)
+    ik = np.array([1, 1, 1, 1, 0, 1], bool)
+    rel, valid, reason = compute_labels(poses, hand, ik, k=2)
+    # n=0 -> m=2 has no hand; n=2 has no hand; n=2 -> m=4 IK invalid; n=4 IK invalid; n>=4 beyond
+    assert [REASONS[r] for r in reason] == [
+        "no hand in the future", "ok", "no hand now", "ok", "future beyond the clip", "future beyond the clip"]
+    assert valid.tolist() == [False, True, False, True, False, False]
+    np.testing.assert_allclose(rel[1], [0, 0, 0, 1, 0, 0, 0, 1, 0])
+
+
+def test_lookahead_per_action():
+    table = {"open": 0.2, "pour": 0.5}
+    assert lookahead_frames("open", 30, table) == 6
+    assert lookahead_frames("pour", 30, table) == 15
+    assert lookahead_frames("open", 2, table) == 1
