@@ -57,9 +57,10 @@ DEFAULT_IMAGE_CODEC = "jpeg:90"
 """JPEG q90: 23x smaller than raw on real 640x480 frames at 44 dB PSNR, 1 ms a frame to encode;
 the numbers and the alternatives are in README.md "Storage codecs"."""
 
-IMAGE_CHUNK_BYTES = 2 * 2**20
-"""Raw bytes per chunk of an image array (two 640x480 RGB frames): reading one random frame
-then decodes at most a few frames, and a clip is not thousands of files."""
+IMAGE_CHUNK_BYTES = 2**20
+"""Raw bytes per chunk of an image array: one 640x480 RGB frame, four at 320x240. Reading one
+random 640x480 frame took 2.2 ms with one frame a chunk, 3.2 ms with two, 8.5 ms with four, and
+whole-clip reads were no faster with bigger chunks (bench_storage.py)."""
 
 ARRAY_CHUNK_BYTES = 16 * 2**20
 """Raw bytes per chunk of other arrays: per-frame vectors fit in one chunk, masks and depth
@@ -580,6 +581,8 @@ class Clip:
                 shape=data.shape,
                 dtype=data.dtype,
                 chunks=(min(frames, max(1, data.shape[0])), *data.shape[1:]),
+                # "c.7.0.0.0" files in one folder: nested chunk folders made replacing an array 10x slower
+                chunk_key_encoding={"name": "default", "separator": "."},
                 dimension_names=[d if isinstance(d, str) else None for d in fam.shape] if fam else None,
                 zarr_format=3,
                 **spec.zarr_codecs(),

@@ -108,7 +108,7 @@ def measure_codec(root: Path, frames: np.ndarray, spec: str, chunk_frames: int |
         "one_ms": 1e3 * one_s,
         "psnr": min(psnr(a, b) for a, b in zip(frames, back)),
         "chunk": clip.array_info("source/rgb")["chunks"][0],
-        "files": sum(1 for p in (folder / "c").rglob("*") if p.is_file()),
+        "files": sum(1 for p in folder.iterdir() if p.name != "zarr.json"),
     }
 
 

@@ -101,7 +101,7 @@ def test_codec_is_recorded_in_the_array_metadata_and_read_by_a_fresh_process(tmp
 def test_damaged_chunk_gives_a_clear_error(tmp_path, make_attrs, make_rgb):
     clip = Dataset.create(tmp_path / "d.zarr").create_clip("c0", make_attrs(num_frames=2))
     clip.write_array("source/rgb", make_rgb(2), chunk_frames=2)
-    (chunk,) = [p for p in (tmp_path / "d.zarr/clips/c0/source/rgb/c").rglob("*") if p.is_file()]
+    (chunk,) = (tmp_path / "d.zarr/clips/c0/source/rgb").glob("c.*")
     chunk.write_bytes(b"garbage" + chunk.read_bytes())
     with pytest.raises(ValueError, match="damaged"):
         clip.read_array("source/rgb")
