@@ -6,8 +6,8 @@ Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
   wrist away from the middle knuckle to the image border (the sleeve is part of the actor);
 - probable background: a ring around those; sure background: everything farther.
 GrabCut then grows the mask over the skin and sleeve colours. Over time, each frame's mask
-is averaged with its neighbours' masks shifted by the hand's 2D motion (a vote of three), which
-removes one-frame flicker. Frames with no hand get an empty mask.
+is voted with its two neighbours' masks shifted by the hand's 2D motion (a majority of three),
+which removes one-frame flicker and one-frame holes. Frames with no hand get an empty mask.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class GrabCutMask:
         iterations: int = 3,
         work_px: int = 256,
         bone_width: float = 0.16,
-        hull_dilate: float = 0.35,
+        hull_dilate: float = 0.25,
         forearm: bool = True,
         forearm_width: float = 1.4,
         background_margin: float = 0.6,
@@ -146,20 +146,19 @@ def _shift(mask: np.ndarray, dxy: np.ndarray) -> np.ndarray:
 
 
 def temporal_vote(masks: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Weighted vote (1, 2, 1) of each valid frame's mask with its valid neighbours'.
+    """Majority of three: each valid frame's mask with its two valid neighbours'.
 
     A neighbour's mask is first shifted by the hand's mean 2D keypoint motion between the two
-    frames, so a moving hand is not smeared. Frames without a hand stay empty.
+    frames, so a moving hand is not smeared. A frame with fewer than two valid neighbours (a
+    run's end) keeps its own mask; frames without a hand stay empty.
     """
     T = len(masks)
     out = masks.copy()
     for t in np.flatnonzero(valid):
-        acc = 2.0 * masks[t]
-        total = 2.0
+        if not (0 < t < T - 1 and valid[t - 1] and valid[t + 1]):
+            continue
+        votes = masks[t].astype(np.uint8)
         for s in (t - 1, t + 1):
-            if 0 <= s < T and valid[s]:
-                acc = acc + _shift(masks[s], uv[t].mean(0) - uv[s].mean(0))
-                total += 1.0
-        # a majority of three; a frame alone (total 2) or at a run end (3) keeps its own pixels
-        out[t] = acc / total > 0.5
+            votes += _shift(masks[s], uv[t].mean(0) - uv[s].mean(0))
+        out[t] = votes >= 2
     return out

@@ -54,3 +54,51 @@ def psnr(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
     d = a[where].astype(np.float64) - b[where].astype(np.float64)
     mse = max(float((d**2).mean()), 1e-10)
     return 10.0 * np.log10(255.0**2 / mse)
+
+
+# A right hand, palm away from the camera, fingers up and curled towards the palm (+z),
+# hand-centred, metres (the shape MediaPipe's world landmarks have).
+_FINGER_X = (-0.03, -0.01, 0.01, 0.03)  # index, middle, ring, pinky at the knuckles
+
+
+def right_hand_shape() -> np.ndarray:
+    """(21, 3) metres, KEYPOINT_NAMES order."""
+    p = np.zeros((21, 3))
+    p[0] = (0.0, 0.05, 0.0)
+    p[1:5] = [(-0.025, 0.035, 0.005), (-0.045, 0.015, 0.01), (-0.055, -0.005, 0.02), (-0.06, -0.02, 0.03)]
+    for f, x in enumerate(_FINGER_X):
+        base = 5 + 4 * f
+        p[base] = (x, -0.03, 0.0)
+        p[base + 1 : base + 4] = [(x, -0.06, 0.01), (x, -0.08, 0.025), (x, -0.09, 0.04)]
+    return p
+
+
+def drawn_hand(
+    uv: np.ndarray, background: np.ndarray, skin=(205, 150, 120), sleeve=(40, 60, 150)
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw a flat hand (thick bones, filled palm) and a sleeved forearm to the border.
+
+    Args:
+        uv: (21, 2) keypoints, pixels.
+        background: (H, W, 3) uint8.
+
+    Returns:
+        rgb (H, W, 3) uint8 and the true mask (H, W) bool.
+    """
+    from embodiswap.models.protocols import HAND_BONES
+
+    H, W = background.shape[:2]
+    img = background.copy()
+    mask = np.zeros((H, W), np.uint8)
+    hand_px = float(np.linalg.norm(uv[9] - uv[0]))
+    d = (uv[0] - uv[9]) / (np.linalg.norm(uv[0] - uv[9]) + 1e-9)
+    end = uv[0] + d * 3 * (W + H)
+    width = int(0.9 * np.linalg.norm(uv[5] - uv[17]))
+    pts = np.round(uv).astype(np.int32)
+    for layer, colour in ((img, sleeve), (mask, 1)):
+        cv2.line(layer, tuple(map(int, uv[0] + 0.3 * hand_px * d)), tuple(map(int, end)), colour, width)
+    for layer, colour in ((img, skin), (mask, 1)):
+        cv2.fillConvexPoly(layer, cv2.convexHull(pts[[0, 1, 5, 9, 13, 17]]), colour)
+        for a, b in HAND_BONES:
+            cv2.line(layer, tuple(map(int, pts[a])), tuple(map(int, pts[b])), colour, max(2, int(0.2 * hand_px)))
+    return img, mask > 0

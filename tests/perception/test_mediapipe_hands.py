@@ -1,0 +1,150 @@
+"""The MediaPipe hand backend on real images, its metric lift, handedness and tracking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from embodiswap.models.hands.lifting import Detection, chirality, lift_to_camera, project, side_cue
+from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH, MediaPipeHands, MissingModelError, track_hands
+from embodiswap.models.protocols import ClipFrames
+from embodiswap.models.registry import load_backend
+from embodiswap.storage.video import pinhole_from_fov, read_intrinsics, read_video
+from perception_scenes import right_hand_shape
+
+needs_model = pytest.mark.skipif(
+    not DEFAULT_MODEL_PATH.is_file(), reason=f"{DEFAULT_MODEL_PATH} missing: run `make mediapipe-model`"
+)
+
+@pytest.fixture(scope="module")
+def photo(shared_data):
+    rgb, fps = read_video(shared_data / "images" / "wilor_ego_kitchen.jpg")
+    return ClipFrames("photo", rgb, pinhole_from_fov(480, 360, 80.0), fps)
+
+
+@pytest.fixture(scope="module")
+def backend():
+    return MediaPipeHands()
+
+
+@needs_model
+def test_finds_the_hand_in_the_real_photo(photo, backend):
+    track = backend(photo)
+    assert track.valid.tolist() == [True]
+    uv = track.keypoints_2d[0]
+    assert (uv[:, 0] > 0).all() and (uv[:, 0] < 480).all() and (uv[:, 1] > 0).all() and (uv[:, 1] < 360).all()
+    # the clearly visible hand is the right one holding the tongs, right of centre
+    assert uv[:, 0].mean() > 240 and track.hand == "right"
+    z = track.keypoints_3d[0, :, 2]
+    assert 0.1 < np.median(z) < 1.5  # an arm's length, in metres
+    np.testing.assert_allclose(project(track.keypoints_3d[0].astype(float), photo.K), uv, atol=0.05)
+    assert track.camera_pose.shape == (1, 4, 4) and 0 < track.confidence[0] <= 1
+
+
+@needs_model
+def test_lifted_fit_reprojects_onto_the_detections(photo, backend):
+    (det,) = backend.detect(photo)[0]
+    import mediapipe  # noqa: F401  (the backend above already needed it)
+
+    # the fit itself, before snapping to the rays, lands near the 2D keypoints
+    world = det.xyz - det.xyz.mean(0)  # any rigid copy of the shape will do
+    lift = lift_to_camera(det.uv, world, photo.K, snap_to_2d=False)
+    hand_px = np.linalg.norm(det.uv[9] - det.uv[0])
+    assert lift.reprojection_px < 0.25 * hand_px
+    assert (lift.keypoints_3d[:, 2] > 0).all()
+
+
+@needs_model
+def test_handedness_flips_on_the_mirrored_photo(photo, backend):
+    mirrored = ClipFrames("mirror", np.ascontiguousarray(photo.rgb[:, :, ::-1]), photo.K, photo.fps)
+    a, b = backend(photo), backend(mirrored)
+    assert a.valid[0] and b.valid[0]
+    assert {a.hand, b.hand} == {"left", "right"}
+    # the same hand, mirrored (the detector itself is not exactly mirror-symmetric)
+    np.testing.assert_allclose(b.keypoints_2d[0, :, 0].mean(), 479 - a.keypoints_2d[0, :, 0].mean(), atol=30)
+
+
+@needs_model
+def test_tracks_hands_in_the_real_video(shared_data):
+    rgb, fps = read_video(shared_data / "video" / "hawor_kitchen_plate.mp4", slice(0, 24, 2), (480, 270))
+    K = read_intrinsics(shared_data / "camera" / "hd1080_intrinsics.json", width=480, height=270, source_size=(1920, 1080))
+    track = load_backend("hands", "mediapipe")(ClipFrames("kitchen", rgb, K, fps))
+    assert track.keypoints_2d.shape == (12, 21, 2) and track.keypoints_3d.shape == (12, 21, 3)
+    assert track.valid.mean() >= 0.5
+    assert track.hand in ("left", "right")
+    z = track.keypoints_3d[track.valid][..., 2]
+    assert np.isfinite(z).all() and 0.1 < np.median(z) < 2.0
+    assert (track.keypoints_2d[~track.valid] == 0).all()
+
+
+def test_missing_bundle_says_how_to_build_it(tmp_path, photo):
+    backend = MediaPipeHands(model_path=tmp_path / "absent.task")
+    with pytest.raises(MissingModelError, match="make mediapipe-model"):
+        backend(photo)
+
+
+def test_lift_recovers_a_known_translation():
+    K = pinhole_from_fov(640, 480, 70.0)
+    shape = right_hand_shape()
+    c, s = np.cos(0.3), np.sin(0.3)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    t = np.array([0.08, 0.05, 0.45])
+    uv = project(shape @ R.T + t, K)
+    lift = lift_to_camera(uv, shape, K, snap_to_2d=False)
+    assert lift.reprojection_px < 0.05
+    np.testing.assert_allclose(lift.keypoints_3d, shape @ R.T + t, atol=1e-3)
+    snapped = lift_to_camera(uv + 1.0, shape, K)  # noisy 2D: snapped keypoints sit on their rays
+    np.testing.assert_allclose(project(snapped.keypoints_3d, K), uv + 1.0, atol=1e-6)
+
+
+def test_chirality_and_side_flip_under_mirroring():
+    right = right_hand_shape()
+    left = right * np.array([-1.0, 1.0, 1.0])
+    assert chirality(right) > 0.05 and chirality(left) < -0.05
+    # rotation does not change it
+    c, s = np.cos(2.0), np.sin(2.0)
+    R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    assert chirality(right @ R.T) > 0.05
+    uv = np.zeros((21, 2))
+    uv[0], uv[9] = (500, 450), (420, 300)  # forearm from the bottom right
+    assert side_cue(uv, 640) > 0.3
+    uv[:, 0] = 639 - uv[:, 0]
+    assert side_cue(uv, 640) < -0.3
+
+
+def _det(frame: int, x: float, side: float, z: float = 0.5) -> Detection:
+    uv = np.tile([[x, 200.0]], (21, 1)) + np.random.default_rng(frame).normal(0, 0.5, (21, 2))
+    uv[9] = (x, 150.0)
+    xyz = np.column_stack([uv, np.full(21, z)])
+    return Detection(frame, uv, xyz, 0.9, 0.0, side)
+
+
+def test_tracking_labels_two_hands_fills_gaps_and_picks_the_dominant_one():
+    K = pinhole_from_fov(640, 480, 70.0)
+    T = 12
+    per_frame = []
+    for t in range(T):
+        dets = [_det(t, 450 + 2 * t, side=0.5)]  # right hand, every frame but two
+        if t in (5, 6):
+            dets = []
+        if t < 4:
+            dets.append(_det(t, 150.0, side=-0.5))  # left hand, first frames only
+        per_frame.append(dets)
+    track = track_hands(per_frame, num_frames=T, width=640, K=K, fill_gap_frames=3, smooth_sigma_frames=0)
+    assert track.hand == "right"
+    assert track.valid.all()  # the 2-frame gap is filled
+    assert track.confidence[5] == pytest.approx(0.45) and track.confidence[4] == pytest.approx(0.9)
+    assert track.keypoints_2d[5, 0, 0] == pytest.approx((2 * track.keypoints_2d[4, 0, 0] + track.keypoints_2d[7, 0, 0]) / 3, abs=0.01)
+    left = track_hands(per_frame, num_frames=T, width=640, K=K, hand="left")
+    assert left.valid[:4].all() and not left.valid[4:].any()
+    assert (left.keypoints_2d[:4, :, 0] < 200).all()
+    none = track_hands(per_frame, num_frames=T, width=640, K=K, fill_gap_frames=1, smooth_sigma_frames=0)
+    assert not none.valid[5] and not none.valid[6]
+
+
+def test_short_false_detections_are_dropped():
+    K = pinhole_from_fov(640, 480, 70.0)
+    per_frame = [[_det(t, 450.0, 0.5)] for t in range(8)]
+    per_frame[3].append(_det(3, 100.0, -0.5))  # a one-frame blip on the other side
+    track = track_hands(per_frame, num_frames=8, width=640, K=K, hand="left")
+    assert not track.valid.any()
