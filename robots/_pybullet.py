@@ -11,26 +11,42 @@ import os
 import sys
 
 
+def _flush_c_stdio() -> None:
+    # C printf output sits in libc's buffer when stdout is a pipe; flush it while redirected.
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
 @contextlib.contextmanager
-def quiet_fds():
-    """Silence C-level stdout/stderr inside the block."""
+def quiet_fds(capture: list[str] | None = None):
+    """Silence C-level stdout/stderr inside the block; append what was printed to `capture`."""
+    import tempfile
+
     sys.stdout.flush()
     sys.stderr.flush()
     saved = []
+    sink = tempfile.TemporaryFile()
     try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
         for fd in (1, 2):
             saved.append((fd, os.dup(fd)))
-            os.dup2(devnull, fd)
-        os.close(devnull)
+            os.dup2(sink.fileno(), fd)
     except OSError:  # no real file descriptors (some test runners): just run loudly
         pass
     try:
         yield
     finally:
+        _flush_c_stdio()
         for fd, copy in saved:
             os.dup2(copy, fd)
             os.close(copy)
+        if capture is not None:
+            sink.seek(0)
+            capture.append(sink.read().decode(errors="replace"))
+        sink.close()
 
 
 def pybullet():

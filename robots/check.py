@@ -1,0 +1,116 @@
+"""`embodiswap robots check`: does a URDF load, solve IK and render? One call, one report.
+
+IK is tested on reachable poses by construction: random joint configurations inside the limits,
+their forward kinematics as targets, then solved from random restarts (the solver never sees
+the configuration that made the target).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from embodiswap.robots.camera import PinholeCamera, look_at
+from embodiswap.robots.ik import solve_poses
+from embodiswap.robots.render import RobotRenderer, egl_status
+from embodiswap.robots.robot import Robot
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """What `check_robot` measured (JSON-ready through `as_dict`)."""
+
+    robot: str
+    urdf: str
+    dof: int
+    joints: list[str]
+    tool_link: str
+    gripper_joints: list[str]
+    aperture_range_m: tuple[float, float]
+    ik_poses: int
+    ik_success_rate: float
+    ik_median_position_error_mm: float
+    ik_median_orientation_error_deg: float
+    ik_ms_per_pose: float
+    renderer: str
+    render_note: str
+    render_size: tuple[int, int]
+    render_ms: float
+    robot_pixels: int
+
+    def as_dict(self) -> dict:
+        """Plain dict for JSON output."""
+        return dict(self.__dict__)
+
+
+def _preview_camera(robot: Robot, q: np.ndarray, size: tuple[int, int]) -> tuple[PinholeCamera, np.ndarray]:
+    """A camera that frames the whole arm at configuration q (from link origins)."""
+    import torch
+
+    with torch.no_grad():
+        frames = robot.chain.forward_kinematics(torch.from_numpy(q[None]), end_only=False)
+    pts = np.array([m.get_matrix().numpy()[0, :3, 3] for m in frames.values()])
+    centre = (pts.min(0) + pts.max(0)) / 2
+    radius = max(0.3, float(np.linalg.norm(pts - centre, axis=1).max()) + 0.15)
+    cam = PinholeCamera.from_fov(size[0], size[1], 60.0)
+    dist = radius / np.tan(np.deg2rad(18.0))
+    eye = centre + dist * np.array([0.75, 0.55, 0.37]) / np.linalg.norm([0.75, 0.55, 0.37])
+    return cam, look_at(eye, centre)
+
+
+def preview_pose(robot: Robot, seed: int = 0) -> np.ndarray:
+    """(J,) a readable pose: of 64 random configurations near the middle of the limits, the one
+    that holds its links highest on average (arm raised, as in a catalogue picture)."""
+    import torch
+
+    q = robot.sample_joints(64, np.random.default_rng(seed), shrink=0.6)
+    with torch.no_grad():
+        frames = robot.chain.forward_kinematics(torch.from_numpy(q), end_only=False)
+    z = np.mean([m.get_matrix().numpy()[:, 2, 3] for m in frames.values()], axis=0)
+    return q[int(np.argmax(z))]
+
+
+def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, int] = (640, 480),
+                renderer: str = "auto") -> tuple[CheckReport, np.ndarray]:
+    """Solve IK on `poses` random reachable tool poses and render one preview.
+
+    Returns:
+        The report and the preview image (H, W, 3) uint8 (robot on a grey background).
+    """
+    rng = np.random.default_rng(seed)
+    q_true = robot.sample_joints(poses, rng)
+    targets = robot.fk(q_true)
+    t0 = time.perf_counter()
+    q, err = solve_poses(robot, targets, robot.spec.ik.model_copy(update={"seed": seed + 1}))
+    ik_s = time.perf_counter() - t0
+    bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
+    ok = np.all(err <= bound, axis=1)
+
+    q_show = preview_pose(robot)
+    cam, T_world_camera = _preview_camera(robot, q_show, size)
+    status = egl_status() if renderer == "auto" else None
+    with RobotRenderer(robot, cam, renderer=renderer) as rr:
+        rr.render(q_show, robot.gripper.aperture_range_m[1], np.eye(4), T_world_camera)  # warm-up
+        t0 = time.perf_counter()
+        rgb, depth, mask = rr.render(q_show, robot.gripper.aperture_range_m[1], np.eye(4), T_world_camera)
+        render_ms = (time.perf_counter() - t0) * 1000
+        name = rr.renderer_name
+    if status is None:
+        note = "TinyRenderer (CPU), as asked" if renderer == "tiny" else "EGL, as asked"
+    elif status.available and status.software and name == "tiny":
+        note = status.note + "; TinyRenderer kept (faster on CPU); --renderer egl forces EGL"
+    else:
+        note = status.note
+    preview = np.where(mask[..., None], rgb, np.uint8(200)).astype(np.uint8)
+    report = CheckReport(
+        robot=robot.name, urdf=str(robot.urdf.source), dof=robot.dof, joints=robot.joint_names, tool_link=robot.tool_link,
+        gripper_joints=list(robot.gripper_joints), aperture_range_m=tuple(round(v, 5) for v in robot.gripper.aperture_range_m),
+        ik_poses=poses, ik_success_rate=float(ok.mean()),
+        ik_median_position_error_mm=float(np.median(err[:, 0]) * 1000),
+        ik_median_orientation_error_deg=float(np.rad2deg(np.median(err[:, 1]))),
+        ik_ms_per_pose=ik_s / poses * 1000, renderer=name, render_note=note, render_size=size,
+        render_ms=render_ms, robot_pixels=int(mask.sum()),
+    )
+    return report, preview
