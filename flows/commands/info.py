@@ -44,7 +44,7 @@ def describe(dataset: Dataset) -> dict[str, Any]:
             entry.update(error=str(exc), steps={})
         entry["arrays"] = clip.array_names()
         clips.append(entry)
-    step_names = sorted({s for c in clips for s in c["steps"]})
+    step_names = _pipeline_order({s for c in clips for s in c["steps"]})
     step_counts = {
         s: dict(Counter(c["steps"][s]["status"] if s in c["steps"] else MISSING for c in clips)) for s in step_names
     }
@@ -61,6 +61,16 @@ def describe(dataset: Dataset) -> dict[str, Any]:
             "steps": step_counts,
         },
     }
+
+
+def _pipeline_order(names: set[str]) -> list[str]:
+    """Steps in the order of the per-clip DAG, then any others by name."""
+    try:
+        from embodiswap.tasks.dag import STEP_NAMES
+    except ImportError:  # the pipeline is optional for reading a dataset
+        STEP_NAMES = ()
+    rank = {s: i for i, s in enumerate(STEP_NAMES)}
+    return sorted(names, key=lambda s: (rank.get(s, len(rank)), s))
 
 
 _STYLE = {"done": "green", "failed": "bold red", "running": "yellow", MISSING: "dim"}

@@ -35,7 +35,8 @@ def test_info_json(tmp_path, make_attrs, capsys):
     assert by_id["open-0"]["arrays"] == ["ik/valid"]
     summary = report["summary"]
     assert summary["clips"] == 2 and summary["frames"] == 18 and summary["actions"] == {"open": 1, "pour": 1}
-    assert summary["steps"] == {"ik": {"failed": 1, "missing": 1}, "ingest": {"done": 2}}
+    assert summary["steps"] == {"ingest": {"done": 2}, "ik": {"failed": 1, "missing": 1}}
+    assert list(summary["steps"]) == ["ingest", "ik"], "steps in pipeline order"
 
 
 def test_info_tables_show_failures_with_their_reason(tmp_path, make_attrs, capsys):
