@@ -99,7 +99,7 @@ def compute(ctx: StepContext) -> dict:
         info=rr.AnnotationInfo(id=0, label="hand"), keypoint_connections=HAND_BONES)), static=True)
 
     robot = robot_for(ctx.settings.robot)
-    urdf_path = robot.urdf_path
+    urdf_path = str(robot.urdf.path)
     rec.log_file_from_path(urdf_path, entity_path_prefix="world/robot", static=True)
     rec.log("world/robot", rr.Transform3D(translation=T_world_base[:3, 3], mat3x3=T_world_base[:3, :3]), static=True)
     joint_names = list(robot.joint_names)
@@ -130,7 +130,7 @@ def compute(ctx: StepContext) -> dict:
             kw = (Tc[:3, :3] @ kp3[t].T).T + Tc[:3, 3]
             rec.log("world/hand", rr.Points3D(kw, class_ids=0, keypoint_ids=np.arange(21), radii=0.004))
             Tg = Tc @ gripper[t]
-            rec.log("world/gripper", rr.Transform3D(translation=Tg[:3, 3], mat3x3=Tg[:3, :3], axis_length=0.08))
+            rec.log("world/gripper", rr.Transform3D(translation=Tg[:3, 3], mat3x3=Tg[:3, :3]), rr.TransformAxes3D(0.08))
         else:
             rec.log("world/camera/image/keypoints", rr.Clear(recursive=False))
             rec.log("world/hand", rr.Clear(recursive=False))

@@ -57,9 +57,9 @@ def compute(ctx: StepContext) -> dict:
     robot = robot_for(ctx.settings.robot)
     s = ctx.settings
     true_valid = ctx.read("annotations/hand_valid")
-    T_true, _ = rt.retarget_trajectory(ctx.read("annotations/keypoints_3d").astype(np.float64), hand=info.hand,
-                                       valid=true_valid, gripper=robot.gripper, smoothing=s.retarget.smoothing,
-                                       strength=s.retarget.smoothing_strength)
+    res = rt.retarget_hand(ctx.read("annotations/keypoints_3d").astype(np.float64), info.hand, true_valid,
+                           aperture_range_m=robot.gripper.aperture_range_m, smoothing=s.retarget, fps=info.fps)
+    T_true, ap_true, true_valid = res.T_camera_hand, res.aperture_m, res.valid
     T_est = ctx.read("retarget/gripper_pose")
     est_valid = ctx.read("retarget/valid")
     both = true_valid & est_valid
@@ -89,11 +89,12 @@ def compute(ctx: StepContext) -> dict:
         out["label_trans_err_mm"], out["label_rot_err_deg"] = _stat(lt * 1000), _stat(lr)
     out["label_valid_true"], out["label_valid_est"] = int(v_true.sum()), int(v_est.sum())
 
-    out["robot_mask_iou"] = _mask_iou_at_true_pose(ctx, robot, T_true, true_valid & ik_valid)
+    out["robot_mask_iou"] = _mask_iou_at_true_pose(ctx, robot, T_true, ap_true, true_valid & ik_valid)
     return {"quality": out}
 
 
-def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.ndarray, frames_ok: np.ndarray) -> float | None:
+def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.ndarray, aperture_true: np.ndarray,
+                           frames_ok: np.ndarray) -> float | None:
     """Mean IoU of the rendered robot mask against the robot rendered at the true pose."""
     from embodiswap.robots.camera import PinholeCamera
     from embodiswap.robots.ik import solve_poses
@@ -109,14 +110,13 @@ def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.nd
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"])
     T_base_tool = np.linalg.inv(T_world_base) @ robot.tool_from_hand(T_world_camera_true[idx] @ T_camera_gripper_true[idx])
     q, err = solve_poses(robot, T_base_tool, seeds=ctx.read("ik/joints")[idx])
-    aperture = ctx.read("retarget/aperture")
     masks = ctx.read("render/mask")
     W, H = info.size
     renderer = RobotRenderer(robot, PinholeCamera(np.asarray(info.K), W, H), renderer=ctx.settings.render.renderer)
     ious = []
     try:
         for j, t in enumerate(idx):
-            _, _, m_true = renderer.render(q[j], float(aperture[t]), T_world_base, T_world_camera[t])
+            _, _, m_true = renderer.render(q[j], float(aperture_true[t]), T_world_base, T_world_camera[t])
             union = np.logical_or(m_true, masks[t]).sum()
             ious.append(1.0 if union == 0 else np.logical_and(m_true, masks[t]).sum() / union)
     finally:

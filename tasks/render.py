@@ -17,6 +17,16 @@ def settings_of(settings) -> dict:
     return {"renderer": settings.render.renderer, "robot": robot_identity(settings.robot)}
 
 
+def hold_nearest(x: np.ndarray, default: float) -> np.ndarray:
+    """Fill NaN entries of a (T,) series with the nearest finite one (`default` if none is)."""
+    ok = np.isfinite(x)
+    if not ok.any():
+        return np.full_like(x, default)
+    idx = np.flatnonzero(ok)
+    nearest = idx[np.abs(np.arange(len(x))[:, None] - idx[None]).argmin(axis=1)]
+    return x[nearest]
+
+
 def compute(ctx: StepContext) -> dict:
     from embodiswap.robots.camera import PinholeCamera
     from embodiswap.robots.render import RobotRenderer
@@ -26,7 +36,7 @@ def compute(ctx: StepContext) -> dict:
     camera = PinholeCamera(np.asarray(info.K), W, H)
     robot = robot_for(ctx.settings.robot)
     joints = ctx.read("ik/joints")
-    aperture = ctx.read("retarget/aperture")
+    aperture = hold_nearest(ctx.read("retarget/aperture"), default=robot.gripper.aperture_range_m[1])
     T_world_camera = ctx.read("hands/camera_pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"], dtype=np.float64)
     T = joints.shape[0]

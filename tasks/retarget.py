@@ -24,13 +24,12 @@ def compute(ctx: StepContext) -> None:
     valid = ctx.read("hands/valid")
     hand = ctx.clip.attrs.get("hands_dominant") or ctx.clip.info.hand
     robot = robot_for(ctx.settings.robot)
-    s = ctx.settings.retarget
-    T_camera_gripper, aperture = rt.retarget_trajectory(
-        kp3, hand=hand, valid=valid, gripper=robot.gripper, smoothing=s.smoothing, strength=s.smoothing_strength,
-    )
-    ctx.write("retarget/gripper_pose", T_camera_gripper.astype(np.float64))
-    ctx.write("retarget/aperture", aperture.astype(np.float32))
-    ctx.write("retarget/valid", valid & np.all(np.isfinite(T_camera_gripper.reshape(len(valid), -1)), axis=1))
+    res = rt.retarget_hand(kp3, hand, valid, aperture_range_m=robot.gripper.aperture_range_m,
+                           smoothing=ctx.settings.retarget, fps=ctx.clip.info.fps)
+    # NaN marks frames with no pose (no hand, degenerate palm); `retarget/valid` says which.
+    ctx.write("retarget/gripper_pose", res.T_camera_hand.astype(np.float64))
+    ctx.write("retarget/aperture", res.aperture_m.astype(np.float32))
+    ctx.write("retarget/valid", np.asarray(res.valid, dtype=bool))
 
 
 task = make_task(STEP, compute, OUTPUTS)

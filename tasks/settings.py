@@ -12,6 +12,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from embodiswap.models.registry import backend_names
+from embodiswap.robots.retarget import SmoothingSettings
 
 ACTIONS: tuple[str, ...] = ("open", "close", "pour", "cut", "place")
 
@@ -27,13 +28,6 @@ class BackendChoice(_Settings):
     """Registered backend name, e.g. `annotations`, `mediapipe`."""
     options: dict[str, Any] = Field(default_factory=dict)
     """Keyword settings passed to the backend's constructor."""
-
-
-class RetargetSettings(_Settings):
-    smoothing: Literal["none", "slerp", "one_euro"] = "none"
-    """Temporal smoothing of the hand pose before IK (off by default: it lags fast motions)."""
-    smoothing_strength: float = 0.5
-    """0 keeps the raw poses, 1 smooths the most (meaning depends on the filter)."""
 
 
 class IKSettings(_Settings):
@@ -83,7 +77,8 @@ class PipelineSettings(_Settings):
     """Metric depth backend."""
     inpaint: BackendChoice = BackendChoice(name="annotations")
     """Inpainting backend that removes the actor."""
-    retarget: RetargetSettings = RetargetSettings()
+    retarget: SmoothingSettings = SmoothingSettings()
+    """Temporal smoothing of the hand poses before IK (off by default, as in the paper)."""
     ik: IKSettings = IKSettings()
     render: RenderSettings = RenderSettings()
     labels: LabelSettings = LabelSettings()

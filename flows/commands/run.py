@@ -65,30 +65,41 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
 
 
 def print_summary(summary: dict) -> None:
+    """Two small tables: steps (how many clips are done, failed, pending, and their time) and clips."""
     from rich.console import Console
     from rich.table import Table
 
-    from embodiswap.tasks.dag import STEP_NAMES
-
-    console = Console(stderr=False)
-    table = Table(title=f"{summary['dataset']}: clips per step")
-    table.add_column("clip")
-    table.add_column("action")
-    table.add_column("state")
-    for s in STEP_NAMES:
-        table.add_column(s, justify="center")
-    marks = {"done": "[green]ok[/]", "failed": "[red]FAIL[/]", "pending": "[dim]-[/]"}
+    console = Console()
+    steps = Table(title="steps", title_justify="left")
+    for col in ("step", "done", "failed", "pending", "seconds"):
+        steps.add_column(col, justify="left" if col == "step" else "right")
+    for step, counts in summary["per_step"].items():
+        secs = sum(c["steps"][step]["seconds"] for c in summary["clips"].values())
+        steps.add_row(step, str(counts["done"]), f"[red]{counts['failed']}[/]" if counts["failed"] else "0",
+                      str(counts["pending"]), f"{secs:.1f}")
+    clips = Table(title="clips", title_justify="left")
+    for col in ("clip", "action", "state", "hands found", "why"):
+        clips.add_column(col)
     for cid, c in summary["clips"].items():
-        table.add_row(cid, c["action"] or "", c["state"], *(marks[c["steps"][s]["status"]] for s in STEP_NAMES))
-    console.print(table)
+        rate = c.get("hand_detection_rate")
+        why = f"{c['failed_step']}: {c['reason']}" if c["state"] == "failed" else ""
+        color = {"done": "green", "failed": "red"}.get(c["state"], "yellow")
+        clips.add_row(cid, c["action"] or "", f"[{color}]{c['state']}[/]", "" if rate is None else f"{rate:.0%}", why)
+    console.print(steps)
+    console.print(clips)
     st = summary["clip_states"]
-    console.print(f"clips: {st['done']} done, {st['failed']} failed, {st['partial']} partial | "
-                  f"steps: {summary['steps_ran']} ran, {summary['steps_cached']} from the cache | {summary.get('seconds', 0):.1f} s")
-    for cid, c in summary["clips"].items():
-        if c["state"] == "failed":
-            console.print(f"[red]clip {cid}[/]: step {c['failed_step']} failed: {c['reason']}")
-    q = summary.get("quality_table")
-    if q:
+    console.print(f"{summary['dataset']}: clips {st['done']} done, {st['failed']} failed, {st['partial']} partial; "
+                  f"steps {summary['steps_ran']} ran, {summary['steps_cached']} from the cache; {summary.get('seconds', 0):.1f} s")
+    quality = [(cid, c["quality"]) for cid, c in summary["clips"].items() if c.get("quality")]
+    if quality:
+        q = Table(title="errors against the ground truth (synthetic clips)", title_justify="left")
+        cols = [("gripper_pos_err_mm", "gripper mm"), ("gripper_rot_err_deg", "gripper deg"), ("robot_mask_iou", "robot IoU"),
+                ("inpaint_psnr_db", "inpaint PSNR dB"), ("label_trans_err_mm", "label mm"), ("label_rot_err_deg", "label deg")]
+        q.add_column("clip")
+        for _, name in cols:
+            q.add_column(name, justify="right")
+        for cid, v in quality:
+            q.add_row(cid, *("-" if v.get(k) is None else f"{v[k]:.3g}" for k, _ in cols))
         console.print(q)
 
 
