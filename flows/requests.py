@@ -119,14 +119,27 @@ class RunRequest(BaseModel):
 
 
 def synthetic_clips(req: RunRequest) -> list[dict[str, Any]]:
-    """One entry per synthetic clip: id, source spec and the clip attributes it will have."""
+    """One entry per synthetic clip: its id, its source spec, and its attributes (known before rendering)."""
+    from embodiswap.storage.dataset import ClipAttrs
     from embodiswap.storage.sources import synthetic
 
     settings = synthetic.SynthSettings(
         actions=req.actions, clips=req.clips, frames=int(req.frames or 48), size=req.size or "320x240",
         hand=req.hand if req.hand != "auto" else "right", seed=req.seed,
     )
-    return synthetic.clip_entries(settings)
+    W, H = settings.width_height
+    K = synthetic.egocentric_camera(W, H).K
+    entries = []
+    for action in settings.actions:
+        for index in range(settings.clips):
+            attrs = ClipAttrs(source="synthetic", action=action, hand=settings.hand, fps=settings.fps, K=K.tolist(),
+                              size=(W, H), num_frames=settings.frames)
+            entries.append({
+                "clip_id": synthetic.clip_id(action, index, settings),
+                "source": {"kind": "synthetic", "action": action, "index": index, "synth": settings.model_dump(mode="json")},
+                "attrs": attrs.model_dump(mode="json"),
+            })
+    return entries
 
 
 def video_clips(req: RunRequest) -> list[dict[str, Any]]:

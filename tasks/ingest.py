@@ -75,8 +75,10 @@ def compute(ctx: StepContext) -> dict:
     if kind == "synthetic":
         from embodiswap.storage.sources import synthetic
 
-        synthetic.write_clip_arrays(ctx.clip, src)
-        return {}
+        made = synthetic.generate_clip(src["action"], src["index"], synthetic.SynthSettings.model_validate(src["synth"]))
+        for name, data in made.arrays().items():
+            ctx.write(name, data)
+        return {"K": made.K.tolist(), "size": list(made.size), "num_frames": made.num_frames, "extra": made.extra}
     if kind == "video":
         from embodiswap.storage.sources import video_source
 

@@ -1,0 +1,165 @@
+"""What the dashboard shows of a dataset: states per clip, per step and per action, failures with
+their reasons, the settings it was made with; and single frames as JPEG for thumbnails.
+
+Everything is read from the dataset itself (the steps' markers are the truth), through
+`embodiswap.storage.dataset` and `flows.pipeline.summarize`, never from Prefect's run history.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
+from embodiswap.flows.pipeline import summarize
+from embodiswap.storage.dataset import Dataset, DatasetError
+from embodiswap.tasks.dag import STEP_NAMES
+from embodiswap.tasks.inspect import recording_path
+
+# The image arrays a thumbnail can show: kind -> array name (T, H, W, 3) uint8.
+FRAME_ARRAYS: dict[str, str] = {
+    "source": "source/rgb",
+    "inpaint": "inpaint/rgb",
+    "render": "render/rgb",
+    "composite": "composite/rgb",
+}
+
+
+class NotFound(LookupError):
+    """No such dataset, clip, frame or recording; the message names it."""
+
+
+def open_dataset(root: DataRoot, name: str) -> Dataset:
+    """The dataset `<root>/<name>.zarr`, read only; `NotFound` if missing, `OutsideDataRoot` if unsafe."""
+    path = root.dataset_path(name)
+    if not path.is_dir():
+        raise NotFound(f"no dataset {name!r} under the data root (looked for {name}.zarr)")
+    try:
+        return Dataset.open(path, mode="r")
+    except DatasetError as exc:
+        raise NotFound(f"dataset {name!r}: {exc}") from None
+
+
+def open_clip(root: DataRoot, name: str, clip_id: str):
+    ds = open_dataset(root, name)
+    if not ds.has_clip(clip_id):
+        raise NotFound(f"no clip {clip_id!r} in dataset {name!r}")
+    return ds.clip(clip_id)
+
+
+def per_action(summary: dict[str, Any]) -> dict[str, dict[str, int]]:
+    """Clip states counted per action: {action: {done, failed, partial}}."""
+    out: dict[str, dict[str, int]] = {}
+    for c in summary["clips"].values():
+        row = out.setdefault(c["action"] or "?", {"done": 0, "failed": 0, "partial": 0})
+        row[c["state"]] += 1
+    return dict(sorted(out.items()))
+
+
+def progress(summary: dict[str, Any]) -> dict[str, int]:
+    """Steps done (or failed) out of all steps of all clips."""
+    total = len(STEP_NAMES) * len(summary["clips"])
+    finished = sum(1 for c in summary["clips"].values() for s in c["steps"].values() if s["status"] != "pending")
+    return {"finished_steps": finished, "total_steps": total}
+
+
+def dataset_summary(root: DataRoot, name: str) -> dict[str, Any]:
+    """Everything the dataset page shows, as JSON values."""
+    ds = open_dataset(root, name)
+    summary = summarize(ds)
+    attrs = ds.attrs
+    has_rrd = {cid: recording_path(ds.path, cid).is_file() for cid in summary["clips"]}
+    for cid, c in summary["clips"].items():
+        c["recording"] = has_rrd[cid]
+    return {
+        "name": name,
+        "path": root.relative(ds.path),
+        "robot": attrs.get("robot"),
+        "created_by": attrs.get("created_by"),
+        "image_codec": attrs.get("image_codec"),
+        "settings": attrs.get("pipeline"),
+        "request": attrs.get("request"),
+        "steps": list(STEP_NAMES),
+        "clips": summary["clips"],
+        "clip_states": summary["clip_states"],
+        "per_step": summary["per_step"],
+        "per_action": per_action(summary),
+        "progress": progress(summary),
+        "failures": [
+            {"clip": cid, "step": c["failed_step"], "reason": c["reason"]}
+            for cid, c in summary["clips"].items() if c["state"] == "failed"
+        ],
+    }
+
+
+def list_datasets(root: DataRoot) -> list[dict[str, Any]]:
+    """One short summary per dataset under the root; one that cannot be read says why."""
+    out = []
+    for name in root.dataset_names():
+        try:
+            s = dataset_summary(root, name)
+        except (NotFound, OutsideDataRoot, DatasetError) as exc:
+            out.append({"name": name, "error": str(exc)})
+            continue
+        out.append({k: s[k] for k in ("name", "path", "robot", "clip_states", "per_action", "progress")}
+                   | {"clips": len(s["clips"]), "failures": len(s["failures"])})
+    return out
+
+
+def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
+    """A clip's attributes, its step markers (status, seconds, reason, when) and what it has to show."""
+    clip = open_clip(root, name, clip_id)
+    markers = clip.steps()
+    steps = []
+    for s in STEP_NAMES:
+        m = markers.get(s)
+        steps.append({"step": s, "status": m.status if m else "pending", "seconds": round(m.seconds, 3) if m else None,
+                      "finished_at": m.finished_at if m else "", "reason": m.reason if m else "",
+                      "error": m.error if m else None})
+    attrs = clip.attrs
+    frames = {kind: clip.has_array(arr) for kind, arr in FRAME_ARRAYS.items()}
+    return {
+        "dataset": name, "clip": clip_id,
+        "action": attrs.get("action"), "hand": attrs.get("hand"), "fps": attrs.get("fps"),
+        "size": attrs.get("size"), "num_frames": attrs.get("num_frames"), "source": attrs.get("source"),
+        "quality": attrs.get("quality"), "steps": steps, "frames": frames,
+        "recording": recording_path(clip.dataset.path, clip_id).is_file(),
+    }
+
+
+def frame_jpeg(root: DataRoot, name: str, clip_id: str, kind: str, t: int, max_width: int = 320,
+               quality: int = 85) -> bytes:
+    """Frame `t` of one image array of a clip as JPEG bytes, scaled down to at most `max_width` pixels."""
+    import cv2
+
+    if kind not in FRAME_ARRAYS:
+        raise NotFound(f"no frame kind {kind!r}; known: {', '.join(FRAME_ARRAYS)}")
+    clip = open_clip(root, name, clip_id)
+    array = FRAME_ARRAYS[kind]
+    if not clip.has_array(array):
+        raise NotFound(f"clip {clip_id!r} of {name!r} has no {array} yet (its step has not run)")
+    n = int(clip.attrs.get("num_frames") or 0)
+    if not 0 <= t < n:
+        raise NotFound(f"frame {t} is out of range: clip {clip_id!r} has {n} frames")
+    rgb = np.asarray(clip.read_array(array, frames=t))  # (H, W, 3) uint8
+    h, w = rgb.shape[:2]
+    max_width = int(np.clip(max_width, 16, 1920))
+    if w > max_width:
+        rgb = cv2.resize(rgb, (max_width, max(1, round(h * max_width / w))), interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+        raise RuntimeError(f"could not encode frame {t} of {array} as JPEG")
+    return buf.tobytes()
+
+
+def recording_file(root: DataRoot, name: str, clip_id: str) -> Path:
+    """The clip's .rrd, checked to lie inside the data root."""
+    clip = open_clip(root, name, clip_id)
+    path = recording_path(clip.dataset.path, clip_id)
+    if not path.is_file():
+        raise NotFound(f"clip {clip_id!r} of {name!r} has no recording yet (its inspect step writes {path.name})")
+    if not root.inside(path):
+        raise OutsideDataRoot(f"the recording of clip {clip_id!r} leads outside the data root")
+    return path.resolve()
