@@ -196,10 +196,16 @@ def describe_error(exc: BaseException) -> dict[str, Any]:
     }
 
 
+def is_image_array(shape: tuple[int, ...], dtype: np.dtype) -> bool:
+    """True for uint8 RGB frames (T, H, W, 3): the arrays that take the dataset's image codec."""
+    return np.dtype(dtype) == np.uint8 and len(shape) == 4 and shape[3] == 3
+
+
 def default_chunk_frames(shape: tuple[int, ...], dtype: np.dtype, codec: CodecSpec) -> int:
-    """Frames per chunk for a time-first array: `IMAGE_CHUNK_BYTES` or `ARRAY_CHUNK_BYTES` raw."""
+    """Frames per chunk of a time-first array: `IMAGE_CHUNK_BYTES` raw for image frames (any
+    codec), `ARRAY_CHUNK_BYTES` for the rest."""
     frame_bytes = max(1, int(np.prod(shape[1:], dtype=np.int64)) * np.dtype(dtype).itemsize)
-    target = IMAGE_CHUNK_BYTES if codec.is_image else ARRAY_CHUNK_BYTES
+    target = IMAGE_CHUNK_BYTES if codec.is_image or is_image_array(shape, dtype) else ARRAY_CHUNK_BYTES
     return int(max(1, min(target // frame_bytes, shape[0] if shape else 1)))
 
 
@@ -605,8 +611,8 @@ class Clip:
 
     def _codec_for(self, data: np.ndarray, codec: str | None, where: str) -> CodecSpec:
         if codec is None:
-            is_image = data.dtype == np.uint8 and data.ndim == 4 and data.shape[3] == 3
-            return _parse_codec(self.dataset.image_codec if is_image else "zstd", where)
+            image = is_image_array(data.shape, data.dtype)
+            return _parse_codec(self.dataset.image_codec if image else "zstd", where)
         spec = _parse_codec(codec, where)
         problem = spec.check_array(data.shape, data.dtype)
         if problem:

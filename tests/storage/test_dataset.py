@@ -448,3 +448,14 @@ def test_schema_table_covers_the_design_layout():
         assert all(np.dtype(d) for d in fam.dtypes)
     assert schema.FAMILIES["hands/keypoints_2d"].shape_text == "(T,21,2)"
     assert schema.FAMILIES["annotations/target_point"].shape_text == "(3,)"
+
+
+def test_default_chunks_keep_one_640x480_frame_per_image_chunk(tmp_path):
+    ds = Dataset.create(tmp_path / "d.zarr")
+    K = [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]
+    clip = ds.create_clip("c0", ClipAttrs(source="t", action="open", hand="left", fps=30, K=K, size=(640, 480), num_frames=3))
+    rgb = np.zeros((3, 480, 640, 3), np.uint8)
+    for codec in ("jpeg:90", "zstd"):
+        assert clip.write_array("source/rgb", rgb, codec=codec)["chunk_frames"] == 1
+    assert clip.write_array("annotations/depth", np.ones((3, 480, 640), np.float32))["chunk_frames"] == 3
+    assert clip.write_array("annotations/hand_valid", np.ones(3, bool))["chunk_frames"] == 3
