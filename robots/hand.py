@@ -1,0 +1,332 @@
+"""A procedural human hand: shape, finger poses and forward kinematics (pure numpy).
+
+The hand has 21 keypoints in the MANO/OpenPose order of PAPER.md section 2:
+0 wrist; 1-4 thumb CMC, MCP, IP, tip; 5-8 index MCP, PIP, DIP, tip; 9-12 middle;
+13-16 ring; 17-20 pinky.
+
+Hand frame (`T_world_hand` is its pose; origin at the wrist keypoint):
+x points from the wrist to the middle knuckle (distal), z out of the back of the hand
+(dorsal), y = z cross x. For a right hand y points to the thumb side; a left hand is the
+mirror image (the template's y is negated), so the same `T_world_hand` puts a left hand's
+thumb on the other side, exactly as a mirror would.
+
+Finger angles are a (5, 4) array, rows thumb, index, middle, ring, pinky:
+- thumb: [opposition in 0..1, CMC flexion, MCP flexion, IP flexion] (radians after the first)
+- fingers: [abduction, MCP flexion, PIP flexion, DIP flexion] (radians)
+Positive flexion curls a finger towards the palm (-z). The PyBullet body that draws this
+hand lives in `embodiswap.robots.hand_body`; this module never imports PyBullet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NUM_KEYPOINTS = 21
+KEYPOINT_NAMES = (
+    "wrist",
+    "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
+    "index_mcp", "index_pip", "index_dip", "index_tip",
+    "middle_mcp", "middle_pip", "middle_dip", "middle_tip",
+    "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
+    "pinky_mcp", "pinky_pip", "pinky_dip", "pinky_tip",
+)  # fmt: skip
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+# Keypoint index of each finger's first joint; the next three follow it.
+FINGER_BASE = (1, 5, 9, 13, 17)
+# (parent, child) keypoint pairs of the 15 phalanges (thumb metacarpal counted as a phalanx).
+BONES = tuple((b + i, b + i + 1) for b in FINGER_BASE for i in range(3))
+
+# --- template of an adult right hand, scale 1 (metres), hand length about 0.185 m ---------
+# Knuckle (MCP, or thumb CMC) positions in the hand frame.
+_BASE_POS = np.array(
+    [
+        [0.026, 0.021, -0.004],  # thumb CMC, inside the thenar eminence
+        [0.092, 0.024, 0.000],  # index MCP
+        [0.096, 0.004, 0.000],  # middle MCP
+        [0.090, -0.015, -0.001],  # ring MCP
+        [0.080, -0.032, -0.004],  # pinky MCP
+    ]
+)
+# Bone lengths: thumb metacarpal/proximal/distal; fingers proximal/middle/distal (to the tip).
+_BONE_LEN = np.array(
+    [
+        [0.042, 0.032, 0.027],
+        [0.040, 0.024, 0.020],
+        [0.045, 0.028, 0.021],
+        [0.042, 0.027, 0.020],
+        [0.033, 0.019, 0.018],
+    ]
+)
+# Capsule radii of the three bones of each finger (taper towards the tip), metres.
+_BONE_RADIUS = np.array(
+    [
+        [0.0100, 0.0086, 0.0079],
+        [0.0080, 0.0072, 0.0064],
+        [0.0082, 0.0074, 0.0066],
+        [0.0078, 0.0070, 0.0062],
+        [0.0068, 0.0061, 0.0055],
+    ]
+)
+# Resting splay of the fingers about the palm normal (radians, + towards the thumb).
+_SPLAY = np.array([0.0, 0.13, 0.0, -0.12, -0.26])
+# The fingertip's end sphere is this fraction of the distal bone's radius.
+TIP_TAPER = 0.85
+# Half-thickness of palm and wrist at the wrist keypoint, and of the palm over the thumb's
+# CMC joint (metres, scale 1); robots/hand_body.py lofts the palm with these.
+WRIST_HALF_THICKNESS = 0.0115
+THENAR_HALF_THICKNESS = 0.0125
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _frame(x: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
+    """Rotation with first column x and third column as close to z_hint as possible."""
+    x = _unit(np.asarray(x, float))
+    z = _unit(z_hint - np.dot(z_hint, x) * x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+# Thumb base frames: at rest the thumb points distal-radial; opposed it swings across the
+# palm (towards the middle finger) with its pad facing the finger pads.
+_THUMB_REST = _frame(np.array([0.68, 0.68, -0.28]), np.array([-0.10, 0.45, 0.89]))
+_THUMB_OPPOSED = _frame(np.array([0.70, 0.05, -0.72]), np.array([0.10, 0.95, 0.10]))
+
+
+def rot_y(a: float) -> np.ndarray:
+    """Rotation by `a` radians about y."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation by `a` radians about z."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _slerp_rot(R0: np.ndarray, R1: np.ndarray, t: float) -> np.ndarray:
+    """Rotation a fraction t of the way from R0 to R1 (geodesic)."""
+    R = R0.T @ R1
+    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
+    if angle < 1e-9:
+        return R0.copy()
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2 * np.sin(angle))
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = t * angle
+    return R0 @ (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K)
+
+
+@dataclass(frozen=True)
+class HandShape:
+    """The fixed anatomy and colours of one synthetic hand.
+
+    Attributes:
+        side: "right" or "left".
+        scale: overall size relative to the adult template (about 0.85 small to 1.08 large).
+        length_jitter: (5, 3) per-bone length factors (near 1).
+        skin_rgb: skin colour, linear RGB in 0..1.
+        sleeve_rgb: sleeve colour, RGB in 0..1.
+        cuff_m: distance from the wrist to the sleeve's cuff along the forearm, metres.
+    """
+
+    side: str = "right"
+    scale: float = 1.0
+    length_jitter: np.ndarray = field(default_factory=lambda: np.ones((5, 3)))
+    skin_rgb: tuple[float, float, float] = (0.85, 0.64, 0.52)
+    sleeve_rgb: tuple[float, float, float] = (0.2, 0.3, 0.6)
+    cuff_m: float = 0.09
+
+    def __post_init__(self) -> None:
+        if self.side not in ("right", "left"):
+            raise ValueError(f"HandShape.side must be 'right' or 'left', got {self.side!r}")
+
+    @property
+    def mirror(self) -> float:
+        """+1 for a right hand, -1 for a left hand (the sign of the template's y)."""
+        return 1.0 if self.side == "right" else -1.0
+
+    @property
+    def bone_lengths_m(self) -> np.ndarray:
+        """(5, 3) bone lengths, metres."""
+        return _BONE_LEN * self.scale * np.asarray(self.length_jitter)
+
+    @property
+    def bone_radii_m(self) -> np.ndarray:
+        """(5, 3) capsule radii of the bones, metres."""
+        return _BONE_RADIUS * self.scale
+
+    @property
+    def base_positions_m(self) -> np.ndarray:
+        """(5, 3) knuckle positions (thumb CMC, finger MCPs) in the hand frame, metres."""
+        p = _BASE_POS * self.scale
+        return p * np.array([1.0, self.mirror, 1.0])
+
+    @property
+    def surface_offset_m(self) -> np.ndarray:
+        """(21,) how far each keypoint lies beneath the skin, metres.
+
+        Keypoints are joint centres, as in MANO, so they sit inside the hand: a finger joint
+        lies one capsule radius beneath the skin, the wrist half the wrist's thickness. The
+        rendered depth at a visible keypoint is its z minus about this much.
+        """
+        off = np.zeros(NUM_KEYPOINTS)
+        off[0] = WRIST_HALF_THICKNESS * self.scale
+        r = self.bone_radii_m
+        # each bone tapers into the next, so the sphere at a joint has the next bone's radius
+        for f, b in enumerate(FINGER_BASE):
+            off[b : b + 3] = r[f]
+            off[b + 3] = TIP_TAPER * r[f, 2]
+        # the thumb's CMC joint lies inside the thenar eminence, under the palm's back
+        off[1] = (THENAR_HALF_THICKNESS - _BASE_POS[0, 2]) * self.scale
+        return off
+
+
+def sample_hand_shape(rng: np.random.Generator, side: str = "right") -> HandShape:
+    """A random hand: skin tone, sleeve colour, size, bone proportions and cuff position."""
+    skin = SKIN_TONES[rng.integers(len(SKIN_TONES))] * rng.uniform(0.93, 1.05, 3)
+    sleeve = SLEEVE_COLOURS[rng.integers(len(SLEEVE_COLOURS))] * rng.uniform(0.85, 1.1, 3)
+    return HandShape(
+        side=side,
+        scale=float(rng.uniform(0.86, 1.07)),
+        length_jitter=rng.uniform(0.96, 1.04, (5, 3)),
+        skin_rgb=tuple(float(c) for c in np.clip(skin, 0, 1)),
+        sleeve_rgb=tuple(float(c) for c in np.clip(sleeve, 0, 1)),
+        cuff_m=float(rng.uniform(0.04, 0.14)),
+    )
+
+
+# From light to dark skin, sRGB in 0..1.
+SKIN_TONES = np.array(
+    [
+        [0.96, 0.80, 0.69],
+        [0.93, 0.74, 0.62],
+        [0.87, 0.66, 0.53],
+        [0.78, 0.57, 0.44],
+        [0.66, 0.46, 0.34],
+        [0.52, 0.35, 0.25],
+        [0.38, 0.25, 0.18],
+        [0.29, 0.19, 0.14],
+    ]
+)
+SLEEVE_COLOURS = np.array(
+    [
+        [0.15, 0.20, 0.45],  # navy
+        [0.55, 0.10, 0.12],  # burgundy
+        [0.20, 0.20, 0.22],  # charcoal
+        [0.80, 0.80, 0.78],  # light grey
+        [0.15, 0.40, 0.25],  # green
+        [0.85, 0.55, 0.15],  # mustard
+        [0.35, 0.55, 0.80],  # light blue
+        [0.45, 0.30, 0.20],  # brown
+    ]
+)
+
+# --- finger poses (5, 4): thumb [opposition, cmc, mcp, ip]; fingers [abd, mcp, pip, dip] ----
+POSES: dict[str, np.ndarray] = {
+    "open": np.array(
+        [
+            [0.05, 0.05, 0.10, 0.10],
+            [0.05, 0.10, 0.12, 0.08],
+            [0.00, 0.10, 0.15, 0.08],
+            [-0.05, 0.12, 0.15, 0.10],
+            [-0.10, 0.15, 0.15, 0.10],
+        ]
+    ),
+    # thumb tip meets the index tip; the other fingers loosely curled
+    "pinch": np.array(
+        [
+            [0.80, 0.25, 0.30, 0.30],
+            [0.00, 0.80, 0.80, 0.45],
+            [0.00, 0.75, 1.00, 0.55],
+            [0.00, 0.85, 1.15, 0.60],
+            [0.00, 0.95, 1.20, 0.60],
+        ]
+    ),
+    # cylindrical grasp of a handle or cup about 4 cm across
+    "power": np.array(
+        [
+            [0.85, 0.35, 0.45, 0.40],
+            [0.00, 0.95, 1.25, 0.80],
+            [0.00, 1.00, 1.30, 0.85],
+            [0.00, 1.05, 1.30, 0.85],
+            [0.00, 1.10, 1.25, 0.80],
+        ]
+    ),
+    # hooked fingers around a bar handle, thumb alongside
+    "hook": np.array(
+        [
+            [0.35, 0.15, 0.25, 0.20],
+            [0.05, 0.55, 1.30, 0.90],
+            [0.00, 0.55, 1.35, 0.90],
+            [-0.05, 0.60, 1.35, 0.90],
+            [-0.10, 0.65, 1.30, 0.85],
+        ]
+    ),
+}
+
+
+def blend_poses(weights: dict[str, float]) -> np.ndarray:
+    """A (5, 4) finger pose as a weighted mean of named `POSES` (weights need not sum to 1)."""
+    total = sum(weights.values())
+    if total <= 0:
+        raise ValueError(f"blend_poses needs a positive weight; got {weights}")
+    unknown = set(weights) - set(POSES)
+    if unknown:
+        raise KeyError(f"unknown hand pose(s) {sorted(unknown)}; known: {sorted(POSES)}")
+    return sum(w * POSES[name] for name, w in weights.items()) / total
+
+
+def keypoints_hand_frame(shape: HandShape, angles: np.ndarray) -> np.ndarray:
+    """Forward kinematics of one hand in its own frame.
+
+    Args:
+        shape: the hand's anatomy.
+        angles: (5, 4) finger angles (see the module docstring).
+
+    Returns:
+        (21, 3) keypoints in the hand frame, metres.
+    """
+    angles = np.asarray(angles, dtype=np.float64).reshape(5, 4)
+    m = np.diag([1.0, shape.mirror, 1.0])
+    lengths, base = shape.bone_lengths_m, shape.base_positions_m
+    kp = np.zeros((NUM_KEYPOINTS, 3))
+    for f, b in enumerate(FINGER_BASE):
+        a = angles[f]
+        if f == 0:
+            R = _slerp_rot(_THUMB_REST, _THUMB_OPPOSED, float(np.clip(a[0], 0.0, 1.0))) @ rot_y(a[1])
+        else:
+            R = rot_z(_SPLAY[f] + a[0]) @ rot_y(a[1])
+        # Mirror the right-hand chain into a left one: M R M keeps it a rotation.
+        R = m @ R @ m
+        p = base[f].copy()
+        kp[b] = p
+        for i in range(3):
+            p = p + R[:, 0] * lengths[f, i]
+            kp[b + i + 1] = p
+            if i < 2:
+                R = R @ rot_y(a[2 + i])
+    return kp
+
+
+def keypoints_world(shape: HandShape, angles: np.ndarray, T_world_hand: np.ndarray) -> np.ndarray:
+    """The 21 keypoints in the world frame, metres, for one or many frames.
+
+    Args:
+        shape: the hand's anatomy.
+        angles: (5, 4) or (T, 5, 4) finger angles.
+        T_world_hand: (4, 4) or (T, 4, 4) hand poses.
+
+    Returns:
+        (21, 3) or (T, 21, 3) world keypoints, metres.
+    """
+    angles = np.asarray(angles, dtype=np.float64)
+    T = np.asarray(T_world_hand, dtype=np.float64)
+    if T.ndim == 2:
+        kp = keypoints_hand_frame(shape, angles)
+        return kp @ T[:3, :3].T + T[:3, 3]
+    angles = np.broadcast_to(angles, (len(T), 5, 4))
+    return np.stack([keypoints_world(shape, a, t) for a, t in zip(angles, T)])

@@ -1,0 +1,1 @@
+"""Clip sources: where human demonstration clips come from (synthetic, video, datasets)."""
