@@ -124,6 +124,10 @@ def render(
     egl: bool = False,
     shadow: bool = False,
     light_direction: tuple[float, float, float] | None = None,
+    light_color: tuple[float, float, float] | None = None,
+    light_ambient: float | None = None,
+    light_diffuse: float | None = None,
+    light_specular: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render RGB, metric depth and the segmentation buffer of a PyBullet scene.
 
@@ -134,6 +138,10 @@ def render(
         egl: the EGL plugin is loaded in this client (hardware OpenGL renderer).
         shadow: let the renderer cast shadows.
         light_direction: direction towards the light, world frame.
+        light_color: RGB colour of the light, 0..1 (TinyRenderer only).
+        light_ambient: ambient coefficient (PyBullet's default 0.6; TinyRenderer only).
+        light_diffuse: diffuse coefficient (default 0.35; TinyRenderer only).
+        light_specular: specular coefficient (default 0.05; TinyRenderer only).
 
     Returns:
         rgb (H, W, 3) uint8; depth_m (H, W) float32 along the optical axis, `camera.far_m`
@@ -144,6 +152,14 @@ def render(
     kw = {}
     if light_direction is not None:
         kw["lightDirection"] = list(light_direction)
+    for key, value in (
+        ("lightColor", light_color),
+        ("lightAmbientCoeff", light_ambient),
+        ("lightDiffuseCoeff", light_diffuse),
+        ("lightSpecularCoeff", light_specular),
+    ):
+        if value is not None:
+            kw[key] = list(value) if key == "lightColor" else float(value)
     _, _, rgba, depth_buf, seg = pb.getCameraImage(
         camera.width,
         camera.height,
