@@ -159,9 +159,12 @@ def _mesh_path(filename: str, urdf_path: Path, packages: dict[str, Path]) -> Pat
         name, _, sub = rest.partition("/")
         if name in packages:
             return (packages[name] / sub).resolve()
-        # PyBullet's convention (pybullet_data's panda uses it): package:// relative to the URDF.
-        for base in [urdf_path.parent, *urdf_path.parent.parents][:3]:
-            candidate = base / rest
+        # PyBullet's convention (pybullet_data's panda uses it): the package is a folder next to
+        # the URDF; or the URDF sits in <NAME>/urdf/ of a package that has no package.xml.
+        candidates = [urdf_path.parent / rest]
+        if urdf_path.parent.parent.name == name:
+            candidates.append(urdf_path.parent.parent / sub)
+        for candidate in candidates:
             if candidate.exists():
                 return candidate.resolve()
         raise URDFError(

@@ -1,0 +1,43 @@
+"""Fixtures for the robots tests: the fixture URDF folder and robots loaded once per session."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+torch.set_num_threads(1)
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+
+
+@pytest.fixture(scope="session")
+def fixtures() -> Path:
+    """Folder of the small test URDFs (working and broken ones)."""
+    return FIXTURES
+
+
+@pytest.fixture(scope="session")
+def robots():
+    """name -> Robot, loaded on first use and shared by every test in the session."""
+    from embodiswap.robots.robot import load_robot
+
+    cache = {}
+
+    def get(name: str):
+        if name not in cache:
+            cache[name] = load_robot(name)
+        return cache[name]
+
+    return get
+
+
+def right_hand_keypoints() -> np.ndarray:
+    """(21, 3) a flat right hand, palm down (palm faces -z), fingers along +y, thumb towards -x."""
+    kp = np.zeros((21, 3))
+    kp[1:5] = [[-0.025, 0.025, 0], [-0.045, 0.045, 0], [-0.06, 0.065, 0], [-0.07, 0.085, 0]]
+    for base, x, length in ((5, -0.025, 0.08), (9, -0.005, 0.085), (13, 0.015, 0.08), (17, 0.033, 0.065)):
+        y0 = 0.09 if base != 17 else 0.08
+        for k in range(4):
+            kp[base + k] = [x - 0.001 * k, y0 + length * k / 3, -0.004 * k]
+    return kp

@@ -1,0 +1,103 @@
+"""Loading any URDF: mesh paths of every kind, and a clear error for each broken kind."""
+
+import numpy as np
+import pytest
+
+from embodiswap.robots.robot import auto_tool_link, load_robot
+from embodiswap.robots.urdf import URDFError, resolve_urdf
+
+
+@pytest.mark.parametrize(
+    "name, problem, fix",
+    [
+        ("missing_mesh.urdf", "mesh file(s) missing", "--package-path"),
+        ("xacro_find.urdf", "leftover xacro '$(find robotiq_3f_gripper_visualization)'", "xacro"),
+        ("xacro_expr.urdf", "leftover xacro '${palm_height}'", "xacro"),
+        ("two_parents.urdf", "not a tree: link 'b' has two parent joints", "remove one of the joints"),
+        ("cycle.urdf", "not a tree", "remove the joint that closes the loop"),
+        ("elsewhere/needs_search_path.urdf", "ROS package 'pkg_demo', which was not found", "--package-path"),
+    ],
+)
+def test_broken_urdf_names_file_problem_and_fix(fixtures, name, problem, fix):
+    with pytest.raises(URDFError) as e:
+        load_robot(fixtures / name)
+    msg = str(e.value)
+    assert str(fixtures / name) in msg
+    assert problem in msg
+    assert "fix:" in msg and fix in msg
+
+
+def test_no_movable_chain(fixtures):
+    with pytest.raises(URDFError) as e:
+        load_robot(fixtures / "no_movable.urdf")
+    assert "no movable joint" in str(e.value) and "no_movable.urdf" in str(e.value)
+    # A tool link given by hand on a fixed-only branch fails the same way, naming the auto choice.
+    with pytest.raises(URDFError, match="no movable chain to the tool"):
+        load_robot(fixtures / "mini_arm.urdf", tool_link="base")
+
+
+def test_unknown_tool_link_lists_links(fixtures):
+    with pytest.raises(URDFError, match="(?s)tool link 'nope' is not in the URDF.*hand"):
+        load_robot(fixtures / "mini_arm.urdf", tool_link="nope")
+
+
+def test_unknown_name(tmp_path):
+    with pytest.raises(URDFError, match="neither a built-in robot nor a file"):
+        load_robot("no_such_robot")
+
+
+def test_package_found_by_package_xml_above_urdf(fixtures):
+    r = resolve_urdf(fixtures / "pkg_demo" / "urdf" / "pkg_demo.urdf")
+    assert r.meshes == ((fixtures / "pkg_demo" / "meshes" / "link.stl").resolve(),)
+
+
+@pytest.mark.parametrize("search", ["pkg_demo", "."])
+def test_package_found_by_search_path(fixtures, search):
+    """A search path may be the package folder itself or a folder of packages."""
+    robot = load_robot(fixtures / "elsewhere" / "needs_search_path.urdf", package_paths=[fixtures / search])
+    assert robot.dof == 2
+    assert all(p.is_file() for p in robot.urdf.meshes)
+
+
+def test_file_uri_and_absolute_paths(fixtures, tmp_path):
+    text = (fixtures / "mini_arm.urdf").read_text()
+    text = text.replace('filename="meshes/box.stl"', f'filename="file://{fixtures}/meshes/box.stl"')
+    text = text.replace('filename="meshes/box.obj"', f'filename="{fixtures}/meshes/box.obj"')
+    text = text.replace('filename="meshes/box_mm.dae"', f'filename="file://{fixtures}/meshes/box_mm.dae"')
+    (tmp_path / "moved.urdf").write_text(text)
+    r = resolve_urdf(tmp_path / "moved.urdf")
+    assert {p.name for p in r.meshes} == {"box.stl", "box.obj", "box_mm.dae"}
+
+
+def test_joint_types_mimic_and_auto_tool(fixtures):
+    robot = load_robot(fixtures / "mini_arm.urdf")
+    assert robot.tool_link == "hand"  # end of the longest movable chain: where the fingers branch
+    assert robot.joint_names == ["j1", "j2", "j3", "j4", "j5", "j6"]
+    types = [j.type for j in robot.arm_joints]
+    assert types[:3] == ["continuous", "revolute", "prismatic"]
+    # Continuous joints get one turn each way; prismatic keeps its metres.
+    np.testing.assert_allclose(robot.joint_limits[0], [-2 * np.pi, 2 * np.pi])
+    np.testing.assert_allclose(robot.joint_limits[2], [0.0, 0.15])
+    # Gripper auto-calibrated from the URDF: distance between the fingers = 2 x the prismatic value.
+    assert robot.gripper_joints == ["finger_left_joint"]
+    lo, hi = robot.gripper.aperture_range_m
+    assert lo == pytest.approx(0.0, abs=1e-9) and hi == pytest.approx(0.06, abs=1e-9)
+    vals = robot.gripper_joint_values(0.03)
+    assert vals["finger_left_joint"] == pytest.approx(0.015)
+    assert vals["finger_right_joint"] == pytest.approx(0.015)  # the mimic joint follows
+
+
+def test_builtin_auto_tool_link_is_gripper_base(robots):
+    """Without the spec's tool link, detection stops where the gripper's fingers branch."""
+    ur = robots("ur10_2f85")
+    assert auto_tool_link(ur.urdf) == "robotiq_arg2f_base_link_inertia"
+    assert auto_tool_link(robots("panda").urdf) == "panda_hand"
+
+
+def test_resolved_copy_names_empty_materials_and_is_pretty(robots, tmp_path):
+    src = robots("ur10_2f85").urdf.source
+    text = src.read_text().replace('name="robotiq_2f85_0"', 'name=""')
+    (tmp_path / "u.urdf").write_text(text.replace("../meshes/", str(src.parent.parent / "meshes") + "/"))
+    out = resolve_urdf(tmp_path / "u.urdf").path.read_text()
+    assert 'name=""' not in out
+    assert out.count("\n") > 500  # one element per line, not one long line
