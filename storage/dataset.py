@@ -589,6 +589,9 @@ class Clip:
                 chunks=(min(frames, max(1, data.shape[0])), *data.shape[1:]),
                 # "c.7.0.0.0" files in one folder: nested chunk folders made replacing an array 10x slower
                 chunk_key_encoding={"name": "default", "separator": "."},
+                # every chunk stored: zarr's check for all-fill-value chunks cost 5x the write of
+                # an uncompressed 640x480 frame, and a full array never depends on missing chunks
+                config={"write_empty_chunks": True},
                 dimension_names=[d if isinstance(d, str) else None for d in fam.shape] if fam else None,
                 zarr_format=3,
                 **spec.zarr_codecs(),

@@ -278,7 +278,7 @@ def test_write_array_replaces_whole_arrays_and_leaves_no_temporaries(tmp_path, m
     clip = ds.create_clip("c0", make_attrs(num_frames=T))
     clip.write_array("source/rgb", make_rgb(T, seed=1), chunk_frames=1)
     second = make_rgb(T, seed=2)
-    second[3] = 0  # a chunk equal to the fill value is not stored; the old chunk must not show
+    second[3] = 0  # an all-zero frame must not show the old frame through
     clip.write_array("source/rgb", second, chunk_frames=2)
     np.testing.assert_array_equal(clip.read_array("source/rgb"), second)
     clip.write_array("custom/x", np.arange(10.0))
