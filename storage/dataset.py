@@ -483,6 +483,7 @@ class Clip:
         self.id = clip_id
         self._dir = dataset.path / "clips" / clip_id
         self._zpath = f"clips/{clip_id}"
+        self._arrays: dict[str, tuple[tuple[int, int], zarr.Array]] = {}  # name -> (zarr.json version, array)
 
     def __repr__(self) -> str:
         return f"Clip({self.id!r} in {str(self.dataset.path)!r})"
@@ -644,11 +645,22 @@ class Clip:
 
     def _open_array(self, name: str) -> zarr.Array:
         parts = _check_name(name, "array name")
-        if not self.has_array(name):
+        try:
+            stat = self._dir.joinpath(*parts, "zarr.json").stat()
+        except (FileNotFoundError, NotADirectoryError):
+            stat = None
+        # a rewritten array is a new folder, so its zarr.json has a new inode: the cache key
+        version = None if stat is None else (stat.st_ino, stat.st_mtime_ns)
+        cached = self._arrays.get(name)
+        if cached is not None and version is not None and cached[0] == version:
+            return cached[1]
+        if version is None or not self.has_array(name):
             raise DatasetError(
                 f"clip {self.id!r} in {self.dataset.path} has no array {name!r}; it has: {', '.join(self.array_names()) or 'none'}"
             )
-        return zarr.open_array(self.dataset._store, path=f"{self._zpath}/{'/'.join(parts)}", mode="r")
+        array = zarr.open_array(self.dataset._store, path=f"{self._zpath}/{'/'.join(parts)}", mode="r")
+        self._arrays[name] = (version, array)
+        return array
 
     def has_array(self, name: str) -> bool:
         """True when the clip has an array of this name."""

@@ -282,8 +282,10 @@ def test_write_array_replaces_whole_arrays_and_leaves_no_temporaries(tmp_path, m
     clip.write_array("source/rgb", second, chunk_frames=2)
     np.testing.assert_array_equal(clip.read_array("source/rgb"), second)
     clip.write_array("custom/x", np.arange(10.0))
+    reader = ds.clip("c0")
+    assert reader.read_array("custom/x").shape == (10,)  # opened and kept by this reader
     clip.write_array("custom/x", np.arange(3.0))
-    assert clip.read_array("custom/x").tolist() == [0.0, 1.0, 2.0]
+    assert reader.read_array("custom/x").tolist() == [0.0, 1.0, 2.0], "a reader must see the rewritten array"
     hidden = [p for p in (tmp_path / "d.zarr").rglob(".*")]
     assert hidden == []
     with pytest.raises(DatasetError, match="is a group"):
