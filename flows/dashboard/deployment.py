@@ -1,0 +1,75 @@
+"""The flow the dashboard starts, and the process that serves it as a Prefect deployment.
+
+`dashboard_run(request)` takes a RunRequest as a dict and calls the same code as `embodiswap
+run` (`flows.commands.run.execute`), so a dataset started from the browser is made exactly as
+one started from the terminal; the dataset flow is its subflow in Prefect's UI.
+
+Why `flow.serve` and not a process work pool with `prefect worker start`: serving needs no work
+pool, no code storage and no deployment step; the deployment lives exactly as long as the
+dashboard (it is a child process that one Ctrl-C stops), and its flow runs are subprocesses of
+it, so stopping its process group stops them. A work pool earns its place when workers run on
+other machines; the Docker compose file runs this same module as its "worker" service.
+
+Run as `python -m embodiswap.flows.dashboard.deployment --data-root DIR`; requests whose paths
+leave the data root are refused here too, not only by the web app.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+from prefect import flow
+
+FLOW_NAME = "embodiswap-dashboard-run"
+DEPLOYMENT_NAME = "dashboard"
+DEPLOYMENT = f"{FLOW_NAME}/{DEPLOYMENT_NAME}"
+DATA_ROOT_ENV = "EMBODISWAP_DATA_ROOT"
+
+
+@flow(name=FLOW_NAME, log_prints=True)
+def dashboard_run(request: dict[str, Any], settings: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Make or continue a dataset, like `embodiswap run`.
+
+    Args:
+        request: a `RunRequest` as a dict (`out` an absolute path inside the data root).
+        settings: pipeline settings that replace the request's (resuming a dataset with the
+            settings it was made with), or None.
+
+    Returns:
+        The run's summary (clips per state, steps that ran and came from the cache).
+    """
+    from embodiswap.flows.commands.run import execute
+    from embodiswap.flows.dashboard.forms import check_paths
+    from embodiswap.flows.dashboard.paths import DataRoot
+    from embodiswap.flows.requests import RunRequest
+    from embodiswap.storage.dataset import Dataset
+
+    req = RunRequest.model_validate(request)
+    root = os.environ.get(DATA_ROOT_ENV)
+    if root:
+        check_paths(req, DataRoot(root))
+    if req.source != "dataset":
+        # Kept so that resuming replays the request: a killed run may not have created every clip.
+        Dataset.create(req.out, attrs={"request": req.model_dump(mode="json")})
+    summary = execute(req, settings)
+    st = summary["clip_states"]
+    print(f"{req.out}: {st['done']} done, {st['failed']} failed, {st['partial']} partial; "
+          f"{summary['steps_ran']} steps ran, {summary['steps_cached']} from the cache")
+    return {k: summary[k] for k in ("dataset", "clip_states", "per_step", "steps_ran", "steps_cached") if k in summary}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="serve the dashboard's flow as a Prefect deployment")
+    parser.add_argument("--data-root", required=True, help="the only folder runs may read and write")
+    parser.add_argument("--limit", type=int, default=4, help="runs at most this many flow runs at once")
+    args = parser.parse_args(argv)
+    os.environ[DATA_ROOT_ENV] = str(args.data_root)
+    dashboard_run.serve(name=DEPLOYMENT_NAME, limit=args.limit, print_starting_message=False,
+                        description="Start or resume a dataset from the EmbodiSwap dashboard")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,88 @@
+"""Start the dashboard's deployment and read its runs through the Prefect API.
+
+Each run is tagged `dataset:<name>`, so the runs of a dataset are found in Prefect itself (they
+survive a restart of the dashboard) and a second run of a dataset is refused while one is active
+(two writers on one clip would write the same chunks).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from embodiswap.flows.dashboard.deployment import DEPLOYMENT
+from embodiswap.flows.requests import RunRequest
+
+
+class RunConflict(RuntimeError):
+    """A run of this dataset is already scheduled or running."""
+
+
+def dataset_tag(name: str) -> str:
+    return f"dataset:{name}"
+
+
+def run_url(ui_url: str | None, flow_run_id: str) -> str | None:
+    """The run's page in Prefect's UI."""
+    return f"{ui_url.rstrip('/')}/runs/flow-run/{flow_run_id}" if ui_url else None
+
+
+def _describe(run: Any, ui_url: str | None) -> dict[str, Any]:
+    state = run.state
+    return {
+        "id": str(run.id),
+        "name": run.name,
+        "state": state.name if state else "Unknown",
+        "state_type": state.type.value if state else "UNKNOWN",
+        "final": bool(state and state.is_final()),
+        "message": (state.message or "") if state else "",
+        "tags": list(run.tags or []),
+        "created": run.created.isoformat() if run.created else None,
+        "url": run_url(ui_url, str(run.id)),
+    }
+
+
+async def latest_run(name: str, ui_url: str | None = None) -> dict[str, Any] | None:
+    """The newest dashboard run of a dataset, or None."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterTags
+    from prefect.client.schemas.sorting import FlowRunSort
+
+    async with get_client() as client:
+        runs = await client.read_flow_runs(
+            flow_run_filter=FlowRunFilter(tags=FlowRunFilterTags(all_=[dataset_tag(name)])),
+            sort=FlowRunSort.EXPECTED_START_TIME_DESC, limit=1,
+        )
+    return _describe(runs[0], ui_url) if runs else None
+
+
+async def start_run(name: str, req: RunRequest, settings: dict | None, mode: str, ui_url: str | None = None) -> dict[str, Any]:
+    """Create a flow run of the deployment for a dataset and return at once (it starts within seconds).
+
+    Args:
+        name: the dataset's name (its tag).
+        req: the validated request (paths already inside the data root).
+        settings: pipeline settings to run with instead of the request's (resume), or None.
+        mode: `new`, `resume` or `retry-failed`, kept as a tag.
+    """
+    from prefect.deployments import arun_deployment
+
+    current = await latest_run(name, ui_url)
+    if current is not None and not current["final"]:
+        raise RunConflict(f"dataset {name!r} already has a run in progress ({current['state']}): {current['url'] or current['id']}")
+    run = await arun_deployment(
+        DEPLOYMENT, parameters={"request": req.model_dump(mode="json"), "settings": settings},
+        timeout=0, tags=[dataset_tag(name), f"mode:{mode}"], as_subflow=False,
+    )
+    return _describe(run, ui_url) | {"dataset": name, "mode": mode}
+
+
+async def deployment_ready() -> bool:
+    """True once the flow server has registered the deployment."""
+    from prefect.client.orchestration import get_client
+
+    async with get_client() as client:
+        try:
+            await client.read_deployment_by_name(DEPLOYMENT)
+        except Exception:
+            return False
+    return True
