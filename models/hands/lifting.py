@@ -178,18 +178,20 @@ class Track:
     def last(self) -> Detection:
         return self.detections[-1]
 
-    def handedness_score(self, side_weight: float = 1.0, chirality_weight: float = 0.25) -> float:
-        """> 0 right, < 0 left: the egocentric side prior, with 3D chirality as the tie-breaker.
+    def handedness_score(self, side_weight: float = 1.0, chirality_weight: float = 0.0) -> float:
+        """> 0 right, < 0 left: the egocentric side prior, optionally with 3D chirality.
 
-        The side prior leads because the detector's 3D shape is not always right about which
-        side of the hand faces the camera: on the real photo ../shared/data/images/
-        wilor_ego_kitchen.jpg its landmarks give the (clearly right) tong hand a left-handed
-        chirality. Chirality decides when the side is ambiguous (a hand near the centre with
-        a vertical forearm).
+        Chirality is off by default because MediaPipe's metric landmarks carry no information
+        beyond its own label: on ../shared/data/images/wilor_ego_kitchen.jpg, the real video
+        and synthetic clips the sign of `chirality(world landmarks)` agreed with the detector's
+        label every time, and that label was wrong for the right hand in the photo and in the
+        synthetic clips (and did not flip on the mirrored photo).
         """
-        c = np.tanh(np.array([d.chirality for d in self.detections]) / 0.3)
         s = np.array([d.side for d in self.detections])
-        return float(side_weight * s.mean() + chirality_weight * c.mean())
+        score = side_weight * s.mean()
+        if chirality_weight:
+            score += chirality_weight * np.tanh(np.array([d.chirality for d in self.detections]) / 0.3).mean()
+        return float(score)
 
 
 def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float = 0.25, max_gap: int = 5) -> list[Track]:

@@ -3,7 +3,8 @@
 Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
 - sure foreground: the skeleton's bones drawn thick, and the first part of the forearm axis;
 - probable foreground: the keypoints' convex hull dilated, and a forearm band running from the
-  wrist away from the middle knuckle to the image border (the sleeve is part of the actor);
+  wrist to the image border towards the shoulder of the hand's side (the sleeve is part of
+  the actor);
 - probable background: a ring around those; sure background: everything farther.
 GrabCut then grows the mask over the skin and sleeve colours. Over time, each frame's mask
 is voted with its two neighbours' masks shifted by the hand's 2D motion (a majority of three),
@@ -36,6 +37,11 @@ class GrabCutMask:
         background_margin: ring of probable background beyond the probable foreground, fraction
             of hand size; beyond it is sure background.
         temporal: vote each frame's mask with its neighbours' (motion-compensated).
+        forearm_prior: "shoulder": the forearm runs from the wrist to the shoulder of the
+            hand's side, below the image (first-person video); "axis": it continues the hand's
+            axis (a straight wrist; third-person views).
+        shoulder_xy: the right shoulder's position as fractions of (width, height) of the
+            image; the left one is mirrored.
     """
 
     def __init__(
@@ -48,6 +54,8 @@ class GrabCutMask:
         forearm_width: float = 1.4,
         background_margin: float = 0.6,
         temporal: bool = True,
+        forearm_prior: str = "shoulder",
+        shoulder_xy: tuple[float, float] = (1.0, 1.1),
     ) -> None:
         self.iterations = iterations
         self.work_px = work_px
@@ -57,9 +65,36 @@ class GrabCutMask:
         self.forearm_width = forearm_width
         self.background_margin = background_margin
         self.temporal = temporal
+        if forearm_prior not in ("shoulder", "axis"):
+            raise ValueError(f"forearm_prior must be 'shoulder' or 'axis', not {forearm_prior!r}")
+        self.forearm_prior = forearm_prior
+        self.shoulder_xy = tuple(shoulder_xy)
 
-    def seeds(self, uv: np.ndarray, height: int, width: int) -> np.ndarray:
-        """(H, W) uint8 GrabCut labels (cv2.GC_*) for one frame's keypoints (21, 2) pixels."""
+    def forearm_direction(self, uv: np.ndarray, height: int, width: int, hand: str | None) -> np.ndarray:
+        """Unit 2D direction from the wrist along the forearm.
+
+        In first-person video the forearm runs from the wrist towards the shoulder, which is
+        below the image on the hand's side (`shoulder_xy`). The hand's own axis (middle knuckle
+        -> wrist) is right only for a straight wrist: on the synthetic clips, with true
+        keypoints, the axis gave a mean mask IoU of 0.14 and the shoulder direction 0.74 (a
+        search for the most uniform direction in between, 0.14: a dark sleeve on a dark table
+        has no contrast). Without a known hand side the axis is used.
+        """
+        if self.forearm_prior == "shoulder" and hand in ("left", "right"):
+            fx, fy = self.shoulder_xy
+            target = np.array([width * (fx if hand == "right" else 1.0 - fx), height * fy])
+            d = target - uv[WRIST]
+        else:
+            d = uv[WRIST] - uv[MIDDLE_MCP]
+        n = np.linalg.norm(d)
+        return d / n if n > 1e-9 else np.array([0.0, 1.0])
+
+    def seeds(self, uv: np.ndarray, height: int, width: int, forearm_dir: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) uint8 GrabCut labels (cv2.GC_*) for one frame's keypoints (21, 2) pixels.
+
+        `forearm_dir` is the unit direction of the forearm from the wrist (default: the hand's
+        axis continued, middle knuckle -> wrist).
+        """
         hand_px = max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
         palm_px = max(float(np.linalg.norm(uv[INDEX_MCP] - uv[PINKY_MCP])), 0.5 * hand_px)
         probable = np.zeros((height, width), np.uint8)
@@ -72,7 +107,7 @@ class GrabCutMask:
         for a, b in HAND_BONES:
             cv2.line(sure, tuple(map(int, pts[a])), tuple(map(int, pts[b])), 1, bone)
         if self.forearm:
-            d = uv[WRIST] - uv[MIDDLE_MCP]
+            d = uv[WRIST] - uv[MIDDLE_MCP] if forearm_dir is None else np.asarray(forearm_dir, dtype=np.float64)
             d = d / (np.linalg.norm(d) + 1e-9)
             end = uv[WRIST] + d * 2.0 * (width + height)  # well past the border
             band = max(1, int(round(self.forearm_width * palm_px)))
@@ -87,10 +122,11 @@ class GrabCutMask:
         labels[sure > 0] = cv2.GC_FGD
         return labels
 
-    def frame_mask(self, rgb: np.ndarray, uv: np.ndarray) -> np.ndarray:
-        """(H, W) bool mask of one frame from its keypoints (21, 2) pixels."""
+    def frame_mask(self, rgb: np.ndarray, uv: np.ndarray, hand: str | None = None) -> np.ndarray:
+        """(H, W) bool mask of one frame from its keypoints (21, 2) pixels; `hand` left/right."""
         H, W = rgb.shape[:2]
-        labels = self.seeds(uv, H, W)
+        direction = self.forearm_direction(uv, H, W, hand) if self.forearm else None
+        labels = self.seeds(uv, H, W, direction)
         ys, xs = np.nonzero(labels != cv2.GC_BGD)
         if len(xs) == 0:
             return np.zeros((H, W), bool)
@@ -124,7 +160,7 @@ class GrabCutMask:
         uv = np.asarray(hands.keypoints_2d, dtype=np.float64)
         masks = np.zeros((T, H, W), bool)
         for t in np.flatnonzero(valid):
-            masks[t] = self.frame_mask(clip.rgb[t], uv[t])
+            masks[t] = self.frame_mask(clip.rgb[t], uv[t], hands.hand)
         if self.temporal and T > 1:
             masks = temporal_vote(masks, uv, valid)
         return masks

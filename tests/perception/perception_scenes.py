@@ -74,13 +74,15 @@ def right_hand_shape() -> np.ndarray:
 
 
 def drawn_hand(
-    uv: np.ndarray, background: np.ndarray, skin=(205, 150, 120), sleeve=(40, 60, 150)
+    uv: np.ndarray, background: np.ndarray, forearm_to=None, skin=(205, 150, 120), sleeve=(40, 60, 150)
 ) -> tuple[np.ndarray, np.ndarray]:
     """Draw a flat hand (thick bones, filled palm) and a sleeved forearm to the border.
 
     Args:
         uv: (21, 2) keypoints, pixels.
         background: (H, W, 3) uint8.
+        forearm_to: (x, y) pixel the forearm runs towards (a shoulder); None continues the
+            hand's axis (a straight wrist).
 
     Returns:
         rgb (H, W, 3) uint8 and the true mask (H, W) bool.
@@ -91,12 +93,13 @@ def drawn_hand(
     img = background.copy()
     mask = np.zeros((H, W), np.uint8)
     hand_px = float(np.linalg.norm(uv[9] - uv[0]))
-    d = (uv[0] - uv[9]) / (np.linalg.norm(uv[0] - uv[9]) + 1e-9)
+    d = uv[0] - uv[9] if forearm_to is None else np.asarray(forearm_to, dtype=np.float64) - uv[0]
+    d = d / (np.linalg.norm(d) + 1e-9)
     end = uv[0] + d * 3 * (W + H)
     width = int(0.9 * np.linalg.norm(uv[5] - uv[17]))
     pts = np.round(uv).astype(np.int32)
     for layer, colour in ((img, sleeve), (mask, 1)):
-        cv2.line(layer, tuple(map(int, uv[0] + 0.3 * hand_px * d)), tuple(map(int, end)), colour, width)
+        cv2.line(layer, tuple(map(int, uv[0] + 0.2 * hand_px * d)), tuple(map(int, end)), colour, width)
     for layer, colour in ((img, skin), (mask, 1)):
         cv2.fillConvexPoly(layer, cv2.convexHull(pts[[0, 1, 5, 9, 13, 17]]), colour)
         for a, b in HAND_BONES:

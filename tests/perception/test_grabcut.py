@@ -26,13 +26,15 @@ def _track(uv: np.ndarray, valid: np.ndarray) -> HandTrack:
     )
 
 
-def drawn_clip(T: int = 4, W: int = 320, H: int = 240):
+def drawn_clip(T: int = 4, W: int = 320, H: int = 240, bent_wrist: bool = True):
+    """A right hand drawn over a texture; its forearm runs to a shoulder below the image's
+    bottom right (first person, `bent_wrist`) or straight on from the hand."""
     K = pinhole_from_fov(W, H, 70.0)
     bg = textured_background(H, W, seed=3)
     frames, masks, uvs = [], [], []
     for t in range(T):
         uv = project(right_hand_shape() + np.array([0.02 + 0.01 * t, -0.01, 0.35]), K)
-        rgb, m = drawn_hand(uv, bg)
+        rgb, m = drawn_hand(uv, bg, forearm_to=(W * 1.05, H * 1.15) if bent_wrist else None)
         frames.append(rgb)
         masks.append(m)
         uvs.append(uv)
@@ -52,10 +54,20 @@ def test_mask_recovers_a_drawn_hand_and_sleeve():
     for t in (0, 1, 3):
         assert iou(masks[t], truth[t]) > 0.7, t
     # without GrabCut the seeds alone would be a worse mask: it really grows to the colours
-    seeds = GrabCutMask().seeds(uv[0], *truth.shape[1:])
+    g = GrabCutMask()
+    seeds = g.seeds(uv[0], *truth.shape[1:], g.forearm_direction(uv[0], *truth.shape[1:], "right"))
     from cv2 import GC_FGD, GC_PR_FGD
 
     assert iou(np.isin(seeds, (GC_FGD, GC_PR_FGD)), truth[0]) < iou(masks[0], truth[0])
+
+
+def test_straight_forearm_with_the_axis_prior():
+    clip, truth, uv = drawn_clip(T=1, bent_wrist=False)
+    masks = GrabCutMask(forearm_prior="axis")(clip, _track(uv, np.ones(1, bool)))
+    assert iou(masks[0], truth[0]) > 0.7
+    # the shoulder prior on a straight-on forearm misses part of the sleeve
+    bent = GrabCutMask()(clip, _track(uv, np.ones(1, bool)))
+    assert iou(bent[0], truth[0]) < iou(masks[0], truth[0])
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.is_file(), reason=f"{DEFAULT_MODEL_PATH} missing: run `make mediapipe-model`")
