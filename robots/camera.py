@@ -59,11 +59,15 @@ class PinholeCamera:
         """The OpenGL projection matrix for PyBullet, column-major (16 floats).
 
         TinyRenderer rasterises with a one-pixel vertical offset; `cy + 1` puts points within
-        0.02 px of their K projection (measured, see REFERENCE.md). EGL needs no offset.
+        0.02 px of their K projection (measured, see REFERENCE.md). OpenGL (EGL) samples pixel
+        centres at +0.5 while K (OpenCV) puts them at integers: `cx + 0.5, cy + 0.5` (measured:
+        without it an EGL render sits 0.5 px up and left of K's projection, with it within 0.1 px).
         """
         fx, fy, cx, cy = self._k
         if tinyrenderer:
             cy = cy + 1.0
+        else:
+            cx, cy = cx + 0.5, cy + 0.5
         W, H, n, f = self.width, self.height, self.near_m, self.far_m
         P = np.array(
             [

@@ -61,8 +61,10 @@ class GripperSpec(BaseModel):
         """Joint values (..., len(joints)) for apertures (...), metres, clamped to the curve's range."""
         a = np.asarray(aperture_m, dtype=np.float64)
         xs = np.array([p[0] for p in self.curve])
-        ys = np.array([p[1] for p in self.curve])  # (P, G)
+        ys = np.array([p[1] for p in self.curve], dtype=np.float64).reshape(len(self.curve), -1)  # (P, G)
         a = np.clip(a, xs[0], xs[-1])
+        if ys.shape[1] == 0:
+            return np.zeros(a.shape + (0,))
         return np.stack([np.interp(a, xs, ys[:, g]) for g in range(ys.shape[1])], axis=-1)
 
 
