@@ -97,7 +97,6 @@ def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.nd
                            frames_ok: np.ndarray) -> float | None:
     """Mean IoU of the rendered robot mask against the robot rendered at the true pose."""
     from embodiswap.robots.camera import PinholeCamera
-    from embodiswap.robots.ik import solve_poses
     from embodiswap.robots.render import RobotRenderer
 
     idx = np.flatnonzero(frames_ok)
@@ -108,20 +107,39 @@ def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.nd
     T_world_camera = ctx.read("hands/camera_pose")
     T_world_camera_true = ctx.read("annotations/camera_pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"])
-    T_base_tool = np.linalg.inv(T_world_base) @ robot.tool_from_hand(T_world_camera_true[idx] @ T_camera_gripper_true[idx])
-    q, err = solve_poses(robot, T_base_tool, seeds=ctx.read("ik/joints")[idx])
+    q = _joints_at_true_pose(ctx, robot, T_camera_gripper_true, T_world_camera_true, T_world_base)[idx]
     masks = ctx.read("render/mask")
     W, H = info.size
     renderer = RobotRenderer(robot, PinholeCamera(np.asarray(info.K), W, H), renderer=ctx.settings.render.renderer)
     ious = []
     try:
         for j, t in enumerate(idx):
-            _, _, m_true = renderer.render(q[j], float(aperture_true[t]), T_world_base, T_world_camera[t])
+            _, _, m_true = renderer.render(q[j], float(aperture_true[t]), T_world_base, T_world_camera_true[t])
             union = np.logical_or(m_true, masks[t]).sum()
             ious.append(1.0 if union == 0 else np.logical_and(m_true, masks[t]).sum() / union)
     finally:
         renderer.close()
     return round(float(np.mean(ious)), 4)
+
+
+def _joints_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true, T_world_camera_true, T_world_base) -> np.ndarray:
+    """The joint trajectory the ik step would solve for the true gripper poses.
+
+    IK is deterministic, so where the estimated poses are the true ones (the `annotations`
+    backends) this is exactly `ik/joints`; otherwise the true trajectory is solved the same way
+    (placement kept), so the comparison measures the perception error, not an IK branch flip.
+    """
+    from embodiswap.robots.ik import solve_trajectory
+
+    T_est, v_est = ctx.read("retarget/gripper_pose"), ctx.read("retarget/valid")
+    T_wc_est = ctx.read("hands/camera_pose")
+    v_true = np.all(np.isfinite(T_camera_gripper_true.reshape(len(T_camera_gripper_true), -1)), axis=1)
+    same = np.array_equal(v_est, v_true) and np.array_equal(T_est[v_est], T_camera_gripper_true[v_true]) \
+        and np.array_equal(T_wc_est, T_world_camera_true)
+    if same:
+        return ctx.read("ik/joints")
+    T_base_tool = np.linalg.inv(T_world_base) @ robot.tool_from_hand(T_world_camera_true @ T_camera_gripper_true)
+    return solve_trajectory(robot, T_base_tool, v_true).joints
 
 
 task = make_task(STEP, compute, OUTPUTS)

@@ -58,8 +58,10 @@ def test_run_makes_every_output(finished):
         # the robot is drawn where the hand was: robot pixels in the composite differ from the background
         mask = clip.read_array("render/mask")
         assert mask.any()
-        comp, bg = clip.read_array("composite/rgb"), clip.read_array("inpaint/rgb")
-        assert np.array_equal(comp[~mask], bg[~mask])
+        comp, bg = (clip.read_array(n).astype(np.int16) for n in ("composite/rgb", "inpaint/rgb"))
+        # outside the robot the composite is the background (up to the lossy image codec), inside it is not
+        assert np.abs(comp[~mask] - bg[~mask]).mean() < 2.0
+        assert np.abs(comp[mask] - bg[mask]).mean() > 10.0
 
 
 def test_quality_is_exact_with_annotation_backends(finished):
@@ -104,21 +106,26 @@ def test_changing_one_setting_recomputes_only_its_dependents(finished, tmp_path)
     assert summary["steps_cached"] == 2 * (len(STEP_NAMES) - 3)
 
 
-def test_corrupt_source_fails_alone(finished, tmp_path):
-    out, _ = finished
-    copy = tmp_path / "corrupt.zarr"
-    shutil.copytree(out, copy)
-    ds = Dataset.open(copy)
-    bad, good = ds.clip_ids()
-    chunk = next(p for p in (copy / "clips" / bad / "source" / "rgb").rglob("*") if p.is_file() and p.name != "zarr.json")
+def test_corrupt_source_fails_alone(prefect_server, tmp_path):
+    """A dataset made by the synthetic source, one clip's frames corrupted before the run."""
+    from embodiswap.storage.sources.synthetic import SynthSettings, write_clips
+
+    path = tmp_path / "corrupt.zarr"
+    bad, good = write_clips(Dataset.create(path), SynthSettings(actions=["open", "place"], frames=8, size="160x120"), progress=False)
+    chunk = next(p for p in sorted((path / "clips" / bad / "source" / "rgb").rglob("*")) if p.is_file() and p.name != "zarr.json")
     chunk.write_bytes(b"not a chunk" * 10)
-    proc = subprocess.run([EXE, "run", "--out", str(copy), "--source", "dataset", "--json"], capture_output=True, text=True, timeout=900)
+    proc = subprocess.run([EXE, "run", "--out", str(path), "--source", "dataset", "--json"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]  # failures are reported, not fatal, without --strict
     summary = json.loads(proc.stdout[proc.stdout.index("{"):])
     assert summary["clips"][bad]["state"] == "failed"
     assert summary["clips"][bad]["failed_step"] == "ingest"
     assert summary["clips"][good]["state"] == "done"
-    info = subprocess.run([EXE, "info", str(copy), "--json"], capture_output=True, text=True, timeout=300)
-    assert summary["clips"][bad]["reason"] and summary["clips"][bad]["reason"][:20] in info.stdout
+    info = subprocess.run([EXE, "info", str(path), "--json"], capture_output=True, text=True, timeout=300)
+    reported = json.loads(info.stdout)
+    row = next(c for c in reported["clips"] if c["id"] == bad)
+    assert row["steps"]["ingest"]["status"] == "failed" and row["steps"]["ingest"]["reason"]
+    strict = subprocess.run([EXE, "run", "--out", str(path), "--source", "dataset", "--strict"], capture_output=True, text=True, timeout=900)
+    assert strict.returncode == 1
 
 
 def test_sigkill_mid_run_then_resume_equals_uninterrupted(finished, tmp_path):

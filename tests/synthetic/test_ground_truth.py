@@ -1,0 +1,130 @@
+"""The synthetic ground truth is right, not just present: it agrees with what was rendered."""
+
+import numpy as np
+import pytest
+
+from embodiswap.storage.sources.synthetic import (
+    EPIC_K,
+    VISIBLE_NEAR_MARGIN_M,
+    egocentric_camera,
+    generate_clip,
+)
+
+ACTIONS = ("open", "close", "pour", "cut", "place")
+
+
+def _pixels(clip):
+    uv = np.rint(clip.keypoints_2d).astype(int)
+    t = np.arange(clip.num_frames)[:, None]
+    return t, uv[..., 1].clip(0, clip.size[1] - 1), uv[..., 0].clip(0, clip.size[0] - 1)
+
+
+def test_camera_is_epic_like_with_square_pixels():
+    full = egocentric_camera(1920, 1080)
+    np.testing.assert_allclose(full.K, EPIC_K)
+    small = egocentric_camera(320, 240)  # 4:3: centre crop of 1440x1080, then scaled
+    fx, fy, cx, cy = small.K[0, 0], small.K[1, 1], small.K[0, 2], small.K[1, 2]
+    assert fx == pytest.approx(1050 * 320 / 1440) and fy == pytest.approx(fx)
+    assert (cx, cy) == pytest.approx((160.0, 120.0))
+
+
+@pytest.mark.parametrize("action", ACTIONS)
+def test_3d_keypoints_project_onto_2d_keypoints(clips, action):
+    clip = clips[action]
+    K = clip.K
+    p = clip.keypoints_3d.astype(np.float64)
+    wrist_m = np.linalg.norm(p[:, 0], axis=-1)
+    assert (wrist_m > 0.3).all() and (wrist_m < 0.7).all(), f"wrist {wrist_m.min():.2f}-{wrist_m.max():.2f} m from the camera"
+    assert (p[..., 2] > 0.15).all()
+    uv = np.stack([K[0, 0] * p[..., 0] / p[..., 2] + K[0, 2], K[1, 1] * p[..., 1] / p[..., 2] + K[1, 2]], -1)
+    assert np.abs(uv - clip.keypoints_2d).max() < 0.5
+
+
+@pytest.mark.parametrize("action", ACTIONS)
+def test_camera_poses_map_3d_keypoints_consistently(clips, action):
+    """World keypoints (through the stored camera poses) move rigidly with the hand: the
+    bone lengths measured from the camera-frame keypoints stay constant over the clip."""
+    clip = clips[action]
+    p = clip.keypoints_3d.astype(np.float64)
+    bones = np.linalg.norm(p[:, 6] - p[:, 5], axis=-1)  # index proximal phalanx
+    assert bones.std() < 1e-5 and 0.03 < bones.mean() < 0.05
+    R = clip.T_world_camera[:, :3, :3]
+    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+
+
+@pytest.mark.parametrize("action", ACTIONS)
+def test_depth_at_visible_keypoints_matches_their_z(clips, action):
+    """Within 1 cm; the wrist and thumb CMC lie deeper inside the hand than 1 cm (their
+    depth beneath the skin is the clip's keypoint_surface_offset_m) and get that bound."""
+    clip = clips[action]
+    t, v, u = _pixels(clip)
+    d = clip.depth_m[t, v, u]
+    z = clip.keypoints_3d[..., 2]
+    vis = clip.keypoint_visible
+    assert vis.sum() >= 10, f"{action}: too few visible keypoints to test ({vis.sum()})"
+    bound = np.maximum(0.01, clip.keypoint_surface_offset_m + VISIBLE_NEAR_MARGIN_M)
+    assert (bound == 0.01).sum() >= 19
+    err = np.abs(d - z)
+    assert (err[vis] <= np.broadcast_to(bound, err.shape)[vis] + 1e-6).all()
+
+
+@pytest.mark.parametrize("action", ACTIONS)
+def test_surface_lies_at_the_keypoints_where_the_hand_is_seen(clips, action):
+    """Independent of the visibility flags: at every in-image keypoint pixel that shows the
+    hand and is not covered by something much nearer, the rendered hand surface is one skin
+    depth in front of the joint centre (a misaligned projection or FK would break this)."""
+    clip = clips[action]
+    t, v, u = _pixels(clip)
+    on_hand = clip.mask[t, v, u]
+    d = clip.depth_m[t, v, u]
+    z = clip.keypoints_3d[..., 2]
+    expected = z - clip.keypoint_surface_offset_m
+    near = on_hand & (np.abs(d - expected) < 0.02)
+    assert near.sum() >= 10
+    assert np.median(np.abs(d - expected)[near]) < 0.004
+
+
+@pytest.mark.parametrize("action", ACTIONS)
+def test_visible_keypoints_lie_inside_the_body_mask(clips, action):
+    clip = clips[action]
+    t, v, u = _pixels(clip)
+    assert clip.mask[t, v, u][clip.keypoint_visible].all()
+    assert clip.hand_valid.all(), "the scripted hand stays in view"
+    assert clip.mask.any(axis=(1, 2)).all()
+
+
+@pytest.mark.parametrize("action", ACTIONS)
+def test_background_differs_from_the_frame_only_inside_the_mask(clips, action):
+    clip = clips[action]
+    changed = np.any(clip.background_rgb != clip.rgb, axis=-1) | (clip.background_depth_m != clip.depth_m)
+    assert not (changed & ~clip.mask).any()
+    # under the hand the background is what the hand was hiding: farther away
+    m = clip.mask
+    assert (clip.background_depth_m[m] >= clip.depth_m[m] - 1e-5).all()
+    assert (clip.background_depth_m[m] > clip.depth_m[m] + 0.005).mean() > 0.9
+    assert changed[m].mean() > 0.5
+
+
+def test_banded_background_equals_the_full_hand_free_render(settings):
+    """The fast path (re-render only bands under the mask) gives the full render's pixels."""
+    fast = generate_clip("place", 0, settings.model_copy(update={"exact_background": False}))
+    exact = generate_clip("place", 0, settings)
+    np.testing.assert_array_equal(fast.rgb, exact.rgb)
+    m = exact.mask
+    same = np.all(fast.background_rgb == exact.background_rgb, axis=-1)
+    assert same[m].mean() > 0.999
+    assert same[~m].all()
+    assert np.abs(fast.background_depth_m - exact.background_depth_m).max() < 1e-4
+
+
+def test_left_hand_is_the_mirror_of_the_right(clips, left_pour):
+    right = clips["pour"]
+    W = right.size[0]
+    np.testing.assert_allclose(left_pour.keypoints_3d[..., 0], -right.keypoints_3d[..., 0], atol=1e-6)
+    np.testing.assert_allclose(left_pour.keypoints_3d[..., 1:], right.keypoints_3d[..., 1:], atol=1e-6)
+    np.testing.assert_allclose(left_pour.keypoints_2d[..., 0], W - right.keypoints_2d[..., 0], atol=1e-3)
+    flipped = right.mask[:, :, ::-1]
+    iou = (flipped & left_pour.mask).sum() / (flipped | left_pour.mask).sum()
+    assert iou > 0.9
+    assert left_pour.hand == "left" and left_pour.extra["dominant_hand"] == "left"
+    assert left_pour.clip_id.endswith("-left")
