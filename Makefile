@@ -28,8 +28,11 @@ $(MEDIAPIPE_TASK):
 venv: $(STAMP)
 
 demo: venv
-	$(BIN)/embodiswap synth --out $(DEMO_OUT)/synthetic.zarr --clips 1 --frames 24 --size 320x240 --seed 0
-	$(BIN)/embodiswap info $(DEMO_OUT)/synthetic.zarr
+	# synthetic demonstrations of all five actions -> UR10 + Robotiq 2F-85 composites with labels
+	$(BIN)/embodiswap run --out $(DEMO_OUT)/demo.zarr --robot ur10_2f85 --source synthetic \
+		--actions open,close,pour,cut,place --clips 1 --frames 36 --size 320x240 --seed 0 \
+		--contact-sheet $(DEMO_OUT)/contact_sheet.png
+	$(BIN)/embodiswap info $(DEMO_OUT)/demo.zarr
 
 test: venv
 	$(BIN)/pytest -q

@@ -16,6 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true", help="exit non-zero if any clip failed")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
+    parser.add_argument("--contact-sheet", metavar="PNG", help="also write a contact sheet of source frames beside composites")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a pipeline setting by its dotted name, e.g. render.feather_px=2 (value as JSON)")
 
@@ -111,10 +112,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2
     summary = execute(req, overrides, verbose=args.verbose)
+    if args.contact_sheet:
+        from embodiswap.flows.report import contact_sheet
+
+        note = "synthetic clips" if req.source == "synthetic" else ""
+        summary["contact_sheet"] = str(contact_sheet(req.out, args.contact_sheet, note=note))
+    from embodiswap.tasks.inspect import recording_path
+
+    summary["recordings"] = str(recording_path(req.out, "x").parent)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:
         print_summary(summary)
+        if args.contact_sheet:
+            print(f"contact sheet: {summary['contact_sheet']}")
+        print(f"Rerun recordings: {summary['recordings']}/<clip>.rrd  (open one with: embodiswap inspect {req.out} --clip ID [--serve])")
     if args.strict and summary["clip_states"]["failed"]:
         return 1
     return 0
