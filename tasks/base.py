@@ -184,8 +184,10 @@ def _shapes(clip: Clip, prefix: str) -> dict[str, list[int]]:
 
 
 def _job_key(_ctx: Any, inputs: dict[str, Any]) -> str:
+    """Prefect's cache key: the step key (content-addressed) in this dataset."""
     job = inputs["job"]
-    return job.key if isinstance(job, StepJob) else job["key"]
+    job = job if isinstance(job, StepJob) else StepJob.model_validate(job)
+    return f"{job.key}-{canonical_hash(job.dataset)[:8]}"
 
 
 def make_task(step: str, compute: Callable[[StepContext], dict | None], outputs: str):

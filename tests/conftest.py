@@ -56,6 +56,7 @@ def prefect_server(tmp_path_factory):
     proc = subprocess.Popen([str(Path(sys.executable).parent / "prefect"), "server", "start", "--host", "127.0.0.1",
                              "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     url = f"http://127.0.0.1:{port}/api"
+    started = time.time()
     deadline = time.time() + 120
     while True:
         try:
@@ -67,6 +68,7 @@ def prefect_server(tmp_path_factory):
         if proc.poll() is not None or time.time() > deadline:
             raise RuntimeError(f"the Prefect server did not start; see {home / 'server.log'}")
         time.sleep(0.5)
+    os.environ["EMBODISWAP_PREFECT_START_S"] = f"{time.time() - started:.1f}"  # reported by the benchmarks
     old = {k: os.environ.get(k) for k in ("PREFECT_API_URL", "PREFECT_HOME")}
     os.environ["PREFECT_API_URL"] = url
     os.environ["PREFECT_HOME"] = str(home)

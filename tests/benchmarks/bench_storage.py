@@ -22,7 +22,7 @@ from embodiswap.storage.dataset import ClipAttrs, Dataset
 W, H = 640, 480
 FRAMES = 24
 CODECS = ["zstd", "png", "jpegxl:lossless", "jpeg:90", "jpeg:95", "avif:80", "jpegxl:90"]
-REPEATS = 2  # best of two: the machine is shared
+REPEATS = 3  # best of three: the machine is shared
 
 
 def synthetic_frames(n: int = FRAMES) -> np.ndarray:

@@ -5,6 +5,7 @@ import pytest
 
 from embodiswap.storage.sources.synthetic import (
     EPIC_K,
+    VISIBLE_DEPTH_M,
     VISIBLE_NEAR_MARGIN_M,
     egocentric_camera,
     generate_clip,
@@ -62,6 +63,7 @@ def test_depth_at_visible_keypoints_matches_their_z(clips, action):
     z = clip.keypoints_3d[..., 2]
     vis = clip.keypoint_visible
     assert vis.sum() >= 10, f"{action}: too few visible keypoints to test ({vis.sum()})"
+    assert VISIBLE_DEPTH_M == 0.01
     bound = np.maximum(0.01, clip.keypoint_surface_offset_m + VISIBLE_NEAR_MARGIN_M)
     assert (bound == 0.01).sum() >= 19
     err = np.abs(d - z)

@@ -1,0 +1,159 @@
+"""The policy end to end at tiny size: input modes, what is frozen, the recipe, and that training learns."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from embodiswap.models.policy.policy import (
+    Policy,
+    TrainSettings,
+    build_policy,
+    cosine_lr,
+    make_optimizer,
+    predict,
+    training_step,
+)
+from embodiswap.models.policy.probe import ACTION_INPUTS, ActionInputs, ProbeSettings, action_inputs, l1_loss
+from embodiswap.models.policy.vjepa import vjepa_config
+
+SMALL_PROBE = ProbeSettings(dim=64, num_heads=4, num_queries=2)
+S = vjepa_config("vjepa-tiny").img_size
+
+
+def batch(n: int = 4, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    proprio = torch.eye(4).repeat(n, 1, 1)
+    proprio[:, :3, 3] = torch.rand(n, 3, generator=g)
+    return {
+        "frames": torch.rand(n, 3, S, S, generator=g),
+        "proprio": proprio,
+        "location": torch.rand(n, 3, generator=g),
+        "label": torch.rand(n, 9, generator=g),
+    }
+
+
+def test_paper_input_table():
+    assert ACTION_INPUTS["open"].location.value == "placeholder" and ACTION_INPUTS["cut"].location.value == "placeholder"
+    assert ACTION_INPUTS["close"].location.value == "placeholder"
+    assert ACTION_INPUTS["pour"].location.value == "noisy"
+    assert ACTION_INPUTS["place"].proprio.value == "placeholder" and ACTION_INPUTS["place"].location.value == "use"
+    assert all(ACTION_INPUTS[a].proprio.value == "use" for a in ("open", "close", "pour", "cut"))
+    with pytest.raises(KeyError, match="known: open"):
+        action_inputs("stir")
+    with pytest.raises(ValueError, match="noisy"):
+        ActionInputs(proprio="noisy")
+
+
+@pytest.mark.parametrize("action", ["open", "pour", "place"])
+def test_input_modes(action):
+    torch.manual_seed(0)
+    policy = build_policy("vjepa-tiny", action_inputs(action), allow_random=True, probe=SMALL_PROBE)
+    b = batch()
+    out = predict(policy, b)
+    assert out.shape == (4, 9)
+    other = dict(b, proprio=b["proprio"].clone(), location=b["location"] + 0.5)
+    other["proprio"][:, :3, 3] += 0.5
+    inputs = action_inputs(action)
+    if inputs.location.value == "noisy":
+        torch.manual_seed(1)
+        a = predict(policy, b)
+        torch.manual_seed(2)
+        assert not torch.allclose(a, predict(policy, b)), "noisy location must add noise"
+        return
+    moved = predict(policy, other)
+    # A placeholder input is never read: moving both changes the output only through a "use" input.
+    assert not torch.allclose(moved, out)
+    only_placeholder = dict(b)
+    if inputs.proprio.value == "placeholder":
+        only_placeholder["proprio"] = other["proprio"]
+        assert torch.equal(predict(policy, only_placeholder), out)
+        assert torch.equal(predict(policy, dict(b, proprio=None)), out)
+    if inputs.location.value == "placeholder":
+        only_placeholder["location"] = other["location"]
+        assert torch.equal(predict(policy, only_placeholder), out)
+        assert torch.equal(predict(policy, dict(b, location=None)), out)
+
+
+def test_missing_used_input_is_a_clear_error():
+    policy = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE)
+    with pytest.raises(ValueError, match="proprio"):
+        predict(policy, dict(batch(), proprio=None))
+
+
+@pytest.mark.parametrize("part", ["predictor+probe", "probe"])
+def test_encoder_always_frozen_predictor_by_setting(part):
+    torch.manual_seed(0)
+    policy = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE, train=part)
+    enc0 = {k: v.clone() for k, v in policy.backbone.encoder.state_dict().items()}
+    pred0 = {k: v.clone() for k, v in policy.backbone.predictor.state_dict().items()}
+    probe0 = policy.probe.head.weight.clone()
+    opt = make_optimizer(policy, TrainSettings())
+    for i in range(2):
+        training_step(policy, opt, batch(seed=i), lr=1e-3)
+    assert all(torch.equal(v, enc0[k]) for k, v in policy.backbone.encoder.state_dict().items())
+    pred_same = all(torch.equal(v, pred0[k]) for k, v in policy.backbone.predictor.state_dict().items())
+    assert pred_same == (part == "probe")
+    assert not torch.equal(policy.probe.head.weight, probe0)
+    assert policy.backbone.encoder.training is False
+    assert policy.describe()["trainable_parameters"] < policy.describe()["parameters"]
+    assert policy.describe()["pretrained"] is False
+
+
+def test_recipe_defaults_and_cosine():
+    s = TrainSettings()
+    assert (s.epochs, s.batch_size, s.lr, s.final_lr, s.weight_decay, s.train) == (40, 32, 1e-3, 1e-7, 0.01, "predictor+probe")
+    assert cosine_lr(0, 100, s) == pytest.approx(1e-3)
+    assert cosine_lr(99, 100, s) == pytest.approx(1e-7)
+    assert cosine_lr(49, 99, s) == pytest.approx((1e-3 + 1e-7) / 2)
+    lrs = [cosine_lr(i, 100, s) for i in range(100)]
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+
+
+def test_vjepa_tiny_and_probe_learn_a_synthetic_regression(tmp_path, vjepa_layout):
+    """Trained-like random weights (official layout, loaded by the real loader) + a learnable target.
+
+    The frame's brightness sets the label's x translation; the mean label scores `baseline`.
+    Training the predictor and the probe for 60 steps must beat that clearly, not only learn the mean.
+    """
+    ckpt = tmp_path / "vit_tiny16.pth.tar"
+    vjepa_layout.write(ckpt, vjepa_config("vjepa-tiny"), seed=0, init="trained-like")
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    n = 48
+    bright = torch.rand(n, generator=g)
+    frames = (bright.view(n, 1, 1, 1) + 0.1 * torch.rand(n, 3, S, S, generator=g)).clamp(0, 1)
+    proprio = torch.eye(4).repeat(n, 1, 1)
+    proprio[:, :3, 3] = torch.rand(n, 3, generator=g) - 0.5
+    label = torch.zeros(n, 9)
+    label[:, 0] = 2 * bright - 1
+    label[:, 1] = 2 * proprio[:, 0, 3]
+    label[:, 3] = label[:, 7] = 1.0  # identity rotation
+    policy = build_policy("vjepa-tiny", action_inputs("open"), weights=ckpt, probe=SMALL_PROBE)
+    assert policy.describe()["pretrained"] is True
+    settings = TrainSettings(batch_size=16)
+    opt = make_optimizer(policy, settings)
+    steps, losses = 60, []
+    for step in range(steps):
+        idx = torch.randint(0, n, (settings.batch_size,), generator=g)
+        sample = {"frames": frames[idx], "proprio": proprio[idx], "label": label[idx]}
+        losses.append(training_step(policy, opt, sample, lr=cosine_lr(step, steps, settings)))
+    pred = predict(policy, {"frames": frames, "proprio": proprio})
+    baseline = l1_loss(label.mean(0).expand(n, 9), label).item()
+    final = l1_loss(pred, label).item()
+    assert sum(losses[-5:]) < 0.5 * sum(losses[:5])
+    assert final < 0.8 * baseline, (final, baseline)
+    x_err = (pred[:, 0] - label[:, 0]).abs().mean().item()
+    assert x_err < 0.5 * (label[:, 0] - label[:, 0].mean()).abs().mean().item()
+
+
+def test_policy_is_an_nn_module_with_one_state_dict():
+    policy = build_policy("vjepa-tiny", action_inputs("place"), allow_random=True, probe=SMALL_PROBE)
+    names = list(policy.state_dict())
+    assert len(names) == len(set(names))
+    assert any(n.startswith("backbone.predictor.") for n in names) and any(n.startswith("probe.") for n in names)
+    again = build_policy("vjepa-tiny", action_inputs("place"), allow_random=True, probe=SMALL_PROBE)
+    again.load_state_dict(policy.state_dict())
+    b = batch()
+    assert torch.equal(predict(again, b), predict(policy, b))
+    assert isinstance(again, Policy)

@@ -1,0 +1,43 @@
+"""`embodiswap robots list` and `embodiswap robots check` on built-in and never-seen URDFs."""
+
+import json
+
+import pytest
+
+from embodiswap.flows.cli import main
+
+
+def test_list_shows_builtins(capsys):
+    assert main(["robots", "list", "--json"]) == 0
+    rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
+    assert rows["ur10_2f85"]["dof"] == 6 and rows["ur10_2f85"]["tool_link"] == "tcp"
+    assert rows["panda"]["dof"] == 7
+
+
+def test_check_a_fixture_urdf(capsys, fixtures, tmp_path):
+    png = tmp_path / "p.png"
+    code = main(["robots", "check", str(fixtures / "mini_arm.urdf"), "--poses", "30", "--json", "--renderer", "tiny",
+                 "--preview", str(png)])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["dof"] == 6 and out["tool_link"] == "hand" and out["renderer"] == "tiny"
+    assert out["ik_success_rate"] >= 0.9
+    assert out["render_ms"] > 0 and out["robot_pixels"] > 100
+    assert png.stat().st_size > 1000
+
+
+def test_check_reports_a_broken_urdf(capsys, fixtures):
+    assert main(["robots", "check", str(fixtures / "xacro_find.urdf")]) == 2
+    err = capsys.readouterr().err
+    assert "xacro_find.urdf" in err and "fix:" in err
+
+
+@pytest.mark.slow
+def test_check_the_shared_ur10e_urdf(capsys, shared_data, tmp_path):
+    """A URDF the project has never seen (relative mesh paths, millimetre COLLADA, mimic joints)."""
+    urdf = shared_data / "robots" / "ur10e_2f85" / "urdf" / "ur10e_2f85.urdf"
+    assert main(["robots", "check", str(urdf), "--json", "--preview", str(tmp_path / "p.png")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["dof"] == 6 and out["ik_poses"] == 200
+    assert out["ik_success_rate"] >= 0.99
+    assert out["gripper_joints"] == ["finger_joint"]

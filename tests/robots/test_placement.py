@@ -1,0 +1,60 @@
+"""Base placement: deterministic, behind and below the camera, reaches the clip with margin."""
+
+import numpy as np
+import pytest
+
+from embodiswap.robots.camera import look_at
+from embodiswap.robots.ik import solve_trajectory
+from embodiswap.robots.placement import place_base
+from embodiswap.robots.spec import PlacementSettings
+
+
+def _clip(n=40):
+    """A head-mounted camera looking down at a table, a hand moving 0.4-0.6 m in front of it."""
+    T_world_camera = np.stack([look_at([0.02 * np.sin(t / 7), 0.0, 1.5], [0.0, 0.6, 0.8]) for t in range(n)])
+    T_world_tool = T_world_camera.copy()
+    for t in range(n):
+        offset = np.array([0.08 * np.sin(t / 6), 0.1 + 0.03 * np.cos(t / 5), 0.45 + 0.1 * t / n])
+        T_world_tool[t, :3, 3] = T_world_camera[t, :3, 3] + T_world_camera[t, :3, :3] @ offset
+    return T_world_tool, T_world_camera
+
+
+@pytest.mark.parametrize("name", ["ur10_2f85", "panda"])
+def test_placement_reaches_the_clip_like_a_human_arm(robots, name):
+    robot = robots(name)
+    T_world_tool, T_world_camera = _clip()
+    valid = np.ones(len(T_world_tool), bool)
+    valid[5] = False
+    T_world_tool[5] = np.nan
+    p = place_base(robot, T_world_tool, valid, T_world_camera)
+    assert p.margin_m >= robot.spec.placement.margin_m
+    assert p.ik_checked > 0 and p.ik_solved == p.ik_checked
+    assert np.isnan(p.margins_m[5]) and np.nanmin(p.margins_m) == pytest.approx(p.margin_m)
+    cam = T_world_camera[:, :3, 3].mean(0)
+    forward = T_world_camera[0, :3, 2] * [1, 1, 0]
+    base = p.T_world_base[:3, 3]
+    assert base[2] < cam[2] - 0.1  # below the camera
+    assert np.dot(base - cam, forward) <= 0  # behind the camera plane
+    np.testing.assert_allclose(p.T_world_base[:3, 2], [0, 0, 1])  # upright
+    # The whole clip then solves.
+    res = solve_trajectory(robot, np.linalg.inv(p.T_world_base) @ T_world_tool, valid)
+    assert res.valid[valid].all()
+    # Deterministic.
+    again = place_base(robot, T_world_tool, valid, T_world_camera, verify_ik=False)
+    np.testing.assert_array_equal(again.T_world_base, p.T_world_base)
+
+
+def test_user_fixed_base_is_kept_and_scored(robots):
+    robot = robots("ur10_2f85")
+    T_world_tool, T_world_camera = _clip(10)
+    T = np.eye(4)
+    T[:3, 3] = [5.0, 0.0, 0.0]  # far away: nothing reachable
+    p = place_base(robot, T_world_tool, None, T_world_camera, PlacementSettings(T_world_base=T.tolist()))
+    np.testing.assert_array_equal(p.T_world_base, T)
+    assert p.report["source"] == "user"
+    assert p.margin_m < 0 and p.ik_solved == 0
+
+
+def test_bad_override_is_refused():
+    with pytest.raises(ValueError, match="proper rotation"):
+        PlacementSettings(T_world_base=(np.diag([1, 1, -1, 1])).tolist())
