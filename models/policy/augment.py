@@ -8,6 +8,12 @@ changes, and `Augmented.K` carries the new one for anything that projects.
 A horizontal flip is different: it shows the mirror image of the scene, so the label, the
 proprioception and the location are mirrored too (`geometry.flip_*`, which keep rotations proper).
 Colour augmentation is left out on purpose: the paper reports it hurts.
+
+The crop follows torchvision's RandomResizedCrop (the likeliest code behind the paper): area
+fraction uniform in `scale`, aspect log-uniform in `ratio`, redrawn when it does not fit. On a 16:9
+frame an aspect of at most 4/3 cannot cover more than 75% of the area, so the top of the paper's
+0.4-0.99 range is only reached on squarer frames; widen `ratio` to reach it on wide ones (at the
+price of squashing the crop into the square input).
 """
 
 from __future__ import annotations

@@ -2,8 +2,10 @@
 
 PAPER.md section 7: the predictor's tokens, a proprioception token (the current 4x4 gripper pose
 through a linear layer) and a location token (the action's 3D point through a linear layer) are
-concatenated; learned queries read them through two cross-attention layers, then attend to each
-other through two self-attention layers, and a linear head gives translation (3) + 6D rotation (6).
+concatenated; learned queries read them through two cross-attention layers, then two self-attention
+layers run over the queries together with the proprioception and location tokens, and a linear head
+on the mean query gives translation (3) + 6D rotation (6). (The paper does not say over what its
+self-attention runs; see `AttentionProbe.forward` for why the two extra tokens join it.)
 
 Per action (PAPER.md section 6) each extra input is used, replaced by a learned placeholder token
 (the network sees that the input is absent, and nothing leaks from it), or, for the location,
@@ -19,6 +21,7 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
+from embodiswap.models.policy.geometry import IDENTITY_6D
 from embodiswap.models.policy.vjepa import Block
 
 
@@ -146,6 +149,12 @@ class AttentionProbe(nn.Module):
         self.head = nn.Linear(s.dim, 9)
         for p in (self.proprio_placeholder, self.location_placeholder, self.type_embed, self.queries):
             nn.init.trunc_normal_(p, std=0.02)
+        # Start from "no motion" (translation 0, the identity's 6D): with AdamW at lr 1e-3 a bias
+        # moves about 1e-3 a step, so reaching the 6D's ones from zero would take the first
+        # thousand steps; small head weights keep the start close to it.
+        nn.init.trunc_normal_(self.head.weight, std=0.02)
+        with torch.no_grad():
+            self.head.bias.copy_(torch.tensor((0.0, 0.0, 0.0) + IDENTITY_6D))
 
     def forward(
         self,
@@ -171,13 +180,19 @@ class AttentionProbe(nn.Module):
         x = self.token_proj(tokens) + self.type_embed[0]  # (B, N, dim)
         p = self._proprio_token(proprio, inputs, b, x) + self.type_embed[1]  # (B, 1, dim)
         loc = self._location_token(location, inputs, b, x) + self.type_embed[2]  # (B, 1, dim)
-        kv = torch.cat([x, p, loc], dim=1)  # (B, N + 2, dim)
+        extra = torch.cat([p, loc], dim=1)  # (B, 2, dim)
         q = self.queries.expand(b, -1, -1)  # (B, Q, dim)
+        kv = torch.cat([x, extra], dim=1)  # (B, N + 2, dim)
         for blk in self.cross:
             q = blk(q, kv)
+        # The self-attention runs over the queries and the two extra tokens: among 1372 visual
+        # tokens those two get about 1/1374 of the cross-attention at the start, too little
+        # gradient to ever learn to use them; here they are a quarter of what each query sees.
+        n_q = q.shape[1]
+        q = torch.cat([q, extra], dim=1)  # (B, Q + 2, dim)
         for blk in self.self_attn:
             q = blk(q)
-        return self.head(self.norm(q).mean(dim=1))  # (B, 9)
+        return self.head(self.norm(q[:, :n_q]).mean(dim=1))  # (B, 9)
 
     def _proprio_token(self, proprio, inputs: ActionInputs, b: int, like: torch.Tensor) -> torch.Tensor:
         if inputs.proprio is InputMode.PLACEHOLDER:
