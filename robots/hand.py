@@ -236,11 +236,12 @@ POSES: dict[str, np.ndarray] = {
             [-0.10, 0.15, 0.15, 0.10],
         ]
     ),
-    # thumb tip meets the index tip; the other fingers loosely curled
+    # thumb tip meets the index tip (1.2 cm between the joint centres, the two tips' radii:
+    # solved numerically for the template hand); the other fingers loosely curled
     "pinch": np.array(
         [
-            [0.80, 0.25, 0.30, 0.30],
-            [0.00, 0.80, 0.80, 0.45],
+            [0.71, 0.11, 0.22, 0.26],
+            [0.00, 0.91, 0.84, 0.46],
             [0.00, 0.75, 1.00, 0.55],
             [0.00, 0.85, 1.15, 0.60],
             [0.00, 0.95, 1.20, 0.60],

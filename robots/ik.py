@@ -265,7 +265,7 @@ def solve_poses(
         cand = np.clip(sol.solutions.numpy(), lim[:, 0], lim[:, 1])  # (n, M, J)
         with torch.no_grad():
             Tc = robot.fk(cand.reshape(-1, J)).reshape(len(todo), M, 4, 4)
-        err = pose_error(Tc, T_target[todo][:, None])
+        err = np.nan_to_num(pose_error(Tc, T_target[todo][:, None]), nan=np.inf)
         ok = np.all(err <= bound, axis=-1)
         score = err[..., 0] / bound[0] + err[..., 1] / bound[1]
         if seeds is not None:
