@@ -47,9 +47,12 @@ GENERATOR_VERSION = "synthetic-1"
 EPIC_K = np.array([[1050.0, 0.0, 960.0], [0.0, 1050.0, 540.0], [0.0, 0.0, 1.0]])
 """EPIC-KITCHENS-like intrinsics at 1920x1080 (pixels)."""
 
-# A keypoint is visible when the rendered surface at its pixel is the hand, no nearer than
-# its depth beneath the skin (plus this margin) and no farther than its centre (plus this).
-VISIBLE_NEAR_MARGIN_M = 0.002
+# A keypoint is visible when the rendered surface at its pixel is the hand, at most
+# VISIBLE_DEPTH_M in front of the keypoint (or its depth beneath the skin, for the joints
+# that lie deeper: the wrist, the thumb's CMC and, in large hands, its MCP), and no farther
+# than VISIBLE_FAR_MARGIN_M behind it. Another finger in front is at least a finger's
+# thickness (about 1.5 cm) nearer, so it counts as an occluder.
+VISIBLE_DEPTH_M = 0.01
 VISIBLE_FAR_MARGIN_M = 0.003
 # A frame has the hand in view when at least this many keypoints project inside the image.
 MIN_KEYPOINTS_IN_VIEW = 5
@@ -297,11 +300,12 @@ class _HeadMotion:
     """The head above and behind the hand, looking ahead of it, swaying a little."""
 
     def __init__(self, rng: np.random.Generator, focus: np.ndarray) -> None:
-        self.eye0 = np.array(
-            [rng.uniform(-0.02, 0.08), focus[1] - rng.uniform(0.18, 0.28), TABLE_Z + rng.uniform(0.44, 0.54)]
-        )
+        # at arm's length from the middle of the hand's path, looking down 50-70 degrees
+        dist, elev = rng.uniform(0.42, 0.52), np.deg2rad(rng.uniform(50, 70))
+        side = rng.uniform(-0.10, 0.0)
+        self.eye0 = np.asarray(focus, dtype=np.float64) + dist * np.array([side, -np.cos(elev), np.sin(elev)])
         self.look_ahead = np.array([rng.uniform(-0.03, 0.0), rng.uniform(0.02, 0.08), rng.uniform(-0.06, -0.02)])
-        self.follow = rng.uniform(0.25, 0.5)
+        self.follow = rng.uniform(0.4, 0.6)
         self.focus0 = np.asarray(focus, dtype=np.float64)
         self.freq = rng.uniform(0.2, 0.8, 6)
         self.ph = rng.uniform(0, 2 * np.pi, 6)
@@ -319,20 +323,23 @@ class _HeadMotion:
         return T
 
 
-def _elbow(wrist: np.ndarray, shoulder: np.ndarray, l_fore: float, l_upper: float) -> np.ndarray:
-    """Elbow position of a two-link arm reaching the wrist, bent outwards and down."""
+MAX_WRIST_BEND_RAD = np.deg2rad(55.0)
+"""The forearm leaves the wrist within this angle of the hand's long axis."""
+
+
+def _elbow(T_world_hand: np.ndarray, shoulder: np.ndarray, l_fore: float) -> np.ndarray:
+    """Elbow position: the forearm points from the shoulder's side to the wrist, bent at
+    most `MAX_WRIST_BEND_RAD` away from the hand's axis so the wrist looks natural."""
+    wrist, x_hand = T_world_hand[:3, 3], T_world_hand[:3, 0]
     d = wrist - shoulder
-    L = float(np.linalg.norm(d))
-    u = d / L
-    if L >= l_fore + l_upper - 1e-6:
-        return wrist - u * l_fore
-    L = max(L, abs(l_upper - l_fore) + 1e-6)
-    a = (l_upper**2 - l_fore**2 + L**2) / (2 * L)
-    h = np.sqrt(max(l_upper**2 - a**2, 0.0))
-    pole = np.array([0.6, -0.1, -1.0])
-    p = pole - np.dot(pole, u) * u
-    p /= np.linalg.norm(p)
-    return shoulder + a * u + h * p
+    d /= np.linalg.norm(d)
+    angle = float(np.arccos(np.clip(np.dot(d, x_hand), -1.0, 1.0)))
+    if angle > MAX_WRIST_BEND_RAD:
+        axis = np.cross(x_hand, d)
+        if np.linalg.norm(axis) < 1e-9:
+            axis = T_world_hand[:3, 1]
+        d = rot_axis(axis, MAX_WRIST_BEND_RAD) @ x_hand
+    return wrist - d * l_fore
 
 
 def generate_clip(action: str, index: int, settings: SynthSettings) -> SyntheticClip:
@@ -371,8 +378,9 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
         act.build(b)
         room = build_room(b, rng)
         head = _HeadMotion(rng, act.focus())
-        shoulder_offset = np.array([rng.uniform(0.14, 0.2), rng.uniform(-0.12, -0.05), rng.uniform(-0.26, -0.2)])
-        l_fore, l_upper = 0.26 * shape.scale, 0.30 * shape.scale
+        # where the elbow hangs: beside and below the head, about hand height
+        shoulder_offset = np.array([rng.uniform(0.12, 0.2), rng.uniform(-0.1, 0.0), -rng.uniform(0.40, 0.50)])
+        l_fore = 0.26 * shape.scale
         light = lighting if sign > 0 else lighting.mirrored()
         render_kw = light.render_kwargs()
 
@@ -397,7 +405,7 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
             for k, v in st.progress.items():
                 progress.setdefault(k, []).append(v)
             wrist = st.T_world_hand[:3, 3]
-            elbow = _elbow(wrist, head.eye0 + shoulder_offset, l_fore, l_upper)
+            elbow = _elbow(st.T_world_hand, head.eye0 + shoulder_offset, l_fore)
             T_cam = head.pose(t / settings.fps, wrist)
             T_hand = st.T_world_hand
             if sign < 0:
@@ -508,9 +516,9 @@ def keypoint_visibility(
     """Which keypoints are in the image and which of those are seen.
 
     A keypoint is visible when its pixel (rounded) is inside the image, in front of the near
-    plane, on the hand in the mask, and the rendered depth there lies between its depth minus
-    its depth beneath the skin and its own depth (with small margins): nothing else (another
-    finger, an object) is in front of it.
+    plane, on the hand in the mask, and the rendered depth there is at most 1 cm nearer than
+    the keypoint (its depth beneath the skin where that is more) and no farther than 3 mm
+    behind it: nothing else (another finger, an object, the sleeve) is in front of it.
 
     Args:
         keypoints_2d: (T, 21, 2) pixels. keypoints_cam: (T, 21, 3) metres, camera frame.
@@ -530,7 +538,7 @@ def keypoint_visibility(
     t = np.arange(T)[:, None]
     d = depth_m[t, v, u]
     on_hand = mask[t, v, u]
-    near_ok = d >= z - surface_offset_m[None] - VISIBLE_NEAR_MARGIN_M
+    near_ok = d >= z - np.maximum(VISIBLE_DEPTH_M, surface_offset_m[None])
     far_ok = d <= z + VISIBLE_FAR_MARGIN_M
     return in_view & on_hand & near_ok & far_ok, in_view
 

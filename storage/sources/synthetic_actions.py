@@ -123,8 +123,9 @@ class Action:
         raise NotImplementedError
 
     def focus(self) -> np.ndarray:
-        """Where the actor looks at the start (world, right-handed layout)."""
-        return self.state(0.0).T_world_hand[:3, 3]
+        """Where the actor's head is set up to look: the middle of the hand's path (world,
+        right-handed layout), so the hand stays at arm's length from start to end."""
+        return np.mean([self.state(u).T_world_hand[:3, 3] for u in (0.0, 0.5, 1.0)], axis=0)
 
 
 # --- open / close: a drawer that slides or a door that swings -------------------------------
@@ -143,7 +144,7 @@ class _Articulated(Action):
             W, D, H = rng.uniform(0.34, 0.44), rng.uniform(0.20, 0.26), rng.uniform(0.15, 0.21)
         else:
             W, D, H = rng.uniform(0.20, 0.26), rng.uniform(0.24, 0.30), rng.uniform(0.24, 0.32)
-        xc, yf = rng.uniform(-0.04, 0.06), rng.uniform(0.14, 0.22) + (0.1 if self.kind == "door" else 0.0)
+        xc, yf = rng.uniform(-0.04, 0.06), rng.uniform(0.20, 0.27) + (0.06 if self.kind == "door" else 0.0)
         self.props.update(kind=self.kind, width_m=W, depth_m=D, height_m=H)
         self.keep_out.append((xc, yf + D / 2, max(W, D) / 2 + 0.05))
         # carcass: origin at the bottom centre of its front face
@@ -187,7 +188,7 @@ class _Articulated(Action):
             self.moving = b.body(door[:1] + door[1:-1])
             b.body(door[-1:], make_T(t=[xc - W / 2 + 0.003, yf, TABLE_Z + H / 2]))
             self.q_end = float(np.deg2rad(rng.uniform(70, 95)))
-        self.pitch = rng.uniform(np.deg2rad(25), np.deg2rad(45))
+        self.pitch = rng.uniform(np.deg2rad(10), np.deg2rad(30))
         self.yaw_jitter = rng.uniform(-0.15, 0.15)
         self.hand_wobble = wobble(rng, 0.05)
         self.grip = rng.uniform(0.6, 0.9)
@@ -407,9 +408,11 @@ class Cut(Action):
         )
         self.edge_below_origin = blade_h - 0.006
         # the handle runs diagonally across the palm, blade out past the index knuckle
-        d_h = np.array([0.45, 0.89, 0.0])
+        # the knife's spine leans towards the back of the hand, so the knuckles face up
+        d_h = np.array([0.64, 0.77, 0.0])
         d_h /= np.linalg.norm(d_h)
-        z_h = np.array([-d_h[1], d_h[0], 0.0])
+        lean = rng.uniform(np.deg2rad(25), np.deg2rad(45))
+        z_h = np.array([-d_h[1], d_h[0], 0.0]) * np.cos(lean) + np.array([0.0, 0.0, 1.0]) * np.sin(lean)
         R_hand_knife = np.stack([d_h, np.cross(z_h, d_h), z_h], axis=1)
         self.T_hand_knife = make_T(R_hand_knife, np.array([0.058 * s, 0.005 * s, -0.026 * s]))
         # knife in the world: blade forward (+y) with a little downward pitch, in the cut plane
@@ -477,7 +480,7 @@ class Place(Action):
         self.start, self.end = start, self.target_point.copy()
         self.height = rng.uniform(0.06, 0.12)
         # top grasp: back of the hand up, fingers forward-down over the object
-        pitch = rng.uniform(np.deg2rad(35), np.deg2rad(60))
+        pitch = rng.uniform(np.deg2rad(5), np.deg2rad(25))  # palm nearly level, fingers curled down
         yaw = rng.uniform(-0.3, 0.3)
         fwd = rot_z(yaw) @ np.array([0.0, 1.0, 0.0])
         x = fwd * np.cos(pitch) - UP * np.sin(pitch)

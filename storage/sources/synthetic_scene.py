@@ -288,10 +288,10 @@ def build_room(b: Builder, rng: np.random.Generator) -> dict:
         a description of what was drawn (JSON values) for the clip's attributes.
     """
     colour = jitter(rng, TABLE_COLOURS)
-    b.body([("box", colour, (1.0, 0.7, 0.02))], make_T(t=[0.0, 0.3, TABLE_Z - 0.02]))
+    b.body([("box", colour, (1.6, 0.8, 0.02))], make_T(t=[0.0, 0.3, TABLE_Z - 0.02]))
     wall_y = float(rng.uniform(0.75, 1.0))
     wall = jitter(rng, WALL_COLOURS)
-    b.body([("box", wall, (1.5, 0.01, 0.8))], make_T(t=[0, wall_y + 0.01, TABLE_Z + 0.8]))
+    b.body([("box", wall, (2.5, 0.01, 0.8))], make_T(t=[0, wall_y + 0.01, TABLE_Z + 0.8]))
     mat = None
     if rng.random() < 0.5:  # a cloth or mat under the work area
         mat = jitter(rng, np.array([[0.8, 0.3, 0.3], [0.3, 0.5, 0.7], [0.9, 0.9, 0.85], [0.4, 0.6, 0.4]]))

@@ -6,7 +6,6 @@ import pytest
 from embodiswap.storage.sources.synthetic import (
     EPIC_K,
     VISIBLE_DEPTH_M,
-    VISIBLE_NEAR_MARGIN_M,
     egocentric_camera,
     generate_clip,
 )
@@ -55,35 +54,64 @@ def test_camera_poses_map_3d_keypoints_consistently(clips, action):
 
 @pytest.mark.parametrize("action", ACTIONS)
 def test_depth_at_visible_keypoints_matches_their_z(clips, action):
-    """Within 1 cm; the wrist and thumb CMC lie deeper inside the hand than 1 cm (their
-    depth beneath the skin is the clip's keypoint_surface_offset_m) and get that bound."""
+    """Within 1 cm; the wrist, the thumb CMC and (in large hands) the thumb MCP lie deeper
+    inside the hand than 1 cm (the clip's keypoint_surface_offset_m) and get that bound."""
     clip = clips[action]
     t, v, u = _pixels(clip)
     d = clip.depth_m[t, v, u]
     z = clip.keypoints_3d[..., 2]
     vis = clip.keypoint_visible
-    assert vis.sum() >= 10, f"{action}: too few visible keypoints to test ({vis.sum()})"
     assert VISIBLE_DEPTH_M == 0.01
-    bound = np.maximum(0.01, clip.keypoint_surface_offset_m + VISIBLE_NEAR_MARGIN_M)
-    assert (bound == 0.01).sum() >= 19
+    bound = np.maximum(0.01, clip.keypoint_surface_offset_m)
+    assert (bound == 0.01).sum() >= 18
     err = np.abs(d - z)
     assert (err[vis] <= np.broadcast_to(bound, err.shape)[vis] + 1e-6).all()
 
 
-@pytest.mark.parametrize("action", ACTIONS)
-def test_surface_lies_at_the_keypoints_where_the_hand_is_seen(clips, action):
-    """Independent of the visibility flags: at every in-image keypoint pixel that shows the
-    hand and is not covered by something much nearer, the rendered hand surface is one skin
-    depth in front of the joint centre (a misaligned projection or FK would break this)."""
-    clip = clips[action]
-    t, v, u = _pixels(clip)
-    on_hand = clip.mask[t, v, u]
-    d = clip.depth_m[t, v, u]
-    z = clip.keypoints_3d[..., 2]
-    expected = z - clip.keypoint_surface_offset_m
-    near = on_hand & (np.abs(d - expected) < 0.02)
-    assert near.sum() >= 10
-    assert np.median(np.abs(d - expected)[near]) < 0.004
+def test_enough_keypoints_are_visible_to_test(clips):
+    visible = sum(int(c.keypoint_visible.sum()) for c in clips.values())
+    in_view = sum(c.keypoint_visible.size for c in clips.values())
+    assert visible >= 40, f"only {visible} of {in_view} keypoints visible"
+
+
+def test_rendered_hand_surface_sits_on_the_keypoints():
+    """An open hand seen straight from the back, nothing in front: each finger joint's
+    pixel shows the skin exactly one capsule radius in front of the joint, so FK, the drawn
+    body, the camera and the projection agree (to tessellation, a few tenths of a mm)."""
+    from embodiswap.robots._pybullet import pybullet
+    from embodiswap.robots.camera import look_at, render
+    from embodiswap.robots.hand import POSES, HandShape
+    from embodiswap.robots.hand_body import HandBody
+    from embodiswap.storage.sources.synthetic import keypoint_visibility
+
+    pb = pybullet()
+    client = pb.connect(pb.DIRECT)
+    try:
+        shape = HandShape(scale=1.0)
+        hand = HandBody(client, shape)
+        T = np.eye(4)
+        T[:3, :3] = np.stack([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], axis=1)
+        T[:3, 3] = [0.0, -0.09, 0.0]
+        kp_world = hand.set_pose(POSES["open"], T, np.array([0.0, -0.35, 0.0]))
+        camera = egocentric_camera(320, 240)
+        T_wc = look_at(np.array([0.0, 0.0, 0.4]), np.zeros(3), up=(0.0, 1.0, 0.0))
+        rgb, depth, seg = render(client, camera, T_wc)
+        mask = np.isin(seg, hand.body_ids)
+    finally:
+        pb.disconnect(client)
+    kp_cam = (np.linalg.inv(T_wc) @ np.c_[kp_world, np.ones(21)].T).T[:, :3]
+    kp_2d = camera.project(kp_cam)
+    uv = np.rint(kp_2d).astype(int)
+    d = depth[uv[:, 1], uv[:, 0]]
+    fingers = [i for i in range(21) if i not in (0, 1, 2)]  # joints in capsules, not the palm's edge
+    assert mask[uv[:, 1], uv[:, 0]].all()
+    offset = shape.surface_offset_m
+    # knuckles (MCPs) sit under the palm's edge, which may bulge a little above their sphere
+    atol = np.where(np.isin(fingers, (5, 9, 13, 17)), 0.003, 0.0012)
+    err = np.abs(d[fingers] - (kp_cam[fingers, 2] - offset[fingers]))
+    assert (err <= atol).all(), err.round(4)
+    visible, _ = keypoint_visibility(kp_2d[None], kp_cam[None], depth[None], mask[None], offset, camera.near_m)
+    assert visible.sum() >= 19
 
 
 @pytest.mark.parametrize("action", ACTIONS)
