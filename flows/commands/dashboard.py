@@ -7,12 +7,12 @@ import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--host", default="127.0.0.1", help="address of the web page (default: 127.0.0.1, this machine only)")
+    parser.add_argument("--host", default="127.0.0.1", help="address of the web page and the Rerun viewer (default: 127.0.0.1, this machine only)")
     parser.add_argument("--port", type=int, default=8765, help="port of the web page (default: 8765)")
     parser.add_argument("--data-root", default="data", help="the folder of the datasets; the app reads and writes nothing outside it (default: ./data)")
     parser.add_argument("--prefect-port", type=int, default=4200,
                         help="port of the Prefect server it starts on 127.0.0.1 when PREFECT_API_URL is unset (default: 4200)")
-    parser.add_argument("--viewer-port", type=int, default=9090, help="port of the Rerun web viewer on 127.0.0.1... (default: 9090)")
+    parser.add_argument("--viewer-port", type=int, default=9090, help="port of the Rerun web viewer, on the same --host (default: 9090)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -70,7 +70,9 @@ def print_summary(summary: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    import sys
+
+    console = Console(width=None if sys.stdout.isatty() else 130)
     steps = Table(title="steps", title_justify="left")
     for col in ("step", "done", "failed", "pending", "seconds"):
         steps.add_column(col, justify="left" if col == "step" else "right")

@@ -3,9 +3,10 @@ app, started together and stopped together.
 
 The Prefect server (unless `PREFECT_API_URL` names one) and the flow server are child processes,
 each in its own process group, so the terminal's Ctrl-C reaches only this process, which then
-stops them in order: SIGTERM to each group, a wait, SIGKILL to what is left, and a last sweep
-over every descendant it saw (a flow run's own workers included). The Rerun viewer runs inside
-this process (the wheel serves it from a thread) and the web app is uvicorn in the main thread.
+stops them one by one, the last started first: SIGTERM to its group, a wait, SIGKILL to what is
+left of the group, and at the end a sweep over every descendant it saw (a flow run's own workers
+included). The Rerun web viewer is the wheel's binary, a child too, bound like the app to
+`--host`. The web app is uvicorn in the main thread.
 """
 
 from __future__ import annotations
@@ -79,19 +80,21 @@ class Children:
                 pass
 
     def stop(self, timeout_s: float = 15.0) -> None:
-        """Stop every child and its group, and every descendant seen; wait for all of them."""
+        """Stop the children one by one, the last started first, then every descendant seen.
+
+        In that order the flow server still reaches the Prefect server while it shuts down
+        (it pauses its deployment), and nothing waits on a server that is already gone.
+        """
         import psutil
 
         self.remember_descendants()
         for _, proc in reversed(self.procs):
             _signal_group(proc.pid, signal.SIGTERM)
-        deadline = time.monotonic() + timeout_s
-        for _, proc in reversed(self.procs):
             try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+                proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
                 pass
-            _signal_group(proc.pid, signal.SIGKILL)
+            _signal_group(proc.pid, signal.SIGKILL)  # what is left of its group (a flow run's workers)
             try:
                 proc.wait(timeout=5)
             except subprocess.TimeoutExpired:  # pragma: no cover - SIGKILL is not ignored
@@ -128,7 +131,7 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
     state = data_root / ".dashboard"
     signal.signal(signal.SIGTERM, _raise_interrupt)
     for what, p, flag in (("the dashboard", port, "--port"), ("the Rerun viewer", viewer_port, "--viewer-port")):
-        if not port_free(host if what == "the dashboard" else "127.0.0.1", p):
+        if not port_free(host, p):
             raise StartError(f"port {p} for {what} is in use: choose another with {flag}")
     children = Children()
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1"}
@@ -164,9 +167,10 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
 
         with temporary_settings(updates={PREFECT_API_URL: api_url}):
             _wait_deployment(flows, flows_log)
-            from embodiswap.flows.viewer import start_web_viewer
-
-            start_web_viewer(viewer_port)
+            viewer_log = state / "logs" / "rerun-viewer.log"
+            viewer = children.start("rerun viewer", viewer_argv(host, viewer_port, f"http://127.0.0.1:{port}/"), env, viewer_log)
+            if not wait_http(f"http://127.0.0.1:{viewer_port}/", 60, viewer):
+                raise StartError(f"the Rerun web viewer did not start on port {viewer_port}; see {viewer_log}")
             children.remember_descendants()
             _serve_app(host, port, data_root, ui_url, viewer_port, log, children)
     except KeyboardInterrupt:
@@ -176,6 +180,19 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
         children.stop()
         log("stopped")
     return 0
+
+
+def viewer_argv(host: str, port: int, placeholder_url: str) -> list[str]:
+    """The Rerun binary of the rerun-sdk wheel serving only its web viewer on host:port.
+
+    Given a URL to show, `--serve-web` hosts the viewer alone (no gRPC proxy port); the clip
+    pages pass their own `?url=`. The binary is run directly, not through the `rerun` Python
+    wrapper, whose death would leave the binary holding the port.
+    """
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).resolve().parent / "rerun"
+    return [str(exe), "--serve-web", "--bind", host, "--web-viewer-port", str(port), placeholder_url]
 
 
 def _wait_deployment(flows: subprocess.Popen, flows_log: Path, timeout_s: float = 120) -> None:

@@ -48,3 +48,100 @@ def data_root(tmp_path):
                                           "c001": {"action": "pour", "steps": failed}})
     Dataset.create(root / "empty.zarr")
     return root
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def port_is_free(port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+class DashboardProcess:
+    """`embodiswap dashboard` started as a subprocess (its own session, like a terminal's job)."""
+
+    def __init__(self, data_root, env: dict, log_path) -> None:
+        import subprocess
+        import sys
+        from pathlib import Path
+
+        self.port, self.viewer_port, self.prefect_port = free_port(), free_port(), free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log_path = log_path
+        self._log = open(log_path, "w")
+        exe = str(Path(sys.executable).parent / "embodiswap")
+        self.proc = subprocess.Popen(
+            [exe, "dashboard", "--port", str(self.port), "--data-root", str(data_root), "--viewer-port",
+             str(self.viewer_port), "--prefect-port", str(self.prefect_port)],
+            env=env, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+
+    def log(self) -> str:
+        return self.log_path.read_text()
+
+    def wait_ready(self, timeout_s: float = 150) -> None:
+        import time
+
+        deadline = time.time() + timeout_s
+        while "Ctrl-C stops everything" not in self.log():
+            if self.proc.poll() is not None or time.time() > deadline:
+                raise AssertionError(f"the dashboard did not start:\n{self.log()}")
+            time.sleep(0.5)
+
+    def descendants(self) -> list:
+        import psutil
+
+        return psutil.Process(self.proc.pid).children(recursive=True)
+
+    def interrupt(self, timeout_s: float = 60) -> int:
+        """Ctrl-C (SIGINT to the process, as a terminal sends it) and wait; returns the exit status."""
+        import signal
+
+        self.proc.send_signal(signal.SIGINT)
+        rc = self.proc.wait(timeout=timeout_s)
+        self._log.close()
+        return rc
+
+    def kill(self) -> None:
+        """Last resort after a failed test: SIGKILL the command and everything below it."""
+        import os
+        import signal
+
+        import psutil
+
+        if self.proc.poll() is not None:
+            return
+        below = self.descendants()
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        for p in below:
+            try:
+                p.kill()
+            except psutil.Error:
+                pass
+        self.proc.wait()
+
+
+@pytest.fixture()
+def start_dashboard():
+    """Start `embodiswap dashboard` subprocesses; any still running at the end are killed."""
+    started: list[DashboardProcess] = []
+
+    def start(data_root, env: dict, log_path) -> DashboardProcess:
+        d = DashboardProcess(data_root, env, log_path)
+        started.append(d)
+        return d
+
+    yield start
+    for d in started:
+        d.kill()

@@ -158,3 +158,14 @@ def test_sigkill_mid_run_then_resume_equals_uninterrupted(finished, tmp_path):
     assert ref.keys() == got.keys()
     for name in ref:
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+
+
+def test_dask_runner_processes_a_clip(prefect_server, tmp_path):
+    """The same DAG on a local Dask cluster (worker processes), through prefect-dask."""
+    out = tmp_path / "dask.zarr"
+    proc = subprocess.run([EXE, "run", "--out", str(out), "--source", "synthetic", "--actions", "place", "--frames", "6",
+                           "--size", "96x72", "--runner", "dask", "--workers", "2", "--json"],
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout[proc.stdout.index("{"):])
+    assert summary["clip_states"]["done"] == 1, summary

@@ -288,6 +288,12 @@ def test_write_array_replaces_whole_arrays_and_leaves_no_temporaries(tmp_path, m
     assert reader.read_array("custom/x").tolist() == [0.0, 1.0, 2.0], "a reader must see the rewritten array"
     hidden = [p for p in (tmp_path / "d.zarr").rglob(".*")]
     assert hidden == []
+    stale = tmp_path / "d.zarr/clips/c0/source/.rgb.tmp-0123"  # what a killed writer leaves
+    (stale / "c.0.0.0.0").parent.mkdir(parents=True)
+    (stale / "c.0.0.0.0").write_bytes(b"half")
+    assert clip.array_names() == ["custom/x", "source/rgb"]
+    clip.write_array("source/rgb", second)
+    assert not stale.exists()
     with pytest.raises(DatasetError, match="is a group"):
         clip.write_array("source", np.zeros(T))
     with pytest.raises(DatasetError, match="is an array"):
@@ -389,6 +395,9 @@ WORKER = textwrap.dedent(
         time.sleep(0.01)
     ds = Dataset.create(path, attrs={"robot": "panda"})
     K = [[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]
+    # both processes create this one at the same moment
+    Dataset.create(path + "-new", attrs={"robot": "panda"}).create_clip(
+        f"w{worker}", ClipAttrs(source="test", action="open", hand="left", fps=30, K=K, size=(64, 48), num_frames=8))
     for i in range(n_clips):
         seed = worker * 100 + i
         rng = np.random.default_rng(seed)
@@ -427,6 +436,8 @@ def test_two_processes_writing_different_clips_lose_nothing(tmp_path, make_attrs
             np.testing.assert_array_equal(clip.read_array("source/rgb"), rng.integers(0, 255, (8, 48, 64, 3), dtype=np.uint8))
             np.testing.assert_array_equal(clip.read_array("annotations/depth"), rng.uniform(0.5, 2, (8, 48, 64)).astype(np.float32))
             assert clip.step("ingest").key == f"k{seed}" and clip.info.extra == {"seed": seed}
+    assert Dataset.open(f"{path}-new").clip_ids() == ["w0", "w1"]
+    assert Dataset.open(f"{path}-new").attrs["robot"] == "panda"
     assert sorted(ds.clip("shared").steps()) == sorted(f"w{w}-step{j}" for w in (0, 1) for j in range(30))
 
 
