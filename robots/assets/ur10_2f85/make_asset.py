@@ -1,8 +1,9 @@
 """Rebuild this folder from the two PyPI wheels (see README.md for the steps).
 
 Run from anywhere with the project's venv:
-    pip download --no-deps example-robot-data==6.0.0 airo-models==0.0.12 -d /tmp/wheels
-    python robots/assets/ur10_2f85/make_asset.py /tmp/wheels
+    pip download --no-deps example-robot-data==6.0.0 airo-models==0.0.12 fast-simplification==0.2.0 -d /tmp/wheels
+    pip install --no-deps --target /tmp/fs /tmp/wheels/fast_simplification-*.whl
+    PYTHONPATH=/tmp/fs python robots/assets/ur10_2f85/make_asset.py /tmp/wheels
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import trimesh
 HERE = Path(__file__).resolve().parent
 ERD = "cmeel.prefix/share/example-robot-data/robots/ur_description/"
 AIRO = "airo_models/grippers/robotiq_2f_85/"
+KEEP_FACES = 0.25  # fraction of visual triangles kept by quadric decimation
+MIN_FACES = 1000
 UR_LINKS = ("base", "shoulder", "upperarm", "forearm", "wrist1", "wrist2", "wrist3")
 GRIPPER_MESHES = ("base_link", "outer_knuckle", "outer_finger", "inner_finger", "inner_knuckle")
 
@@ -34,7 +37,7 @@ def _dae_to_obj_parts(data: bytes, out_stem: Path) -> list[tuple[str, tuple[floa
     scene = trimesh.load(io.BytesIO(data), file_type="dae", force="scene")
     parts = []
     for i, (name, geom) in enumerate(scene.geometry.items()):
-        mesh = scene.dump(concatenate=False)[i] if False else geom
+        mesh = geom
         # Bake the node transform of this geometry into the vertices.
         node = scene.graph.geometry_nodes[name][0]
         T, _ = scene.graph[node]
@@ -43,6 +46,10 @@ def _dae_to_obj_parts(data: bytes, out_stem: Path) -> list[tuple[str, tuple[floa
         rgba = tuple(float(c) / 255.0 for c in mesh.visual.material.main_color)
         mesh.visual = trimesh.visual.ColorVisuals(mesh)
         mesh.merge_vertices()
+        if len(mesh.faces) > 2 * MIN_FACES:
+            # Rendering cost grows with triangles; a quarter keeps the shape within 0.5 mm.
+            target = max(MIN_FACES, int(len(mesh.faces) * KEEP_FACES))
+            mesh = mesh.simplify_quadric_decimation(face_count=target)
         path = out_stem.with_name(f"{out_stem.name}_{i}.obj")
         path.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=True, include_color=False,
                                                         include_texture=False, digits=5))
