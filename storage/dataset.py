@@ -580,6 +580,8 @@ class Clip:
                 group = group.require_group(part)
             except (TypeError, zarr.errors.ContainsArrayError):
                 raise DatasetError(f"{where}: {part} is an array, not a group") from None
+        for stale in final.parent.glob(f".{final.name}.*-*"):  # left by a writer that was killed
+            shutil.rmtree(stale, ignore_errors=True)
         fam = schema.family(name)
         temp = final.with_name(f".{final.name}.tmp-{uuid.uuid4().hex}")
         try:
