@@ -54,8 +54,8 @@ SCHEMA_VERSION: int = 1
 """Version of the on-disk layout; a dataset with another version is refused by `Dataset.open`."""
 
 DEFAULT_IMAGE_CODEC = "jpeg:90"
-"""JPEG q90: 23x smaller than raw on real 640x480 frames at 44 dB PSNR, 1 ms a frame to encode;
-the numbers and the alternatives are in README.md "Storage codecs"."""
+"""JPEG q90: 23x smaller than raw on real 640x480 frames at 43.5 dB PSNR, about 1 ms a frame to
+encode and 1.5-3 ms to read back; the numbers and the alternatives are in README.md "Storage codecs"."""
 
 IMAGE_CHUNK_BYTES = 2**20
 """Raw bytes per chunk of an image array: one 640x480 RGB frame, four at 320x240. Reading one
@@ -302,6 +302,8 @@ class Dataset:
             raise DatasetError(f"dataset attrs {bad} are set by embodiswap itself; rename them")
         _check_json(attrs, f"attrs of dataset {path}")
         spec = None if image_codec is None else _parse_codec(image_codec, f"dataset {path}")
+        if path.exists() and not path.is_dir():
+            raise DatasetError(f"{path} is a file, not a dataset folder: choose a new path")
         if path.exists() and _read_node(path) is None and any(path.iterdir()):
             raise DatasetError(
                 f"{path} exists and is not a dataset (no zarr.json): choose a new path or remove it"

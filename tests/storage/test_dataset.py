@@ -81,6 +81,8 @@ def test_create_refuses_other_image_codec_reserved_attrs_and_foreign_folders(tmp
     (foreign / "a.txt").write_text("x")
     with pytest.raises(DatasetError, match="is not a dataset"):
         Dataset.create(foreign)
+    with pytest.raises(DatasetError, match="is a file"):
+        Dataset.create(foreign / "a.txt")
     assert (foreign / "a.txt").read_text() == "x"
 
 
