@@ -242,6 +242,20 @@ def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str) -> Grip
     return GripperSpec(kind=kind, joints=joints, curve=mono)
 
 
+def _check_with_yourdfpy(urdf: ResolvedURDF) -> None:
+    """Parse the resolved copy with yourdfpy too: the URDF model the rest of the ecosystem reads."""
+    import yourdfpy
+
+    try:
+        model = yourdfpy.URDF.load(str(urdf.path), build_scene_graph=False, load_meshes=False)
+    except Exception as e:  # yourdfpy raises plain exceptions from its XML layer
+        raise URDFError(urdf.source, f"yourdfpy cannot read it ({type(e).__name__}: {e})",
+                        "fix the element named in the message (the URDF spec: wiki.ros.org/urdf/XML)") from e
+    missing = {j.name for j in model.robot.joints} ^ set(urdf.joints)
+    if missing:
+        raise URDFError(urdf.source, f"joints {sorted(missing)} read differently by yourdfpy", "check those joints' XML")
+
+
 def load_robot(
     name_or_urdf: str | os.PathLike,
     spec: RobotSpec | None = None,
@@ -278,6 +292,7 @@ def load_robot(
         pkg = []
     pkg += list(spec.package_paths) + [str(p) for p in package_paths]
     urdf = resolve_urdf(urdf_path, pkg)
+    _check_with_yourdfpy(urdf)
     if tool_link is not None:
         spec = spec.model_copy(update={"tool_link": tool_link})
 

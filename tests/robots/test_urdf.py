@@ -101,3 +101,34 @@ def test_resolved_copy_names_empty_materials_and_is_pretty(robots, tmp_path):
     out = resolve_urdf(tmp_path / "u.urdf").path.read_text()
     assert 'name=""' not in out
     assert out.count("\n") > 500  # one element per line, not one long line
+
+
+def test_mesh_scales_are_applied(fixtures):
+    """STL scaled (2, 2, 1) and a millimetre COLLADA box scaled (0.001, 0.001, 0.007) render at their metric size."""
+    from embodiswap.robots.camera import PinholeCamera, look_at
+    from embodiswap.robots.render import RobotRenderer
+
+    robot = load_robot(fixtures / "mini_arm.urdf")
+    cam = PinholeCamera(np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]]), 640, 480)
+    T_world_camera = look_at([2.0, 0.0, 0.3], [0.0, 0.0, 0.3])
+    with RobotRenderer(robot, cam) as rr:
+        _, _, mask, link = rr.render(np.zeros(6), 0.0, np.eye(4), T_world_camera, return_links=True)
+    T_camera_world = np.linalg.inv(T_world_camera)
+
+    def rows_cols(name):
+        ys, xs = np.nonzero(link == rr.link_names.index(name))
+        return ys.min(), ys.max(), xs.min(), xs.max()
+
+    def project(p):
+        return cam.project((T_camera_world @ np.append(p, 1.0))[:3])
+
+    # l2's box: 0.04 x 0.04 x 0.28 m centred 0.15 m above the j2 origin (z = 0.15) -> z in [0.16, 0.44].
+    top, bottom = project([0.02, 0, 0.44])[1], project([0.02, 0, 0.16])[1]
+    r0, r1, c0, c1 = rows_cols("l2")
+    assert abs(r0 - top) < 2 and abs(r1 - bottom) < 2
+    assert abs((c1 - c0 + 1) - 2 * (project([0.02, 0.02, 0.3])[0] - 320)) < 3
+    # The base's 0.04 m STL cube scaled 2 x 2 x 1: 0.08 m wide, 0.04 m high (centred on z = 0).
+    r0, r1, c0, c1 = rows_cols("base")
+    assert abs((c1 - c0 + 1) - 2 * (project([0.04, 0.04, 0])[0] - 320)) < 3
+    # Seen from above its top face: from the far top edge down to the near bottom edge.
+    assert abs((r1 - r0 + 1) - (project([0.04, 0, -0.02])[1] - project([-0.04, 0, 0.02])[1])) < 3
