@@ -1,11 +1,12 @@
 """Temporal background propagation: fill the actor's pixels from other frames of the clip.
 
 The actor moves, so a pixel it hides in one frame is often seen in another. For each frame,
-the other frames are tried nearest first: each is aligned to it by a homography (ORB features
+the other frames are tried, near ones first, then farther at growing steps: each is aligned to it by a homography (ORB features
 on the unmasked pixels of both frames, matched and fitted with RANSAC; a homography is exact
 for a rotating camera and for a planar scene, and close for small camera motion), warped, and
-its unmasked pixels fill what is still missing, after a per-channel gain that matches its
-exposure to the frame's own pixels around the hole. What no frame shows is filled by OpenCV
+its unmasked pixels vote for the missing ones, after a per-channel gain that matches its
+exposure to the frame's own pixels around the hole: the median where enough frames see a
+pixel, the nearest frame's value where few do. What no frame shows is filled by OpenCV
 inpainting. Frames with an empty mask are returned unchanged.
 """
 
@@ -31,7 +32,10 @@ class TemporalInpaint:
 
     Args:
         dilate_px: grow the mask by this many pixels (the actor's soft edge and shadow go too).
-        max_sources: at most this many other frames are warped per frame.
+        max_sources: at most this many other frames fill pixels of one frame.
+        max_tries: at most this many other frames are aligned per frame.
+        votes: a pixel seen by at least this many frames takes their median (a prop that moved
+            through it in a minority of them is rejected), else the nearest frame's value.
         max_offset_frames: only frames at most this far in time are tried (the scene changes).
         features: ORB features per frame.
         min_inliers: a homography with fewer RANSAC inliers is not trusted.
@@ -45,8 +49,10 @@ class TemporalInpaint:
         self,
         dilate_px: int = 3,
         max_sources: int = 8,
+        max_tries: int = 16,
+        votes: int = 3,
         max_offset_frames: int = 60,
-        features: int = 1500,
+        features: int = 1000,
         min_inliers: int = 25,
         ransac_px: float = 2.0,
         match_ratio: float = 0.75,
@@ -55,6 +61,8 @@ class TemporalInpaint:
     ) -> None:
         self.dilate_px = dilate_px
         self.max_sources = max_sources
+        self.max_tries = max_tries
+        self.votes = votes
         self.max_offset_frames = max_offset_frames
         self.features = features
         self.min_inliers = min_inliers
@@ -93,52 +101,113 @@ class TemporalInpaint:
             return None
         return H
 
+    def source_order(self, t: int, T: int) -> list[int]:
+        """Frames to try for frame t: a few neighbours, then farther at growing steps, then the rest.
+
+        The nearest frames look most alike but a slow actor hides the same pixels there too;
+        frames farther away are likelier to show them.
+        """
+        near = [o for o in (1, 2, 3, 5, 8, 12, 17, 24, 34, 48, 68, 96) if o <= self.max_offset_frames]
+        first = [s for o in near for s in (t - o, t + o) if 0 <= s < T]
+        rest = sorted((s for s in range(T) if s != t and abs(s - t) <= self.max_offset_frames), key=lambda s: (abs(s - t), s))
+        return first + [s for s in rest if s not in set(first)]
+
     def __call__(self, clip: ClipFrames, mask: np.ndarray) -> np.ndarray:
+        out, missing = self.propagate(clip, mask)
+        for t in np.flatnonzero(missing.any(axis=(1, 2))):
+            ys, xs = np.nonzero(missing[t])
+            r = self.fallback.radius_px + 2
+            y0, y1 = max(0, ys.min() - r), min(out.shape[1], ys.max() + 1 + r)
+            x0, x1 = max(0, xs.min() - r), min(out.shape[2], xs.max() + 1 + r)
+            crop = np.ascontiguousarray(out[t, y0:y1, x0:x1])
+            hole = missing[t, y0:y1, x0:x1].astype(np.uint8) * 255
+            out[t, y0:y1, x0:x1] = cv2.inpaint(crop, hole, self.fallback.radius_px, self.fallback.flag)
+        return out
+
+    def propagate(self, clip: ClipFrames, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fill what other frames show.
+
+        Returns:
+            rgb: (T, H, W, 3) uint8, the masked pixels that no frame showed left as they were.
+            missing: (T, H, W) bool, those pixels (the dilated mask less what was filled).
+        """
         rgb = clip.rgb
         T, H, W = rgb.shape[:3]
         holes = self._holes(mask)
         out = rgb.copy()
+        still = np.zeros((T, H, W), bool)
         todo = [t for t in range(T) if holes[t].any()]
         if not todo:
-            return out
+            return out, still
         orb = cv2.ORB_create(nfeatures=self.features, fastThreshold=10)
         matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
         feats: dict[int, _Features] = {}
+        pair_H: dict[tuple[int, int], np.ndarray | None] = {}
 
         def features(t: int) -> _Features:
             if t not in feats:
                 feats[t] = self._features(rgb[t], holes[t], orb)
             return feats[t]
 
-        ring_kernel = np.ones((15, 15), np.uint8)
+        def homography(s: int, t: int) -> np.ndarray | None:
+            """H mapping frame s to frame t; each pair is matched once."""
+            if (s, t) not in pair_H:
+                if (t, s) in pair_H:
+                    inv = pair_H[(t, s)]
+                    pair_H[(s, t)] = None if inv is None else np.linalg.inv(inv)
+                else:
+                    pair_H[(s, t)] = self.homography(features(s), features(t), matcher)
+            return pair_H[(s, t)]
+
+        pad = 10  # the exposure ring (7 px) and the erosions fit inside
         for t in todo:
-            missing = holes[t].copy()
-            frame = out[t]
-            ring = (cv2.dilate(holes[t].astype(np.uint8), ring_kernel) > 0) & ~holes[t]
-            order = sorted((s for s in range(T) if s != t and abs(s - t) <= self.max_offset_frames), key=lambda s: (abs(s - t), s))
-            used = 0
-            for s in order:
-                if used >= self.max_sources or not missing.any():
+            ys, xs = np.nonzero(holes[t])
+            x0, y0 = max(0, xs.min() - pad), max(0, ys.min() - pad)
+            x1, y1 = min(W, xs.max() + 1 + pad), min(H, ys.max() + 1 + pad)
+            bw, bh = x1 - x0, y1 - y0
+            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+            hole = holes[t, y0:y1, x0:x1]
+            frame = out[t, y0:y1, x0:x1]
+            ring = (cv2.dilate(hole.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0) & ~hole
+            votes: list[np.ndarray] = []  # (bh, bw, 3) float32, NaN where the source does not see
+            count = np.zeros((bh, bw), np.int32)
+            tried = 0
+            for s in self.source_order(t, T):
+                if len(votes) >= self.max_sources or tried >= self.max_tries:
                     break
-                Hm = self.homography(features(s), features(t), matcher)
+                if not (hole & (count < self.votes)).any():
+                    break
+                tried += 1
+                Hm = homography(s, t)
                 if Hm is None:
                     continue
-                used += 1
-                warped = cv2.warpPerspective(rgb[s], Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                seen = cv2.warpPerspective((~holes[s]).astype(np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST, borderValue=0) > 0
+                Hb = shift @ Hm
+                seen = cv2.warpPerspective((~holes[s]).astype(np.uint8), Hb, (bw, bh), flags=cv2.INTER_NEAREST, borderValue=0)
                 # stay a pixel away from the source's own hole edge and the image border
-                seen = cv2.erode(seen.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-                fill = missing & seen
-                if not fill.any():
+                visible = cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0
+                seen = visible & hole
+                if not seen.any():
                     continue
-                src = warped.astype(np.float32)
+                src = cv2.warpPerspective(rgb[s], Hb, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
                 if self.gain:
-                    both = ring & seen
+                    both = ring & visible
                     if both.sum() >= 50:
                         g = (frame[both].astype(np.float32).mean(0) + 1.0) / (src[both].mean(0) + 1.0)
                         src = src * np.clip(g, 0.67, 1.5)
-                frame[fill] = np.clip(src[fill], 0, 255).astype(np.uint8)
-                missing &= ~fill
-            if missing.any():
-                frame[:] = cv2.inpaint(frame, missing.astype(np.uint8) * 255, self.fallback.radius_px, self.fallback.flag)
-        return out
+                src[~seen] = np.nan
+                votes.append(src)
+                count += seen
+            missing = hole & (count == 0)
+            if votes:
+                fill = hole & (count > 0)
+                stack = np.stack([v[fill] for v in votes])  # (k, n, 3), nearest first
+                seen_k = ~np.isnan(stack[..., 0])
+                value = stack[np.argmax(seen_k, axis=0), np.arange(stack.shape[1])]  # the nearest seeing source
+                # where enough frames see a pixel, their median rejects a prop that moved through
+                # it in a minority of them; elsewhere the nearest frame is the best guess
+                many = seen_k.sum(axis=0) >= self.votes
+                if many.any():
+                    value[many] = np.nanmedian(stack[:, many], axis=0)
+                frame[fill] = np.clip(value, 0, 255).astype(np.uint8)
+            still[t, y0:y1, x0:x1] = missing
+        return out, still
