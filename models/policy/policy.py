@@ -187,7 +187,7 @@ def training_step(
     if lr is not None:
         set_lr(optimizer, lr)
     pred = policy(batch["frames"], batch.get("proprio"), batch.get("location"))
-    loss = l1_loss(pred, batch["label"].to(pred.dtype))
+    loss = l1_loss(pred.float(), batch["label"].float())  # in float32 also under bf16 autocast
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip > 0:
