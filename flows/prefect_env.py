@@ -16,6 +16,9 @@ def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
     """Call before importing prefect: silence analytics and route Prefect's logs to a file."""
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     os.environ.setdefault("DO_NOT_TRACK", "1")
+    # native libraries' own loggers (MediaPipe's glog/absl, TensorFlow Lite)
+    os.environ.setdefault("GLOG_minloglevel", "2")
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     os.environ.setdefault("PREFECT_UI_ENABLED", "false") if not os.environ.get("PREFECT_API_URL") else None
     if verbose:
         return
@@ -40,15 +43,15 @@ def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
 
 
 def task_runner(kind: str, workers: int, address: str | None = None):
-    """The task runner for a run: threads, processes or Dask (local cluster or an address)."""
+    """The task runner for a run: threads, or Dask (a local cluster of worker processes, or an address).
+
+    Prefect's ProcessPoolTaskRunner is not offered: its workers cannot reach the embedded
+    (ephemeral) API server and time out; Dask's workers run the same tasks in processes.
+    """
     if kind == "threads":
         from prefect.task_runners import ThreadPoolTaskRunner
 
         return ThreadPoolTaskRunner(max_workers=workers)
-    if kind == "processes":
-        from prefect.task_runners import ProcessPoolTaskRunner
-
-        return ProcessPoolTaskRunner(max_workers=workers)
     if kind == "dask":
         try:
             from prefect_dask import DaskTaskRunner
@@ -58,4 +61,4 @@ def task_runner(kind: str, workers: int, address: str | None = None):
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True,
                                               "dashboard_address": None})
-    raise ValueError(f"unknown runner {kind!r}; known: threads, processes, dask")
+    raise ValueError(f"unknown runner {kind!r}; known: threads, dask")

@@ -67,8 +67,8 @@ class RunRequest(BaseModel):
     """Video: the action the clip shows (open, close, pour, cut, place)."""
     backend: list[str] = Field(default_factory=list)
     """Backends as STEP=NAME, e.g. hands=mediapipe,inpaint=opencv (defaults depend on the source)."""
-    runner: Literal["threads", "processes", "dask"] = "threads"
-    """Task runner: threads (cheapest), processes (PyBullet rendering in parallel), or a Dask cluster."""
+    runner: Literal["threads", "dask"] = "threads"
+    """Task runner: threads (cheapest per task), or Dask worker processes (PyBullet holds the GIL, so rendering runs in parallel only in processes; a local cluster, or --dask-address)."""
     workers: int = 2
     """Parallel workers of the task runner."""
     dask_address: str | None = None
