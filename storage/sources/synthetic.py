@@ -246,8 +246,13 @@ class SyntheticClip:
         }
 
 
-BACKGROUND_BANDS = 3
-"""The hand-free background is re-rendered in this many horizontal bands around the mask."""
+def background_bands(height: int) -> int:
+    """How many bands of rows the hand-free background is re-rendered in around the mask.
+
+    Each band is one extra TinyRenderer call with a fixed cost, so small images take one band
+    (the mask's bounding box) and larger ones more, which skip more pixels beside a diagonal arm.
+    """
+    return int(max(1, min(4, height // 200)))
 
 
 def render_background(
@@ -273,7 +278,7 @@ def render_background(
     bg, bd = rgb.copy(), depth_m.copy()
     H, W = mask.shape
     rows = np.nonzero(mask.any(axis=1))[0]
-    edges = np.linspace(rows[0], rows[-1] + 1, BACKGROUND_BANDS + 1).round().astype(int)
+    edges = np.linspace(rows[0], rows[-1] + 1, background_bands(H) + 1).round().astype(int)
     for y0, y1 in zip(edges[:-1], edges[1:]):
         band = mask[y0:y1]
         cols = np.nonzero(band.any(axis=0))[0]

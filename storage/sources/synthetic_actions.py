@@ -333,13 +333,12 @@ class Pour(Action):
 
     def _release_u(self, i: int) -> float | None:
         """The clip phase at which piece i leaves the cup (None if it never does)."""
-        cache = self.__dict__.setdefault("_release_cache", {})
-        if i not in cache:
+        if not hasattr(self, "_tilt_table"):
             us = np.linspace(0, 1, 401)
-            tilts = np.array([self._tilt(x) for x in us])
-            hit = np.nonzero(tilts >= self.release_tilt[i])[0]
-            cache[i] = float(us[hit[0]]) if len(hit) else None
-        return cache[i]
+            self._tilt_table = (us, np.array([self._tilt(x) for x in us]))
+        us, tilts = self._tilt_table
+        hit = np.nonzero(tilts >= self.release_tilt[i])[0]
+        return float(us[hit[0]]) if len(hit) else None
 
 
 # --- cut: a knife comes down through a vegetable or loaf on a board ---------------------------

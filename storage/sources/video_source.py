@@ -54,10 +54,12 @@ def clip_entry(video: str, *, intrinsics: str | None, fov_deg: float | None, fra
     n = len(range(n0)[sl]) if sl is not None else n0
     step = (sl.step or 1) if sl is not None else 1
     W, H = size or (w0, h0)
-    K = vio.read_intrinsics(intrinsics, width=W, height=H, fov_deg=fov_deg) if intrinsics or fov_deg else \
-        vio.read_intrinsics(None, width=W, height=H, fov_deg=90.0)
+    # An intrinsics file without its own image size is taken to be for the video's native size.
+    K = vio.read_intrinsics(intrinsics, width=W, height=H, fov_deg=fov_deg if (intrinsics or fov_deg) else 90.0,
+                            source_size=(w0, h0))
     source = {"kind": "video", "path": str(path.resolve()), "intrinsics": str(Path(intrinsics).resolve()) if intrinsics else None,
-              "fov_deg": fov_deg, "frames": frames, "size": [W, H] if size else None, "action": action, "hand": hand}
+              "fov_deg": fov_deg, "frames": frames, "size": [W, H] if size else None, "source_size": [w0, h0],
+              "action": action, "hand": hand}
     attrs = ClipAttrs(source=f"video:{path.name}", action=action, hand=hand if hand != "auto" else "right",
                       fps=fps0 / step, K=np.asarray(K).tolist(), size=(W, H), num_frames=max(n, 1),
                       extra={"hand_requested": hand, "intrinsics": "file" if intrinsics else f"fov {fov_deg or 90.0} deg"})
@@ -70,6 +72,8 @@ def write_clip_arrays(clip: Clip, source: dict[str, Any]) -> None:
     size = tuple(source["size"]) if source.get("size") else None
     rgb, fps = vio.read_video(source["path"], sl, size)
     T, H, W = rgb.shape[:3]
-    K = vio.read_intrinsics(source.get("intrinsics"), width=W, height=H, fov_deg=source.get("fov_deg") or (None if source.get("intrinsics") else 90.0))
+    src_size = tuple(source["source_size"]) if source.get("source_size") else None
+    K = vio.read_intrinsics(source.get("intrinsics"), width=W, height=H,
+                            fov_deg=source.get("fov_deg") or (None if source.get("intrinsics") else 90.0), source_size=src_size)
     clip.write_array("source/rgb", rgb)
     clip.update_attrs(K=np.asarray(K).tolist(), size=[W, H], num_frames=int(T), fps=float(fps))

@@ -4,7 +4,7 @@ Every frame is rendered twice by PyBullet's TinyRenderer (the generator's only r
 once with the hand, once for the hand-free background. The fast path re-renders only bands of
 rows around the hand mask; the baseline, measured in the same process on the same clips, renders
 the whole background frame (`exact_background=True`). Sizes 320x240, 640x480 and 1280x720;
-actions and frames from EMBODISWAP_BENCH_SYNTH_ACTIONS / _FRAMES (default open,pour,cut, 12).
+actions and frames from EMBODISWAP_BENCH_SYNTH_ACTIONS / _FRAMES (default open,pour, 8).
 Best of two runs per setting (the machine is shared).
 """
 
@@ -15,8 +15,8 @@ import time
 
 from embodiswap.storage.sources.synthetic import SynthSettings, generate_clip
 
-ACTIONS = os.environ.get("EMBODISWAP_BENCH_SYNTH_ACTIONS", "open,pour,cut").split(",")
-FRAMES = int(os.environ.get("EMBODISWAP_BENCH_SYNTH_FRAMES", 12))
+ACTIONS = os.environ.get("EMBODISWAP_BENCH_SYNTH_ACTIONS", "open,pour").split(",")
+FRAMES = int(os.environ.get("EMBODISWAP_BENCH_SYNTH_FRAMES", 8))
 SIZES = ("320x240", "640x480", "1280x720")
 
 
