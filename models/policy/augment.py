@@ -52,7 +52,7 @@ class Augmented:
     """One augmented sample.
 
     Attributes:
-        frame: (3, S, S) float32 in [0, 1].
+        frame: (3, S, S) float32 in [0, 1] ((3, T, S, S) for a clip).
         K: (3, 3) intrinsics of the output image (pixel centres at integer coordinates).
         flipped: whether it was mirrored.
         box: the crop (x0, y0, w, h) in source pixels.
@@ -71,10 +71,13 @@ class Augmented:
 
 
 def to_chw_float(frame) -> torch.Tensor:
-    """(H, W, 3) uint8 numpy/torch or (3, H, W) float -> (3, H, W) float32 in [0, 1]."""
-    t = torch.as_tensor(frame)
-    if t.dim() == 3 and t.shape[-1] == 3 and t.shape[0] != 3:
-        t = t.permute(2, 0, 1)
+    """Frames to float32 in [0, 1], channels first.
+
+    (H, W, 3) uint8 or (3, H, W) float -> (3, H, W); a clip (T, H, W, 3) uint8 -> (T, 3, H, W).
+    """
+    t = torch.as_tensor(np.asarray(frame)) if not isinstance(frame, torch.Tensor) else frame
+    if t.shape[-1] == 3 and t.dim() in (3, 4) and not (t.dim() == 3 and t.shape[0] == 3):
+        t = t.movedim(-1, -3)
     if t.dtype == torch.uint8:
         return t.float() / 255.0
     return t.float()
@@ -120,11 +123,13 @@ def crop_intrinsics(K: np.ndarray, box: tuple[int, int, int, int], out_size: int
 
 
 def crop_resize(frame: torch.Tensor, box: tuple[int, int, int, int], out_size: int) -> torch.Tensor:
-    """(3, H, W) -> (3, S, S): crop then antialiased bilinear resize."""
+    """(3, H, W) -> (3, S, S), or (T, 3, H, W) -> (T, 3, S, S): crop, then antialiased bilinear resize."""
     x0, y0, w, h = box
-    crop = frame[:, y0 : y0 + h, x0 : x0 + w].unsqueeze(0)
+    single = frame.dim() == 3
+    crop = frame[..., y0 : y0 + h, x0 : x0 + w]
+    crop = crop.unsqueeze(0) if single else crop
     out = F.interpolate(crop, size=(out_size, out_size), mode="bilinear", align_corners=False, antialias=True)
-    return out[0].clamp(0.0, 1.0)
+    return (out[0] if single else out).clamp(0.0, 1.0)
 
 
 def augment(
@@ -140,7 +145,8 @@ def augment(
     """Augment one sample (train) or apply the deterministic evaluation crop (train=False).
 
     Args:
-        frame: (H, W, 3) uint8 or (3, H, W) float in [0, 1].
+        frame: (H, W, 3) uint8 or (3, H, W) float in [0, 1]; or a clip (T, H, W, 3) uint8, which
+            gets one crop and one flip for all its frames and comes out as (3, T, S, S).
         K: (3, 3) intrinsics of `frame`.
         rng: the random generator (one per worker, seeded, for reproducible runs).
         settings: crop and flip settings.
@@ -148,8 +154,8 @@ def augment(
             all in the camera frame; mirrored when the sample is flipped.
         train: False gives the centred square crop, no flip.
     """
-    img = to_chw_float(frame)
-    _, h, w = img.shape
+    img = to_chw_float(frame)  # (3, H, W) or (T, 3, H, W)
+    h, w = img.shape[-2:]
     box = sample_crop(h, w, settings, rng) if train else center_square_box(h, w)
     out = crop_resize(img, box, settings.out_size)
     K2 = crop_intrinsics(K, box, settings.out_size)
@@ -160,4 +166,6 @@ def augment(
         label = None if label is None else flip_label(np.asarray(label))
         proprio = None if proprio is None else flip_pose(np.asarray(proprio))
         location = None if location is None else flip_point(np.asarray(location))
+    if out.dim() == 4:
+        out = out.transpose(0, 1)  # (3, T, S, S): the layout video backbones take
     return Augmented(out, K2, flipped, box, label, proprio, location)
