@@ -113,7 +113,13 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # pydantic's message names the field and the problem
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2
-    summary = execute(req, overrides, verbose=args.verbose)
+    from embodiswap.storage.video import SourceError
+
+    try:
+        summary = execute(req, overrides, verbose=args.verbose)
+    except (SourceError, ValueError) as exc:  # bad input found before any clip ran: nothing was written
+        print(f"embodiswap run: {exc}", file=sys.stderr)
+        return 2
     if args.contact_sheet:
         from embodiswap.flows.report import contact_sheet
 

@@ -307,7 +307,7 @@ class _HeadMotion:
     def __init__(self, rng: np.random.Generator, focus: np.ndarray) -> None:
         # at arm's length from the middle of the hand's path, looking down 50-70 degrees
         dist, elev = rng.uniform(0.42, 0.52), np.deg2rad(rng.uniform(50, 70))
-        side = rng.uniform(-0.10, 0.0)
+        side = rng.uniform(-0.35, -0.12)  # the head is left of the right hand
         self.eye0 = np.asarray(focus, dtype=np.float64) + dist * np.array([side, -np.cos(elev), np.sin(elev)])
         self.look_ahead = np.array([rng.uniform(-0.03, 0.0), rng.uniform(0.02, 0.08), rng.uniform(-0.06, -0.02)])
         self.follow = rng.uniform(0.4, 0.6)
