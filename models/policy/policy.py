@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
@@ -201,3 +202,88 @@ def predict(policy: Policy, batch: dict[str, torch.Tensor]) -> torch.Tensor:
     """Predictions (B, 9) in eval mode."""
     policy.train(False)
     return policy(batch["frames"], batch.get("proprio"), batch.get("location"))
+
+
+class PolicySpec(BaseModel):
+    """Everything needed to rebuild a policy (what a trained model's folder records).
+
+    Attributes:
+        backbone: registry name (see `backbones.backbone_names()`).
+        action: the action it was trained for, or None (pooled or comparison runs).
+        inputs: proprio / location modes.
+        probe: probe size.
+        train: "predictor+probe" or "probe".
+        backbone_settings: extra backbone settings (e.g. {"encoder_key": "target_encoder"}).
+        seed: torch seed set before building (random-weight runs rebuild the same network).
+    """
+
+    backbone: str = Field(..., description="backbone registry name")
+    action: str | None = Field(None, description="action trained for (None: several)")
+    inputs: ActionInputs = Field(default_factory=ActionInputs, description="proprio / location modes")
+    probe: ProbeSettings = Field(default_factory=ProbeSettings, description="probe size")
+    train: TrainPart = Field("predictor+probe", description="'predictor+probe' or 'probe'")
+    backbone_settings: dict[str, Any] = Field(default_factory=dict, description="extra backbone settings")
+    seed: int = Field(0, description="torch seed set before building")
+
+    def build(self, weights: str | Path | None = None, allow_random: bool = False) -> Policy:
+        """Build the policy (backbone weights from `weights`, or random with allow_random)."""
+        torch.manual_seed(self.seed)
+        return build_policy(self.backbone, self.inputs, weights, allow_random, self.probe, self.train, **self.backbone_settings)
+
+
+def policy_weights(policy: Policy) -> dict[str, torch.Tensor]:
+    """The tensors a trained policy's file must hold.
+
+    With a pretrained backbone, only what training changed (the probe, and the predictor when it
+    was trained): the frozen encoder comes back from its own checkpoint, so a ViT-L policy file
+    is megabytes, not 1.2 GB. With random backbone weights, everything.
+    """
+    sd = policy.state_dict()
+    if not policy.backbone.info.pretrained:
+        return {k: v.detach().clone() for k, v in sd.items()}
+    keep = {f"probe.{k}" for k in policy.probe.state_dict()}
+    if policy.train_part == "predictor+probe":
+        for m in policy.backbone.tunable_modules():
+            prefix = next(f"backbone.{n}." for n, mod in policy.backbone.named_children() if mod is m)
+            keep |= {prefix + k for k in m.state_dict()}
+    return {k: sd[k].detach().clone() for k in sd if k in keep}
+
+
+def load_policy_weights(policy: Policy, weights: dict[str, torch.Tensor]) -> None:
+    """Load what `policy_weights` saved; every saved name must exist with its shape."""
+    sd = policy.state_dict()
+    unknown = [k for k in weights if k not in sd]
+    bad = [k for k in weights if k in sd and tuple(sd[k].shape) != tuple(weights[k].shape)]
+    if unknown or bad:
+        raise ValueError(
+            f"policy weights do not fit this {policy.backbone.info.name} policy: unknown {unknown[:10]}, "
+            f"wrong shape {bad[:10]}; rebuild it from the same PolicySpec"
+        )
+    policy.load_state_dict(weights, strict=False)
+
+
+@torch.no_grad()
+def predict_loader(policy: Policy, loader, device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Predictions over a DataLoader of `data.PolicyFrames` batches.
+
+    Returns:
+        {"pred": (N, 9), "label": (N, 9) numpy float64, "clip_id": [N], "frame": (N,) int64}.
+    """
+    policy.train(False)
+    preds, labels, clips, frames = [], [], [], []
+    for b in loader:
+        x = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in b.items()}
+        preds.append(policy(x["frames"], x.get("proprio"), x.get("location")).float().cpu().numpy())
+        labels.append(b["label"].numpy())
+        clips += list(b["clip_id"])
+        frames.append(torch.as_tensor(b["frame"]).numpy())
+    return {
+        "pred": _stack(preds, 9),
+        "label": _stack(labels, 9),
+        "clip_id": clips,
+        "frame": np.concatenate(frames).astype(np.int64) if frames else np.zeros(0, np.int64),
+    }
+
+
+def _stack(parts: list[np.ndarray], width: int) -> np.ndarray:
+    return np.concatenate(parts).astype(np.float64) if parts else np.zeros((0, width))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -157,3 +158,44 @@ def test_policy_is_an_nn_module_with_one_state_dict():
     b = batch()
     assert torch.equal(predict(again, b), predict(policy, b))
     assert isinstance(again, Policy)
+
+
+def test_spec_rebuilds_and_weights_round_trip(tmp_path, vjepa_layout):
+    from embodiswap.models.policy.policy import PolicySpec, load_policy_weights, policy_weights
+
+    spec = PolicySpec(backbone="vjepa-tiny", action="open", inputs=action_inputs("open"), probe=SMALL_PROBE)
+    assert PolicySpec.model_validate_json(spec.model_dump_json()) == spec
+    # Random backbone: the file holds everything.
+    a = spec.build(allow_random=True)
+    opt = make_optimizer(a, TrainSettings())
+    training_step(a, opt, batch(), lr=1e-3)
+    w = policy_weights(a)
+    assert set(w) == set(a.state_dict())
+    b = spec.build(allow_random=True)
+    load_policy_weights(b, w)
+    assert torch.equal(predict(a, batch(seed=3)), predict(b, batch(seed=3)))
+    # Pretrained backbone: only what training changed (predictor and probe).
+    ckpt = tmp_path / "tiny.pth.tar"
+    vjepa_layout.write(ckpt, vjepa_config("vjepa-tiny"))
+    c = spec.build(weights=ckpt)
+    kept = policy_weights(c)
+    assert kept and all(k.startswith(("probe.", "backbone.predictor.")) for k in kept)
+    assert any(k.startswith("backbone.predictor.") for k in kept)
+    probe_only = PolicySpec(backbone="vjepa-tiny", probe=SMALL_PROBE, train="probe").build(weights=ckpt)
+    assert all(k.startswith("probe.") for k in policy_weights(probe_only))
+    with pytest.raises(ValueError, match="do not fit"):
+        load_policy_weights(c, {"probe.head.weight": torch.zeros(1, 1)})
+
+
+def test_predict_loader_collects_everything():
+    from torch.utils.data import DataLoader
+
+    from embodiswap.models.policy.policy import predict_loader
+
+    policy = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE)
+    b = batch(5)
+    items = [{k: v[i] for k, v in b.items()} | {"clip_id": f"c{i % 2}", "frame": i} for i in range(5)]
+    out = predict_loader(policy, DataLoader(items, batch_size=2))
+    assert out["pred"].shape == (5, 9) and out["label"].shape == (5, 9)
+    assert out["clip_id"] == ["c0", "c1", "c0", "c1", "c0"] and out["frame"].tolist() == [0, 1, 2, 3, 4]
+    np.testing.assert_allclose(out["pred"], predict(policy, b).numpy(), atol=1e-5)
