@@ -201,7 +201,9 @@ class TimmBackbone(Backbone):
         if "patch14" in model_name or "hiera" in model_name:
             kwargs["img_size"] = img_size
         self.model = timm.create_model(model_name, **kwargs)
-        cfg = timm.data.resolve_data_config({}, model=self.model)
+        from timm.data import resolve_data_config  # timm is installed by now
+
+        cfg = resolve_data_config({}, model=self.model)
         self.register_buffer("mean", torch.tensor(cfg["mean"]).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(cfg["std"]).view(1, 3, 1, 1), persistent=False)
         self.num_prefix = int(getattr(self.model, "num_prefix_tokens", 0))
