@@ -153,6 +153,21 @@ def side_cue(uv: np.ndarray, width: int) -> float:
     return float(np.clip(0.5 * along + 0.5 * offset, -1.0, 1.0))
 
 
+def dorsal_cue(uv: np.ndarray) -> float:
+    """Handedness in [-1, 1] from 2D keypoints if the back of the hand faces the camera: > 0 right.
+
+    Seen from the back with the fingers up, a right hand has its thumb side (index knuckle) on
+    the left and a left hand on the right; the sign of the 2D cross product of the
+    wrist->middle-knuckle and pinky->index-knuckle directions says which, whatever the
+    rotation in the image. A palm seen from the front gives the opposite sign, so this is only
+    a tie-breaker: in first-person video the back of the working hand is what is seen most.
+    """
+    f = uv[MIDDLE_MCP] - uv[WRIST]
+    lateral = uv[INDEX_MCP] - uv[PINKY_MCP]
+    z = f[0] * lateral[1] - f[1] * lateral[0]
+    return float(-z / (np.linalg.norm(f) * np.linalg.norm(lateral) + 1e-9))
+
+
 # ----------------------------------------------------------------------------- tracking
 
 
@@ -166,6 +181,7 @@ class Detection:
     score: float  # [0, 1]
     chirality: float
     side: float
+    dorsal: float = 0.0
 
 
 @dataclass
@@ -178,17 +194,19 @@ class Track:
     def last(self) -> Detection:
         return self.detections[-1]
 
-    def handedness_score(self, side_weight: float = 1.0, chirality_weight: float = 0.0) -> float:
-        """> 0 right, < 0 left: the egocentric side prior, optionally with 3D chirality.
+    def handedness_score(self, side_weight: float = 1.0, dorsal_weight: float = 0.3, chirality_weight: float = 0.0) -> float:
+        """> 0 right, < 0 left: the egocentric side prior, the back-of-hand cue as tie-breaker.
 
-        Chirality is off by default because MediaPipe's metric landmarks carry no information
-        beyond its own label: on ../shared/data/images/wilor_ego_kitchen.jpg, the real video
-        and synthetic clips the sign of `chirality(world landmarks)` agreed with the detector's
-        label every time, and that label was wrong for the right hand in the photo and in the
-        synthetic clips (and did not flip on the mirrored photo).
+        The side prior (where the forearm enters the image) leads; when the hand is central
+        with the forearm straight below, `dorsal_cue` decides. 3D chirality is off by default:
+        MediaPipe's metric landmarks carry no information beyond its own label (on
+        ../shared/data/images/wilor_ego_kitchen.jpg, the real video and synthetic clips the
+        sign of `chirality(world landmarks)` agreed with the detector's label every time, and
+        that label was wrong for the right hand in the photo and in the synthetic clips, and
+        did not flip on the mirrored photo).
         """
         s = np.array([d.side for d in self.detections])
-        score = side_weight * s.mean()
+        score = side_weight * s.mean() + dorsal_weight * np.mean([d.dorsal for d in self.detections])
         if chirality_weight:
             score += chirality_weight * np.tanh(np.array([d.chirality for d in self.detections]) / 0.3).mean()
         return float(score)

@@ -4,8 +4,9 @@ Per frame the landmarker gives up to `num_hands` hands as 21 image keypoints (th
 OpenPose order of `KEYPOINT_NAMES`) and 21 metric, hand-centred "world" landmarks. Each hand is
 placed in the camera frame by fitting the world landmarks to the image keypoints with K
 (`lifting.lift_to_camera`). Hands are linked over time by position, labelled left or right by
-3D chirality and the egocentric side prior (the detector's own label is unreliable: it assumes
-a mirrored selfie image and flips between frames), and the dominant hand of the clip is kept,
+the egocentric side prior and the back-of-hand view (the detector's own label is unreliable:
+it assumes a mirrored selfie image and was wrong on our real photo and synthetic clips; its 3D
+landmarks only repeat that label), and the dominant hand of the clip is kept,
 smoothed, with short gaps filled.
 
 The model bundle is built at set-up time by `make mediapipe-model`
@@ -28,6 +29,7 @@ from embodiswap.models.hands.lifting import (
     associate,
     backproject,
     chirality,
+    dorsal_cue,
     lift_to_camera,
     side_cue,
 )
@@ -148,7 +150,7 @@ class MediaPipeHands:
                     hand_px = np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST]) + 1e-6
                     fit = 1.0 / (1.0 + (lift.reprojection_px / (0.25 * hand_px)) ** 2)
                     score = float(label[0].score) if label else 1.0
-                    dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W)))
+                    dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W), dorsal_cue(uv)))
                 per_frame.append(dets)
         finally:
             landmarker.close()

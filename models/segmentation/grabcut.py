@@ -65,29 +65,70 @@ class GrabCutMask:
         self.forearm_width = forearm_width
         self.background_margin = background_margin
         self.temporal = temporal
-        if forearm_prior not in ("shoulder", "axis"):
-            raise ValueError(f"forearm_prior must be 'shoulder' or 'axis', not {forearm_prior!r}")
+        if forearm_prior not in ("shoulder", "axis", "between"):
+            raise ValueError(f"forearm_prior must be 'shoulder', 'axis' or 'between', not {forearm_prior!r}")
         self.forearm_prior = forearm_prior
         self.shoulder_xy = tuple(shoulder_xy)
 
-    def forearm_direction(self, uv: np.ndarray, height: int, width: int, hand: str | None) -> np.ndarray:
+    def forearm_direction(self, uv: np.ndarray, height: int, width: int, hand: str | None, rgb: np.ndarray | None = None) -> np.ndarray:
         """Unit 2D direction from the wrist along the forearm.
 
-        In first-person video the forearm runs from the wrist towards the shoulder, which is
-        below the image on the hand's side (`shoulder_xy`). The hand's own axis (middle knuckle
-        -> wrist) is right only for a straight wrist: on the synthetic clips, with true
-        keypoints, the axis gave a mean mask IoU of 0.14 and the shoulder direction 0.74 (a
-        search for the most uniform direction in between, 0.14: a dark sleeve on a dark table
-        has no contrast). Without a known hand side the axis is used.
+        Two priors bound it: the hand's own axis continued (middle knuckle -> wrist; right for
+        a straight wrist) and, in first-person video, the direction to the shoulder of the
+        hand's side below the image (`shoulder_xy`; right for a bent wrist). With an image,
+        directions in the fan between them (and a little beyond) are scored by how many
+        pixels along each look like the forearm's start just beyond the wrist; the prior
+        (`forearm_prior`) breaks ties, which is what happens when the sleeve has the colour
+        of the table.
         """
-        if self.forearm_prior == "shoulder" and hand in ("left", "right"):
-            fx, fy = self.shoulder_xy
-            target = np.array([width * (fx if hand == "right" else 1.0 - fx), height * fy])
-            d = target - uv[WRIST]
-        else:
-            d = uv[WRIST] - uv[MIDDLE_MCP]
-        n = np.linalg.norm(d)
-        return d / n if n > 1e-9 else np.array([0.0, 1.0])
+        axis = uv[WRIST] - uv[MIDDLE_MCP]
+        axis = axis / (np.linalg.norm(axis) + 1e-9)
+        if hand not in ("left", "right"):
+            return axis if np.isfinite(axis).all() and axis.any() else np.array([0.0, 1.0])
+        fx, fy = self.shoulder_xy
+        to_shoulder = np.array([width * (fx if hand == "right" else 1.0 - fx), height * fy]) - uv[WRIST]
+        to_shoulder /= np.linalg.norm(to_shoulder) + 1e-9
+        prior = {"shoulder": to_shoulder, "axis": axis, "between": axis + to_shoulder}[self.forearm_prior]
+        prior = prior / (np.linalg.norm(prior) + 1e-9)
+        if rgb is None:
+            return prior
+        a0, a1 = np.arctan2(axis[1], axis[0]), np.arctan2(to_shoulder[1], to_shoulder[0])
+        span = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi
+        angles = a0 + np.linspace(min(0.0, span) - 0.35, max(0.0, span) + 0.35, 13)
+        hand_px = max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+        palm_px = max(float(np.linalg.norm(uv[INDEX_MCP] - uv[PINKY_MCP])), 0.5 * hand_px)
+        img = cv2.blur(rgb, (3, 3)).astype(np.float32)
+        H, W = img.shape[:2]
+
+        def colours(points: np.ndarray) -> np.ndarray:
+            ok = (points[:, 0] >= 0) & (points[:, 0] < W) & (points[:, 1] >= 0) & (points[:, 1] < H)
+            p = points[ok].astype(int)
+            return img[p[:, 1], p[:, 0]]
+
+        # the forearm's start: just beyond the wrist, over the fan
+        ref = []
+        for a in angles:
+            d = np.array([np.cos(a), np.sin(a)])
+            ref.append(uv[WRIST] + d * 0.4 * hand_px)
+        ref = colours(np.array(ref))
+        if len(ref) == 0:
+            return prior
+        ref_colour = np.median(ref, axis=0)
+        scores = []
+        along = np.linspace(0.8, 3.0, 10) * hand_px
+        for a in angles:
+            d = np.array([np.cos(a), np.sin(a)])
+            n = np.array([-d[1], d[0]])
+            pts = np.concatenate([uv[WRIST] + along[:, None] * d + k * 0.25 * palm_px * n for k in (-1, 0, 1)])
+            c = colours(pts)
+            scores.append(np.mean(np.linalg.norm(c - ref_colour, axis=1) < 30.0) if len(c) >= 6 else 0.0)
+        scores = np.array(scores)
+        a_prior = np.arctan2(prior[1], prior[0])
+        gap = np.abs((angles - a_prior + np.pi) % (2 * np.pi) - np.pi)
+        # near-best directions count as ties: the one nearest the prior wins
+        best = np.flatnonzero(scores >= scores.max() - 0.1)
+        a = angles[best[np.argmin(gap[best])]]
+        return np.array([np.cos(a), np.sin(a)])
 
     def seeds(self, uv: np.ndarray, height: int, width: int, forearm_dir: np.ndarray | None = None) -> np.ndarray:
         """(H, W) uint8 GrabCut labels (cv2.GC_*) for one frame's keypoints (21, 2) pixels.
@@ -125,7 +166,7 @@ class GrabCutMask:
     def frame_mask(self, rgb: np.ndarray, uv: np.ndarray, hand: str | None = None) -> np.ndarray:
         """(H, W) bool mask of one frame from its keypoints (21, 2) pixels; `hand` left/right."""
         H, W = rgb.shape[:2]
-        direction = self.forearm_direction(uv, H, W, hand) if self.forearm else None
+        direction = self.forearm_direction(uv, H, W, hand, rgb) if self.forearm else None
         labels = self.seeds(uv, H, W, direction)
         ys, xs = np.nonzero(labels != cv2.GC_BGD)
         if len(xs) == 0:

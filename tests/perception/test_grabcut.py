@@ -61,13 +61,16 @@ def test_mask_recovers_a_drawn_hand_and_sleeve():
     assert iou(np.isin(seeds, (GC_FGD, GC_PR_FGD)), truth[0]) < iou(masks[0], truth[0])
 
 
-def test_straight_forearm_with_the_axis_prior():
+def test_straight_forearm_is_found_too():
+    # the first-person prior points to the bottom-right shoulder, but the image says the
+    # sleeve continues the hand's axis: the direction search follows the image
     clip, truth, uv = drawn_clip(T=1, bent_wrist=False)
-    masks = GrabCutMask(forearm_prior="axis")(clip, _track(uv, np.ones(1, bool)))
-    assert iou(masks[0], truth[0]) > 0.7
-    # the shoulder prior on a straight-on forearm misses part of the sleeve
-    bent = GrabCutMask()(clip, _track(uv, np.ones(1, bool)))
-    assert iou(bent[0], truth[0]) < iou(masks[0], truth[0])
+    g = GrabCutMask()
+    assert iou(g(clip, _track(uv, np.ones(1, bool)))[0], truth[0]) > 0.7
+    d_image = g.forearm_direction(uv[0], 240, 320, "right", clip.rgb[0])
+    d_prior = g.forearm_direction(uv[0], 240, 320, "right")
+    axis = (uv[0, 0] - uv[0, 9]) / np.linalg.norm(uv[0, 0] - uv[0, 9])
+    assert d_image @ axis > 0.97 and d_prior @ axis < d_image @ axis
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.is_file(), reason=f"{DEFAULT_MODEL_PATH} missing: run `make mediapipe-model`")
