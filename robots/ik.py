@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from embodiswap.robots._geometry import quat_xyzw, rot_log
 from embodiswap.robots.robot import Robot
 from embodiswap.robots.spec import IKSettings
 
@@ -51,21 +52,6 @@ def pose_error(T: np.ndarray, T_target: np.ndarray) -> np.ndarray:
     R = np.swapaxes(T[..., :3, :3], -1, -2) @ T_target[..., :3, :3]
     cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     return np.stack([dp, np.arccos(cos)], axis=-1)
-
-
-def _rot_log(R: np.ndarray) -> np.ndarray:
-    """Axis-angle vectors (N, 3) of rotations (N, 3, 3), robust near 0 and pi."""
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    ang = np.arccos(cos)
-    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
-    s = np.sin(ang)
-    small = s < 1e-6
-    out = np.where(small[:, None], 0.5 * v, v * (ang / np.where(small, 1.0, 2 * s))[:, None])
-    near_pi = small & (ang > 3.0)
-    for i in np.flatnonzero(near_pi):
-        w, V = np.linalg.eigh((R[i] + R[i].T) / 2)
-        out[i] = V[:, np.argmax(w)] * ang[i]
-    return out
 
 
 def _wrap_near(q: np.ndarray, ref: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -106,12 +92,7 @@ class _Solver:
         self.lower[self.arm_slot], self.upper[self.arm_slot] = lim[:, 0], lim[:, 1]
         self.ranges = self.upper - self.lower
         # PyBullet's base frame is the URDF root link frame; the arm base may be a child of it.
-        self.T_root_base = np.eye(4)
-        if robot.base_link != robot.urdf.root:
-            import yourdfpy
-
-            model = yourdfpy.URDF.load(str(robot.urdf.path), load_meshes=False, build_collision_scene_graph=False)
-            self.T_root_base = model.get_transform(robot.base_link, robot.urdf.root)
+        self.T_root_base = robot.T_root_base
 
     def close(self) -> None:
         if self.client is not None and self.pb.isConnected(self.client):
@@ -135,7 +116,7 @@ class _Solver:
         """PyBullet IK seeded from q_seed; returns arm joints (J,) inside the limits."""
         pb = self.pb
         T_root = self.T_root_base @ T_target
-        quat = _quat_xyzw(T_root[:3, :3])
+        quat = quat_xyzw(T_root[:3, :3])
         self.set_q(q_seed)
         rest = np.zeros(len(self.movable))
         rest[self.arm_slot] = q_seed
@@ -148,18 +129,6 @@ class _Solver:
         lim = self.robot.joint_limits
         q = np.where(self.revolute, _wrap_near(q, q_seed, lim), q)
         return np.clip(q, lim[:, 0], lim[:, 1])
-
-
-def _quat_xyzw(R: np.ndarray) -> np.ndarray:
-    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
-    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
-    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
-    x = np.copysign(x, R[2, 1] - R[1, 2])
-    y = np.copysign(y, R[0, 2] - R[2, 0])
-    z = np.copysign(z, R[1, 0] - R[0, 1])
-    q = np.array([x, y, z, w])
-    return q / np.linalg.norm(q)
 
 
 def _solver(robot: Robot) -> _Solver:
@@ -193,7 +162,7 @@ def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, s
         if not len(idx):
             break
         e = np.concatenate([T_target[idx, :3, 3] - T[:, :3, 3],
-                            _rot_log(T_target[idx, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2))], axis=-1)
+                            rot_log(T_target[idx, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2))], axis=-1)
         lam2 = 1e-4 + 1e-2 * np.sum(e**2, axis=-1)
         qi = q[idx]
         free = np.ones_like(qi, dtype=bool)
@@ -246,7 +215,8 @@ def solve_poses(
     best_e = np.full((N, 2), np.inf)
     todo = np.arange(N)
     for attempt in range(3):
-        M = settings.restarts
+        # Most poses solve from a few starts; only the rest pay for all of them.
+        M = settings.restarts if attempt else max(8, settings.restarts // 4)
         starts = rng.uniform(lim[:, 0], lim[:, 1], size=(len(todo), M, J))
         if seeds is not None:
             # Half the starts near the seed: the nearest solution is usually next to it.

@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from embodiswap.robots._geometry import quat_xyzw
 from embodiswap.robots._pybullet import load_urdf, pybullet, quiet_fds
 from embodiswap.robots.camera import PinholeCamera, render
 from embodiswap.robots.robot import Robot
@@ -68,12 +69,6 @@ def egl_status() -> EGLStatus:
             pb.disconnect(client)
 
 
-def _quat_xyzw(R: np.ndarray) -> list[float]:
-    from embodiswap.robots.ik import _quat_xyzw as q
-
-    return q(R).tolist()
-
-
 class RobotRenderer:
     """RGB-D and mask renders of one robot from a pinhole camera.
 
@@ -118,11 +113,7 @@ class RobotRenderer:
         self._T_root_com = np.eye(4)
         self._T_root_com[:3, :3] = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
         self._T_root_com[:3, 3] = pos
-        self._T_base_root = np.eye(4)
-        if robot.base_link != robot.urdf.root:
-            from embodiswap.robots.ik import _solver
-
-            self._T_base_root = np.linalg.inv(_solver(robot).T_root_base)
+        self._T_base_root = np.linalg.inv(robot.T_root_base)
 
     @property
     def renderer_name(self) -> str:
@@ -146,7 +137,7 @@ class RobotRenderer:
         """Put the robot at base pose T_world_base (4, 4) with arm joints (J,) and gripper aperture (m)."""
         pb, c = self.pb, self.client
         T_world_com = np.asarray(T_world_base, dtype=np.float64) @ self._T_base_root @ self._T_root_com
-        pb.resetBasePositionAndOrientation(self.body, T_world_com[:3, 3].tolist(), _quat_xyzw(T_world_com[:3, :3]), physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.body, T_world_com[:3, 3].tolist(), quat_xyzw(T_world_com[:3, :3]).tolist(), physicsClientId=c)
         joints = np.asarray(joints, dtype=np.float64).reshape(-1)
         if len(joints) != len(self.arm):
             raise ValueError(f"{len(joints)} joint values for {len(self.arm)} arm joints {self.robot.joint_names}")

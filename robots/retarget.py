@@ -113,9 +113,9 @@ class SmoothingSettings(BaseModel):
 
 
 def _slerp_R(R0: np.ndarray, R1: np.ndarray, t: float) -> np.ndarray:
-    from embodiswap.robots.ik import _rot_log
+    from embodiswap.robots._geometry import rot_log
 
-    w = _rot_log((R0.T @ R1)[None])[0] * t
+    w = rot_log((R0.T @ R1)[None])[0] * t
     ang = np.linalg.norm(w)
     if ang < 1e-12:
         return R0.copy()

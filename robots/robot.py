@@ -124,6 +124,19 @@ class Robot:
         lim[~np.isfinite(lim[:, 1]), 1] = CONTINUOUS_RANGE[1]
         return lim
 
+    @cached_property
+    def T_root_base(self) -> np.ndarray:
+        """(4, 4) pose of `base_link` in the URDF root link (identity when they are the same link)."""
+        if self.base_link == self.urdf.root:
+            return np.eye(4)
+        if any(j.movable for j in self.urdf.path_to(self.base_link)):
+            raise URDFError(self.urdf.source, f"base link {self.base_link!r} sits below a movable joint",
+                            "choose a base link connected to the root by fixed joints")
+        import yourdfpy
+
+        model = yourdfpy.URDF.load(str(self.urdf.path), load_meshes=False, build_collision_scene_graph=False)
+        return model.get_transform(self.base_link, self.urdf.root)
+
     @property
     def T_tool_hand(self) -> np.ndarray:
         """(4, 4) pose of the hand frame in the tool frame."""

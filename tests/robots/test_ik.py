@@ -69,3 +69,36 @@ def test_joint_jump_is_a_flip(robots):
     res = solve_trajectory(robot, robot.fk(q), settings=settings)
     assert res.valid[:2].all()
     assert not res.valid[2] and "jumps" in res.reason[2] and "a flip" in res.reason[2]
+
+
+def test_base_link_below_the_root(fixtures, tmp_path):
+    """A URDF rooted at a `world` link: IK and rendering use the chosen base link's frame."""
+    from embodiswap.robots.robot import load_robot
+    from embodiswap.robots.spec import RobotSpec
+
+    text = (fixtures / "mini_arm.urdf").read_text().replace('filename="meshes/', f'filename="{fixtures}/meshes/')
+    text = text.replace('<robot name="mini_arm">', '<robot name="mini_arm_world">\n  <link name="world"/>\n'
+                        '  <joint name="world_to_base" type="fixed"><parent link="world"/><child link="base"/>'
+                        '<origin xyz="0.3 -0.2 0.1" rpy="0 0 1.2"/></joint>')
+    (tmp_path / "w.urdf").write_text(text)
+    on_world = load_robot(tmp_path / "w.urdf")
+    on_base = load_robot(tmp_path / "w.urdf", RobotSpec(base_link="base"))
+    assert on_world.base_link == "world" and on_base.base_link == "base"
+    q = on_base.sample_joints(4, np.random.default_rng(0), shrink=0.3)
+    T_world = on_world.fk(q)
+    np.testing.assert_allclose(on_base.T_root_base @ on_base.fk(q), T_world, atol=1e-6)
+    q_sol, err = solve_poses(on_base, on_base.fk(q))  # independent poses, not a trajectory
+    assert np.all(err <= BOUND)
+    np.testing.assert_allclose(on_base.T_root_base @ on_base.fk(q_sol), T_world, atol=2e-3)
+    # PyBullet tracking works in the base frame too.
+    res = solve_trajectory(on_base, on_base.fk(_smooth_joint_path(on_base, 10, seed=2)))
+    assert res.valid.all() and res.method.count("track") == 9
+    from embodiswap.robots.camera import PinholeCamera, look_at
+    from embodiswap.robots.render import RobotRenderer
+
+    cam = PinholeCamera.from_fov(160, 120, 60)
+    T_cam = look_at([1.5, 1.0, 1.0], [0.3, -0.2, 0.4])
+    with RobotRenderer(on_world, cam) as a, RobotRenderer(on_base, cam) as b:
+        ma = a.render(q[0], 0.0, np.eye(4), T_cam)[2]
+        mb = b.render(q[0], 0.0, on_base.T_root_base, T_cam)[2]  # base placed where the URDF puts it
+    assert ma.sum() > 100 and np.array_equal(ma, mb)
