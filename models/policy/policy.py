@@ -173,6 +173,7 @@ def training_step(
     batch: dict[str, torch.Tensor],
     lr: float | None = None,
     grad_clip: float = 0.0,
+    amp_dtype: torch.dtype | None = None,
 ) -> float:
     """One optimisation step on a batch; returns the L1 loss before the step.
 
@@ -183,12 +184,16 @@ def training_step(
             where the action uses them.
         lr: learning rate for this step (from `cosine_lr`); None keeps the optimiser's.
         grad_clip: clip the gradient norm to this (0: off).
+        amp_dtype: run the forward pass under autocast in this dtype (torch.bfloat16 on GPUs);
+            the loss and the backward pass stay outside it, as autocast wants.
     """
     policy.train(True)
     if lr is not None:
         set_lr(optimizer, lr)
-    pred = policy(batch["frames"], batch.get("proprio"), batch.get("location"))
-    loss = l1_loss(pred.float(), batch["label"].float())  # in float32 also under bf16 autocast
+    device_type = batch["label"].device.type
+    with torch.autocast(device_type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
+        pred = policy(batch["frames"], batch.get("proprio"), batch.get("location"))
+    loss = l1_loss(pred.float(), batch["label"].float())
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip > 0:

@@ -62,8 +62,7 @@ def time_size(size: str, batch: int, device: torch.device, warmup: int, repeats:
             policy(b["frames"], b["proprio"])
 
     def step():
-        with amp:
-            training_step(policy, opt, b, lr=1e-3)
+        training_step(policy, opt, b, lr=1e-3, amp_dtype=torch.bfloat16)
 
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
