@@ -101,6 +101,13 @@ class Robot:
     gripper_joints: list[str]
     _chain: object = field(default=None, repr=False)
 
+    def __getstate__(self) -> dict:
+        # A Robot crosses process boundaries (process pools, Dask): drop the per-process
+        # PyBullet client and torch chain; they are rebuilt on first use.
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_ik_solver",)}
+        state["_chain"] = None
+        return state
+
     @property
     def name(self) -> str:
         """Display name."""
@@ -280,8 +287,9 @@ def load_robot(
 
     Args:
         name_or_urdf: a name from `builtin_robots()` or a URDF path.
-        spec: settings; a built-in robot's own spec is the default, and given fields override it
-            only when `spec` is None (pass a full spec to replace it).
+        spec: settings. For a built-in robot, the fields set in `spec` override its own
+            `robot.json` and the others are kept (so `RobotSpec(ik=IKSettings(...))` changes
+            only the IK settings).
         tool_link: overrides `spec.tool_link`.
         package_paths: extra folders for `package://` meshes.
 
@@ -294,7 +302,10 @@ def load_robot(
     key = str(name_or_urdf)
     if key in builtin_robots():
         base_spec, urdf_path = _builtin_spec(key)
-        spec = spec or base_spec
+        # Fields the caller set override the built-in spec; the rest (tool link, gripper curve,
+        # hand-to-tool transform) stay as the robot folder defines them.
+        spec = base_spec if spec is None else base_spec.model_copy(
+            update={k: getattr(spec, k) for k in spec.model_fields_set if k != "urdf"})
         pkg = list(base_spec.package_paths)
     else:
         urdf_path = Path(key)

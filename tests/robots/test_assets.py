@@ -56,3 +56,25 @@ def test_ur10_dimensions_match_the_dh_parameters(robots):
     assert np.linalg.norm(p["wrist_1_link"][[0, 2]] - p["forearm_link"][[0, 2]]) == pytest.approx(0.5723)
     # Gripper pads 92.4 mm apart fully open and 7.9 mm at 0.8 rad (REFERENCE.md).
     assert ur.gripper.aperture_range_m == pytest.approx((0.0079, 0.0924), abs=2e-4)
+
+
+def test_user_spec_overrides_only_the_fields_it_sets():
+    from embodiswap.robots.robot import load_robot
+    from embodiswap.robots.spec import IKSettings
+
+    robot = load_robot("ur10_2f85", RobotSpec(ik=IKSettings(max_position_error_m=5e-4)))
+    assert robot.spec.ik.max_position_error_m == 5e-4
+    assert robot.tool_link == "tcp" and robot.gripper.aperture_range_m[1] == pytest.approx(0.09236)
+
+
+def test_robot_survives_pickling_for_process_pools(robots):
+    import pickle
+
+    from embodiswap.robots.ik import solve_trajectory
+
+    robot = robots("panda")
+    solve_trajectory(robot, robot.fk(np.zeros((1, 7)) + 0.1))  # creates its PyBullet client
+    clone = pickle.loads(pickle.dumps(robot))
+    assert "_ik_solver" not in clone.__dict__
+    res = solve_trajectory(clone, clone.fk(np.zeros((2, 7)) + 0.1))
+    assert res.valid.all()

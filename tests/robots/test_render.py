@@ -41,6 +41,9 @@ def test_link_origin_projects_where_rendered(sphere_arm, renderer):
             ys, xs = np.nonzero(mask)
             assert len(xs) > 300, "the ball must be well visible"
             uv_render = np.array([xs.mean(), ys.mean()])  # pixel centres are at integer coordinates
+            # Non-square pixels: the ball is fx/fy times wider than high, in pixels.
+            ratio = (xs.max() - xs.min() + 1) / (ys.max() - ys.min() + 1)
+            assert ratio == pytest.approx(K[0, 0] / K[1, 1], rel=0.06)
             assert np.linalg.norm(uv_render - uv_k) < 0.5, (q, uv_render, uv_k)
             u, v = np.round(uv_k).astype(int)
             expected = _ray_sphere_depth(cam, (u, v), p_cam, 0.05)
