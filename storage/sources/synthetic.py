@@ -32,10 +32,8 @@ from embodiswap.storage.sources.synthetic_actions import ACTIONS, Action
 from embodiswap.storage.sources.synthetic_scene import (
     M_HAND,
     M_WORLD,
-    TABLE_Z,
     Builder,
     build_room,
-    make_T,
     mirror_pose,
     rot_axis,
     sample_lighting,
@@ -198,7 +196,8 @@ class SyntheticClip:
             handle at the end (open, close) or the cut point on the board (cut).
         keypoint_surface_offset_m: (21,) how deep each keypoint lies beneath the skin.
         progress: per-frame (T,) scalars of the action's progress (drawer opening, tilt, ...).
-        object_poses: per-frame (T, 4, 4) world poses of the props that move, by name.
+        object_poses: per-frame (T, 4, 4) world poses of the props that move, by name
+            (drawer or door; cup and piece<i>; knife and slice; object).
         extra: JSON description (generator settings, seed, hand, props, lighting).
     """
 
@@ -398,14 +397,13 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
         T_wc = np.zeros((T_frames, 4, 4))
         progress: dict[str, list[float]] = {}
         poses: dict[str, list[np.ndarray]] = {}
-        body_names = {}
         hand_ids = np.array(hand.body_ids)
         for t in range(T_frames):
             u = t / (T_frames - 1)
             st = act.state(u)
             for body, T in st.poses:
                 b.place(body, T)
-                name = body_names.setdefault(body, f"body{body}")
+                name = act.prop_names.get(body, f"body{body}")
                 poses.setdefault(name, []).append(T if sign > 0 else mirror_pose(T))
             for k, v in st.progress.items():
                 progress.setdefault(k, []).append(v)
@@ -433,7 +431,7 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
     offsets = shape.surface_offset_m
     visible, in_view = keypoint_visibility(kp_2d, kp_cam, depth, mask, offsets, camera.near_m)
     hand_valid = (in_view.sum(axis=1) >= MIN_KEYPOINTS_IN_VIEW) & mask.any(axis=(1, 2))
-    target = act.target_point if act.target_point is not None else _default_target(act, progress)
+    target = act.target_point if act.target_point is not None else _default_target(act)
     target = np.asarray(target, dtype=np.float64) * (np.diag(M_WORLD) if sign < 0 else 1.0)
     extra = {
         "generator": {
@@ -490,12 +488,9 @@ TARGET_KIND = {
 }
 
 
-def _default_target(act: Action, progress: dict) -> np.ndarray:
-    """The handle at the end (open, close) or the cut point on the board (cut), right layout."""
-    end = act.state(1.0)
-    if act.name == "cut":
-        return np.array([act.x_cut, act.knife_xy[1] + act.blade_start, act.board_top])
-    return end.T_world_hand[:3, 3] + end.T_world_hand[:3, :3] @ np.array([0.1 * act.shape.scale, 0.0, -0.02])
+def _default_target(act: Action) -> np.ndarray:
+    """The handle's bar at the end of the motion (open, close), right-handed layout."""
+    return act.handle(1.0)[1]
 
 
 def _jsonable(d: dict) -> dict:

@@ -115,6 +115,7 @@ class Action:
         self.target_point: np.ndarray | None = None
         self.keep_out: list[tuple[float, float, float]] = []
         self.props: dict = {}
+        self.prop_names: dict[int, str] = {}  # body id -> name, for the props that move
 
     def build(self, b: Builder) -> None:  # pragma: no cover - interface
         raise NotImplementedError
@@ -175,6 +176,7 @@ class _Articulated(Action):
             ] + bar
             self.front = np.array([xc, yf, TABLE_Z + H / 2])  # drawer origin when shut
             self.moving = b.body(drawer)
+            self.prop_names[self.moving] = "drawer"
             self.q_end = float(rng.uniform(0.85, 0.98)) * self.travel
         else:
             dw, dh = W - 0.006, H - 0.006
@@ -186,6 +188,7 @@ class _Articulated(Action):
             self.hinge = np.array([xc - W / 2 + 0.003, yf, TABLE_Z + H / 2])
             self.bar_local = np.array([bx, -0.046, dh * 0.2])
             self.moving = b.body(door[:1] + door[1:-1])
+            self.prop_names[self.moving] = "door"
             b.body(door[-1:], make_T(t=[xc - W / 2 + 0.003, yf, TABLE_Z + H / 2]))
             self.q_end = float(np.deg2rad(rng.uniform(70, 95)))
         self.pitch = rng.uniform(np.deg2rad(10), np.deg2rad(30))
@@ -198,7 +201,8 @@ class _Articulated(Action):
         s = smoothstep(self.warp(u))
         return self.q_end * (s if self.opening else 1.0 - s)
 
-    def state(self, u: float) -> FrameState:
+    def handle(self, u: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Pose of the moving part, the bar's centre, the direction into the front, progress."""
         q = self._q(u)
         if self.kind == "drawer":
             T_obj = make_T(t=self.front - np.array([0.0, q, 0.0]))
@@ -210,6 +214,10 @@ class _Articulated(Action):
             bar = T_obj[:3, :3] @ self.bar_local + self.hinge
             into = T_obj[:3, :3] @ np.array([0.0, 1.0, 0.0])
             progress = {"door_angle_deg": float(np.rad2deg(q))}
+        return T_obj, bar, into, progress
+
+    def state(self, u: float) -> FrameState:
+        T_obj, bar, into, progress = self.handle(u)
         into = rot_z(self.yaw_jitter) @ into
         T_hand = overhand_grip(bar, into, self.shape, self.pitch)
         T_hand[:3, :3] = rot_axis(T_hand[:3, 1], self.hand_wobble(u)[0]) @ T_hand[:3, :3]
@@ -245,6 +253,7 @@ class Pour(Action):
         self.cup_r, self.cup_h = rng.uniform(0.030, 0.038), rng.uniform(0.08, 0.10)
         cup_colour = jitter(rng, VESSEL_COLOURS)
         self.cup = b.body([("mesh", cup_colour, cup_mesh(self.cup_r, self.cup_h))])
+        self.prop_names[self.cup] = "cup"
         vessel = "bowl" if rng.random() < 0.6 else "pan"
         self.vessel_r = rng.uniform(0.075, 0.095) if vessel == "bowl" else rng.uniform(0.09, 0.11)
         vh = rng.uniform(0.05, 0.07) if vessel == "bowl" else 0.035
@@ -262,6 +271,7 @@ class Pour(Action):
         colour = jitter(rng, PIECE_COLOURS, 0.03)
         self.piece_half = rng.uniform(0.006, 0.009)
         self.pieces = [b.body([("box", colour, (self.piece_half,) * 3)]) for _ in range(n)]
+        self.prop_names.update({body: f"piece{i}" for i, body in enumerate(self.pieces)})
         ang, rad = rng.uniform(0, 2 * np.pi, n), np.sqrt(rng.uniform(0, 1, n)) * (self.cup_r - 0.012)
         lvl = 0.012 + self.piece_half + np.arange(n) // 4 * 2.1 * self.piece_half
         self.piece_in_cup = np.stack([rad * np.cos(ang), rad * np.sin(ang), lvl], axis=1)
@@ -390,9 +400,11 @@ class Cut(Action):
         parts_b, lb = piece(self.x_cut + 0.0005, x_right)
         self.food_a = b.body(parts_a, make_T(t=[x_left + la / 2, fy, top + half_h]))
         self.food_b = b.body(parts_b)
+        self.prop_names[self.food_b] = "slice"
         self.slice_T0 = make_T(t=[x_right - lb / 2, fy, top + half_h])
         self.slice_pivot = np.array([x_right, fy, top])
         self.food_top, self.board_top = top + 2 * half_h, top
+        self.target_point = np.array([self.x_cut, fy, top])  # where the cut ends, on the board
         self.keep_out.append((board_c[0], board_c[1], 0.2))
         # knife: frame at the handle's centre, x along the blade, z the spine
         blade_l, blade_h = rng.uniform(0.11, 0.15), rng.uniform(0.025, 0.035)
@@ -405,6 +417,7 @@ class Cut(Action):
                 ("box", steel, (0.006, 0.003, 0.009), (0.052, 0, 0.0)),
             ]
         )
+        self.prop_names[self.knife] = "knife"
         self.edge_below_origin = blade_h - 0.006
         # the handle runs diagonally across the palm, blade out past the index knuckle
         # the knife's spine leans towards the back of the hand, so the knuckles face up
@@ -471,6 +484,7 @@ class Place(Action):
             half_w = 0.044
             h += 0.0
         self.obj_h = h
+        self.prop_names[self.obj] = "object"
         tgt = np.array([rng.uniform(-0.15, -0.02), rng.uniform(0.12, 0.25), TABLE_Z])
         disc_r = rng.uniform(0.05, 0.075)
         b.body([("cylinder", jitter(rng, np.array([[0.9, 0.2, 0.2], [0.2, 0.6, 0.3], [0.95, 0.95, 0.95], [0.2, 0.3, 0.8]])), (disc_r, 0.004), (0, 0, 0.002))], make_T(t=tgt))

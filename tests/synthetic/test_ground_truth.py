@@ -158,3 +158,24 @@ def test_left_hand_is_the_mirror_of_the_right(clips, left_pour):
     assert iou > 0.9
     assert left_pour.hand == "left" and left_pour.extra["dominant_hand"] == "left"
     assert left_pour.clip_id.endswith("-left")
+
+
+def _world(clip, t: int) -> np.ndarray:
+    T = clip.T_world_camera[t]
+    return clip.keypoints_3d[t].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+
+
+def test_target_points_are_where_the_actions_end(clips):
+    place = clips["place"]
+    np.testing.assert_allclose(place.object_poses["object"][-1][:3, 3], place.target_point, atol=1e-6)
+    pour = clips["pour"]
+    pieces = np.array([p[-1][:3, 3] for name, p in pour.object_poses.items() if name.startswith("piece")])
+    assert len(pieces) >= 6
+    assert (np.linalg.norm(pieces[:, :2] - pour.target_point[:2], axis=1) < 0.1).all()
+    for action in ("open", "close"):
+        clip = clips[action]
+        palm = _world(clip, -1)[[0, 5, 9, 13, 17]].mean(axis=0)
+        assert np.linalg.norm(palm - clip.target_point) < 0.1, action
+    cut = clips["cut"]
+    knife_end = cut.object_poses["knife"][-1][:3, 3]
+    assert abs(knife_end[0] - cut.target_point[0]) < 1e-9  # the blade ends in the cut plane
