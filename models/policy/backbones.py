@@ -237,7 +237,7 @@ def _adapter_state_dict(data: dict, keys: tuple[str, ...], prefix: str, drop: tu
 
 
 class ResNetAdapter(Backbone):
-    """R3M or VIP (ResNet-50 trunks saved under `module.convnet.`) or a plain torchvision ResNet-50."""
+    """R3M or VIP (ResNet-50 trunks saved under `module.convnet.`) or a torchvision ResNet-50 file."""
 
     def __init__(
         self,
@@ -362,6 +362,8 @@ BACKBONES: dict[str, tuple[str, dict[str, Any]]] = {
     "mae-vit-b16": (f"{_HERE}:TimmBackbone", {"model_name": "vit_base_patch16_224.mae"}),
     "dinov2": (f"{_HERE}:TimmBackbone", {"model_name": "vit_large_patch14_dinov2.lvd142m"}),
     "hiera-l": (f"{_HERE}:TimmBackbone", {"model_name": "hiera_large_224.mae_in1k_ft_in1k"}),
+    # The same ResNet-50 without timm, from a torchvision weights file (resnet50-*.pth).
+    "resnet50-torchvision": (f"{_HERE}:ResNetAdapter", {"checkpoint_keys": ("state_dict",), "prefix": ""}),
     "r3m": (f"{_HERE}:ResNetAdapter", {"checkpoint_keys": ("r3m",), "prefix": "module.convnet."}),
     "vip": (f"{_HERE}:ResNetAdapter", {"checkpoint_keys": ("vip",), "prefix": "module.convnet."}),
     "vc1": (f"{_HERE}:VC1Backbone", {"variant": "base"}),
