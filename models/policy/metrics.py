@@ -104,3 +104,30 @@ def table_markdown(results: dict[str, dict[str, PoseErrors]], backbone: str, pre
             cells.append("-" if e is None else f"{e.translation_m:.3f} / {e.rotation_6d_l1:.3f} / {e.rotation_deg:.1f}")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def comparison_markdown(results: dict[str, dict[str, PoseErrors]], pretrained: dict[str, bool], synthetic: bool) -> str:
+    """The backbone comparison in the paper's Table I form.
+
+    Args:
+        results: backbone -> action -> the model's errors on that action's held-out frames.
+        pretrained: backbone -> whether its weights were trained (a column of the table).
+        synthetic: whether the data is synthetic (said in the caption).
+
+    Cells read "translation m / rotation 6D L1"; the composite columns are the means over actions.
+    """
+    actions = sorted({a for per in results.values() for a in per})
+    lines = [
+        "Frozen backbone + probe, no proprioception or location input; cells: translation m / rotation 6D L1; "
+        f"data: {'synthetic' if synthetic else 'real'}",
+        "",
+        "| backbone | weights | " + " | ".join(actions) + " | composite trans | composite rot |",
+        "|---|---|" + "---|" * (len(actions) + 2),
+    ]
+    for name, per in results.items():
+        cells = [f"{per[a].translation_m:.3f} / {per[a].rotation_6d_l1:.3f}" if a in per else "-" for a in actions]
+        t = np.mean([e.translation_m for e in per.values()]) if per else float("nan")
+        r = np.mean([e.rotation_6d_l1 for e in per.values()]) if per else float("nan")
+        weights = "pretrained" if pretrained.get(name) else "RANDOM"
+        lines.append(f"| {name} | {weights} | " + " | ".join(cells) + f" | {t:.3f} | {r:.3f} |")
+    return "\n".join(lines)

@@ -53,3 +53,14 @@ def test_shape_errors_and_markdown(targets):
     md = table_markdown(res, "vjepa-tiny", pretrained=False, synthetic=True)
     assert "RANDOM" in md and "synthetic" in md
     assert "| vjepa-tiny (ours) | 0.150 / 0.333 / 45.0 |" in md
+
+
+def test_comparison_table_composites(targets):
+    from embodiswap.models.policy.metrics import comparison_markdown
+
+    e1 = pose_errors(no_motion_prediction(2), targets)  # 0.150 / 0.333
+    e2 = pose_errors(targets.copy(), targets)  # 0 / 0
+    md = comparison_markdown({"vjepa-l": {"open": e1, "pour": e2}, "r3m": {"open": e2}}, {"vjepa-l": True}, synthetic=False)
+    assert "| vjepa-l | pretrained | 0.150 / 0.333 | 0.000 / 0.000 | 0.075 | 0.167 |" in md
+    assert "| r3m | RANDOM | 0.000 / 0.000 | - | 0.000 | 0.000 |" in md
+    assert "data: real" in md
