@@ -11,12 +11,15 @@ the first two columns of its rotation.
 Horizontal flip. Flipping an image about its vertical centre line is the camera seeing the mirror
 image of the scene through the reflection M = diag(-1, 1, 1) of its x axis: a point p becomes M p
 and the intrinsics' cx becomes (W - 1) - cx. A pose cannot be mirrored as M @ T: M R has
-determinant -1, a left-handed frame no rotation represents. The gripper's local x axis is its jaw
-axis (thumb to fingers, PAPER.md section 3), and swapping the two jaws is a symmetry of a
-two-finger gripper, so the mirrored gripper is the same gripper with its local x reversed:
-T' = M T M (rotation M R M, proper; translation M t). Because this is a conjugation, it commutes
-with composition: the relative pose, the proprioception and the label all mirror by the same rule,
-T_rel' = M T_rel M, which is what `flip_label` applies.
+determinant -1, a left-handed frame no rotation represents. One local axis must be reversed too,
+and which one is a convention; we take the one the pipeline itself makes. The mirror image of a
+right hand is a left hand, and `robots.retarget.hand_frame` builds a left hand's frame so that x
+(thumb to fingers) and z (the palm normal, the gripper's approach) are the mirrored ones and y is
+reversed: T' = M T S with S = diag(1, -1, 1) in the gripper frame (rotation M R S, proper;
+translation M t). A flipped right-hand sample is then labelled exactly as the same motion made by
+a left hand, and for the two-finger gripper it is the same physical pose (reversing y turns the
+flat gripper front to back, a symmetry of it). Since T_rel' = (M T_n S)^-1 (M T_m S) = S T_rel S,
+the label mirrors by conjugation with S, which is what `flip_label` applies.
 """
 
 from __future__ import annotations
@@ -26,7 +29,6 @@ import math
 import numpy as np
 import torch
 
-MIRROR_X = np.diag([-1.0, 1.0, 1.0])
 # 6D of the identity rotation: the label of "no motion" is zeros(3) + IDENTITY_6D.
 IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
@@ -118,14 +120,16 @@ def geodesic_deg(R_a, R_b):
 
 # --------------------------------------------------------------------------- horizontal flip
 
-_LABEL_SIGNS = (-1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0)
+_LABEL_SIGNS = (1.0, -1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
+_MIRROR_X4 = np.diag([-1.0, 1.0, 1.0, 1.0])  # M, on the camera (left) side
+_REVERSE_Y4 = np.diag([1.0, -1.0, 1.0, 1.0])  # S, on the gripper (right) side
 
 
 def flip_label(label):
-    """Mirror labels (..., 9) for a horizontally flipped image: the label of M T_rel M.
+    """Mirror labels (..., 9) for a horizontally flipped image: the label of S T_rel S.
 
-    M T M negates the translation's x; of the rotation, column 1 becomes -M r1 = (r1x, -r1y, -r1z)
-    and column 2 becomes M r2 = (-r2x, r2y, r2z). Applying it twice is the identity.
+    S t negates the translation's y; of the rotation S R S, column 1 becomes S r1 = (r1x, -r1y, r1z)
+    and column 2 becomes -S r2 = (-r2x, r2y, -r2z). Applying it twice is the identity.
     """
     if isinstance(label, torch.Tensor):
         return label * torch.tensor(_LABEL_SIGNS, dtype=label.dtype, device=label.device)
@@ -133,11 +137,12 @@ def flip_label(label):
 
 
 def flip_pose(T):
-    """Mirror poses (..., 4, 4) across the camera's x axis keeping them proper: M T M (see module doc)."""
-    S = np.diag([-1.0, 1.0, 1.0, 1.0])
+    """Mirror camera-frame poses (..., 4, 4) for a horizontally flipped image: M T S (see module doc)."""
+    M, S = _MIRROR_X4, _REVERSE_Y4
     if isinstance(T, torch.Tensor):
+        M = torch.as_tensor(M, dtype=T.dtype, device=T.device)
         S = torch.as_tensor(S, dtype=T.dtype, device=T.device)
-    return S @ T @ S
+    return M @ T @ S
 
 
 def flip_point(p):

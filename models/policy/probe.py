@@ -9,7 +9,10 @@ self-attention runs; see `AttentionProbe.forward` for why the two extra tokens j
 
 Per action (PAPER.md section 6) each extra input is used, replaced by a learned placeholder token
 (the network sees that the input is absent, and nothing leaks from it), or, for the location,
-perturbed by Gaussian noise (the paper feeds a noisy location estimate for pour).
+"noisy": the paper feeds a noisy location estimate for pour. The dataset's pour location already is
+such an estimate (the labels step adds seeded noise, `labels.location_noise_m`), and that is what
+evaluation and deployment feed; in training the probe adds fresh noise on top at every step, so the
+policy learns to tolerate an estimate instead of memorising one fixed noise draw.
 """
 
 from __future__ import annotations
@@ -39,15 +42,15 @@ class ActionInputs(BaseModel):
     Attributes:
         proprio: "use" the current gripper pose, or a "placeholder".
         location: "use" the action location, a "placeholder", or a "noisy" one.
-        location_noise_m: standard deviation of the noise added to each location coordinate, metres
-            (only with location = "noisy").
+        location_noise_m: standard deviation of the noise added to each location coordinate in
+            training, metres (only with location = "noisy").
     """
 
     model_config = ConfigDict(frozen=True)
 
     proprio: InputMode = Field(InputMode.USE, description="'use' the gripper pose or a 'placeholder'")
     location: InputMode = Field(InputMode.USE, description="'use', 'placeholder' or 'noisy' location")
-    location_noise_m: float = Field(0.05, ge=0.0, description="location noise std in metres (noisy mode)")
+    location_noise_m: float = Field(0.02, ge=0.0, description="training noise on the location, std in metres (noisy mode)")
 
     def model_post_init(self, __context) -> None:
         if self.proprio is InputMode.NOISY:
@@ -56,12 +59,12 @@ class ActionInputs(BaseModel):
 
 # PAPER.md section 6: the location is a placeholder for open, close and cut and a noisy estimate
 # for pour; proprioception is used for every action but place. The noise level for pour is not in
-# the paper: 5 cm is our choice, a setting.
+# the paper: 2 cm, the labels step's default, is our choice, a setting.
 ACTION_INPUTS: dict[str, ActionInputs] = {
     "open": ActionInputs(proprio="use", location="placeholder"),
     "close": ActionInputs(proprio="use", location="placeholder"),
     "cut": ActionInputs(proprio="use", location="placeholder"),
-    "pour": ActionInputs(proprio="use", location="noisy", location_noise_m=0.05),
+    "pour": ActionInputs(proprio="use", location="noisy", location_noise_m=0.02),
     "place": ActionInputs(proprio="placeholder", location="use"),
 }
 # The backbone comparison (Table I) trains the probe without proprioception or location.
@@ -208,8 +211,7 @@ class AttentionProbe(nn.Module):
         if location is None:
             raise ValueError(f"the probe is set to location={inputs.location.value!r} but got none (pass location (B, 3))")
         location = location.to(like.dtype)
-        if inputs.location is InputMode.NOISY:
-            # Noise in training and evaluation alike: at deployment the location is an estimate.
+        if inputs.location is InputMode.NOISY and self.training:
             location = location + inputs.location_noise_m * torch.randn_like(location)
         return self.location_proj(location).unsqueeze(1)
 

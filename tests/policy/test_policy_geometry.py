@@ -72,17 +72,19 @@ def test_geodesic_degrees_batched_torch():
 
 # --------------------------------------------------------------------------- the flip
 
-# A two-finger gripper as points in its own frame: two finger tips on the jaw axis x (swapping them
-# is the gripper's one mirror symmetry), an approach point on z and a marker on +y that tells its
-# front from its back. A proper pose fits the mirrored points only with the fingers swapped.
-GRIPPER_POINTS = np.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0, 0.1], [0, 0.03, 0.02], [0, 0, 0]])
-FINGER_SWAP = [1, 0, 2, 3, 4]
+# A two-finger gripper as points in its own frame (the hand frame's axes: x thumb to fingers, z the
+# palm normal / approach): the thumb-side jaw and the finger-side jaw at different distances on x,
+# the approach point on z, and the two faces of the flat gripper at +-y. Turning it front to back
+# (y -> -y, the faces swap) is its one mirror symmetry, so a proper pose fits the mirrored points
+# only with the faces swapped.
+GRIPPER_POINTS = np.array([[-0.03, 0, 0], [0.05, 0, 0], [0, 0, 0.1], [0, 0.02, 0.03], [0, -0.02, 0.03], [0, 0, 0]])
+FACE_SWAP = [0, 1, 2, 4, 3, 5]
 
 
 def fit_pose(model: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """The proper rigid transform mapping the gripper's points onto observed points (as a set)."""
     best = None
-    for order in (list(range(len(model))), FINGER_SWAP):
+    for order in (list(range(len(model))), FACE_SWAP):
         P, Q = model[order], observed
         pc, qc = P.mean(0), Q.mean(0)
         U, _, Vt = np.linalg.svd((P - pc).T @ (Q - qc))
@@ -145,3 +147,26 @@ def test_flipped_label_matches_label_of_flipped_geometry(seed):
     np.testing.assert_allclose(flip_label(flip_label(label)), label)
     torch.testing.assert_close(flip_label(torch.as_tensor(label)), torch.as_tensor(flip_label(label)))
     torch.testing.assert_close(flip_pose(torch.as_tensor(T_cur)), torch.as_tensor(flip_pose(T_cur)))
+
+
+def test_flip_matches_the_pipeline_left_hand_frame():
+    """A mirrored right hand is a left hand: its pipeline frame is the flipped pose, its label the flipped label."""
+    from embodiswap.robots.retarget import hand_frame
+
+    rng = np.random.default_rng(7)
+    # A plausible right hand: wrist, thumb chain, four finger chains, in a random pose in front of the camera.
+    local = np.zeros((21, 3))
+    local[1:5] = [[0.02, 0.02 * i, 0.0] for i in range(1, 5)]
+    for f, x in enumerate((0.04, 0.015, -0.01, -0.03)):
+        local[5 + 4 * f : 9 + 4 * f] = [[x, 0.08 + 0.025 * i, 0.0] for i in range(4)]
+    local += rng.normal(0, 0.003, local.shape)
+    poses = [make_pose(R, t) for R, t in zip(random_rotations(2, rng), [[0.05, 0.0, 0.6], [0.1, -0.05, 0.55]])]
+    kp = [local @ T[:3, :3].T + T[:3, 3] for T in poses]
+    T_right = [hand_frame(k, "right")[0] for k in kp]
+    K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    T_left = [hand_frame(flip_through_the_image(K, 640, k), "left")[0] for k in kp]
+    for a, b in zip(T_right, T_left):
+        np.testing.assert_allclose(flip_pose(a), b, atol=1e-9)
+    np.testing.assert_allclose(
+        flip_label(relative_pose_label(T_right[0], T_right[1])), relative_pose_label(T_left[0], T_left[1]), atol=1e-9
+    )

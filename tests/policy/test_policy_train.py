@@ -57,10 +57,13 @@ def test_input_modes(action):
     other["proprio"][:, :3, 3] += 0.5
     inputs = action_inputs(action)
     if inputs.location.value == "noisy":
-        torch.manual_seed(1)
-        a = predict(policy, b)
-        torch.manual_seed(2)
-        assert not torch.allclose(a, predict(policy, b)), "noisy location must add noise"
+        # Fresh noise in training; the stored (already noisy) estimate as it is in evaluation.
+        assert torch.equal(predict(policy, b), out)
+        assert not torch.allclose(predict(policy, dict(b, location=b["location"] + 0.5)), out)
+        policy.train(True)
+        with torch.no_grad():
+            a, c = policy(b["frames"], b["proprio"], b["location"]), policy(b["frames"], b["proprio"], b["location"])
+        assert not torch.allclose(a, c), "noisy location must add noise in training"
         return
     moved = predict(policy, other)
     # A placeholder input is never read: moving both changes the output only through a "use" input.
