@@ -281,6 +281,42 @@ def blend_poses(weights: dict[str, float]) -> np.ndarray:
     return sum(w * POSES[name] for name, w in weights.items()) / total
 
 
+def hand_chain(shape: HandShape, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of one hand in its own frame, with the frame of every bone.
+
+    Args:
+        shape: the hand's anatomy.
+        angles: (5, 4) finger angles (see the module docstring).
+
+    Returns:
+        keypoints (21, 3) in the hand frame, metres; bone rotations (15, 3, 3) in `BONES`
+        order, each with x along the bone and z on its back (nail side).
+    """
+    angles = np.asarray(angles, dtype=np.float64).reshape(5, 4)
+    m = np.diag([1.0, shape.mirror, 1.0])
+    lengths, base = shape.bone_lengths_m, shape.base_positions_m
+    kp = np.zeros((NUM_KEYPOINTS, 3))
+    frames = np.zeros((len(BONES), 3, 3))
+    for f, b in enumerate(FINGER_BASE):
+        a = angles[f]
+        if f == 0:
+            R = _slerp_rot(_THUMB_REST, _THUMB_OPPOSED, float(np.clip(a[0], 0.0, 1.0))) @ rot_y(a[1])
+        else:
+            R = rot_z(_SPLAY[f] + a[0]) @ rot_y(a[1])
+        # Mirror the right-hand chain into a left one: M R M keeps it a rotation, and
+        # M rot_y(a) M = rot_y(a), so the flexions below need no change.
+        R = m @ R @ m
+        p = base[f].copy()
+        kp[b] = p
+        for i in range(3):
+            frames[3 * f + i] = R
+            p = p + R[:, 0] * lengths[f, i]
+            kp[b + i + 1] = p
+            if i < 2:
+                R = R @ rot_y(a[2 + i])
+    return kp, frames
+
+
 def keypoints_hand_frame(shape: HandShape, angles: np.ndarray) -> np.ndarray:
     """Forward kinematics of one hand in its own frame.
 
@@ -291,26 +327,7 @@ def keypoints_hand_frame(shape: HandShape, angles: np.ndarray) -> np.ndarray:
     Returns:
         (21, 3) keypoints in the hand frame, metres.
     """
-    angles = np.asarray(angles, dtype=np.float64).reshape(5, 4)
-    m = np.diag([1.0, shape.mirror, 1.0])
-    lengths, base = shape.bone_lengths_m, shape.base_positions_m
-    kp = np.zeros((NUM_KEYPOINTS, 3))
-    for f, b in enumerate(FINGER_BASE):
-        a = angles[f]
-        if f == 0:
-            R = _slerp_rot(_THUMB_REST, _THUMB_OPPOSED, float(np.clip(a[0], 0.0, 1.0))) @ rot_y(a[1])
-        else:
-            R = rot_z(_SPLAY[f] + a[0]) @ rot_y(a[1])
-        # Mirror the right-hand chain into a left one: M R M keeps it a rotation.
-        R = m @ R @ m
-        p = base[f].copy()
-        kp[b] = p
-        for i in range(3):
-            p = p + R[:, 0] * lengths[f, i]
-            kp[b + i + 1] = p
-            if i < 2:
-                R = R @ rot_y(a[2 + i])
-    return kp
+    return hand_chain(shape, angles)[0]
 
 
 def keypoints_world(shape: HandShape, angles: np.ndarray, T_world_hand: np.ndarray) -> np.ndarray:

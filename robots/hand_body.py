@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from embodiswap.robots.hand import BONES, THENAR_HALF_THICKNESS, TIP_TAPER, WRIST_HALF_THICKNESS, HandShape, keypoints_world
+from embodiswap.robots.hand import (
+    BONES,
+    THENAR_HALF_THICKNESS,
+    TIP_TAPER,
+    WRIST_HALF_THICKNESS,
+    HandShape,
+    hand_chain,
+)
 
 # Where hidden bodies go: far below the floor, outside any camera's far plane.
 _HIDDEN = (0.0, 0.0, -100.0)
@@ -33,16 +40,6 @@ def quat_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
         q[k] = (R[k, i] + R[i, k]) / s
     q = np.asarray(q, dtype=np.float64)
     return tuple(float(v) for v in q / np.linalg.norm(q))
-
-
-def rotation_to_x(direction: np.ndarray) -> np.ndarray:
-    """A rotation whose x column is `direction` (normalised); the twist about it is arbitrary."""
-    z = np.asarray(direction, dtype=np.float64)
-    z = z / np.linalg.norm(z)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.stack([z, x, np.cross(z, x)], axis=1)
 
 
 def loft_mesh(
@@ -166,6 +163,14 @@ def sleeve_mesh(shape: HandShape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _mirrored(shape, *loft_mesh(centres, a + slack, b + slack, 16, exponent=2.2))
 
 
+def nail_mesh(length: float, half_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A thin, slightly domed fingernail along local x (0..length), its back facing +z."""
+    x = np.linspace(0.0, length, 5)
+    w = half_width * np.sqrt(np.clip(1 - ((x - 0.55 * length) / (0.6 * length)) ** 2, 0.15, 1.0))
+    centres = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
+    return loft_mesh(centres, w, np.full_like(x, 0.0009), 10, exponent=2.0)
+
+
 def _mirrored(shape: HandShape, verts: np.ndarray, tris: np.ndarray, norms: np.ndarray):
     if shape.mirror > 0:
         return verts, tris, norms
@@ -226,7 +231,16 @@ class HandBody:
             for i in range(3):
                 r_next = radii[f, i + 1] if i < 2 else TIP_TAPER * radii[f, i]
                 self.bone_ids.append(mesh_body(bone_mesh(lengths[f, i], radii[f, i], r_next), skin))
-        self.body_ids: tuple[int, ...] = (self.palm_id, self.forearm_id, self.sleeve_id, *self.bone_ids)
+        # fingernails: lighter and pinker than the skin, on the back of each distal bone
+        nail_rgba = [*(0.55 * np.asarray(shape.skin_rgb) + 0.45 * np.array([0.95, 0.82, 0.80])), 1.0]
+        self.nail_ids = []
+        for f in range(5):
+            L, r = lengths[f, 2], radii[f, 2]
+            # bedded in the skin so it shows without standing proud of the fingertip
+            v, idx, n = nail_mesh(0.55 * L, 0.7 * r)
+            v = v + np.array([0.38 * L, 0.0, 0.9 * r * TIP_TAPER])
+            self.nail_ids.append(mesh_body((v, idx, n), nail_rgba))  # symmetric: no mirroring needed
+        self.body_ids: tuple[int, ...] = (self.palm_id, self.forearm_id, self.sleeve_id, *self.bone_ids, *self.nail_ids)
 
     def set_pose(self, angles: np.ndarray, T_world_hand: np.ndarray, elbow_world: np.ndarray) -> np.ndarray:
         """Place the hand; returns the (21, 3) world keypoints that were drawn, metres."""
@@ -234,15 +248,20 @@ class HandBody:
 
         c = self.client
         T = np.asarray(T_world_hand, dtype=np.float64)
-        kp = keypoints_world(self.shape, angles, T)
+        kp_hand, frames = hand_chain(self.shape, angles)
+        kp = kp_hand @ T[:3, :3].T + T[:3, 3]
         pb.resetBasePositionAndOrientation(self.palm_id, T[:3, 3].tolist(), quat_from_matrix(T[:3, :3]), physicsClientId=c)
         Tf = forearm_frame(T, elbow_world)
         q = quat_from_matrix(Tf[:3, :3])
         for body in (self.forearm_id, self.sleeve_id):
             pb.resetBasePositionAndOrientation(body, Tf[:3, 3].tolist(), q, physicsClientId=c)
-        for body, (a, b) in zip(self.bone_ids, BONES):
+        for body, (a, b), R in zip(self.bone_ids, BONES, frames):
+            pb.resetBasePositionAndOrientation(body, kp[a].tolist(), quat_from_matrix(T[:3, :3] @ R), physicsClientId=c)
+        for f, body in enumerate(self.nail_ids):
+            bone = 3 * f + 2
+            a = BONES[bone][0]
             pb.resetBasePositionAndOrientation(
-                body, kp[a].tolist(), quat_from_matrix(rotation_to_x(kp[b] - kp[a])), physicsClientId=c
+                body, kp[a].tolist(), quat_from_matrix(T[:3, :3] @ frames[bone]), physicsClientId=c
             )
         return kp
 

@@ -500,8 +500,9 @@ class Place(Action):
         z = fwd * np.sin(pitch) + UP * np.cos(pitch)
         self.R0 = np.stack([x, np.cross(z, x), z], axis=1)
         self.yaw_turn = rng.uniform(-0.4, 0.4)
-        # the object's top sits under the palm: object origin (base centre) in the hand frame
-        grasp_world = self.R0 @ np.array([0.07 * s, 0.0, -0.012 * s - 0.01]) - np.array([0, 0, 0.75 * h])
+        # the object's top touches the palm, the fingers close around its upper part:
+        # the object's origin (base centre) in the hand frame
+        grasp_world = self.R0 @ np.array([0.06 * s, 0.0, -0.013 * s]) - np.array([0, 0, h + 0.002])
         self.p_hand_obj = self.R0.T @ grasp_world
         self.obj_yaw0 = rng.uniform(0, 2 * np.pi)
         self.path_wobble = wobble(rng, 0.012)

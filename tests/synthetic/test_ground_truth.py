@@ -106,8 +106,9 @@ def test_rendered_hand_surface_sits_on_the_keypoints():
     fingers = [i for i in range(21) if i not in (0, 1, 2)]  # joints in capsules, not the palm's edge
     assert mask[uv[:, 1], uv[:, 0]].all()
     offset = shape.surface_offset_m
-    # knuckles (MCPs) sit under the palm's edge, which may bulge a little above their sphere
-    atol = np.where(np.isin(fingers, (5, 9, 13, 17)), 0.003, 0.0012)
+    # knuckles (MCPs) sit under the palm's edge, which may bulge a little above their sphere;
+    # fingertips carry a nail on their back
+    atol = np.where(np.isin(fingers, (5, 9, 13, 17)), 0.003, np.where(np.isin(fingers, (4, 8, 12, 16, 20)), 0.003, 0.0012))
     err = np.abs(d[fingers] - (kp_cam[fingers, 2] - offset[fingers]))
     assert (err <= atol).all(), err.round(4)
     visible, _ = keypoint_visibility(kp_2d[None], kp_cam[None], depth[None], mask[None], offset, camera.near_m)
