@@ -355,6 +355,7 @@ BACKBONES: dict[str, tuple[str, dict[str, Any]]] = {
     "vjepa-tiny": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-tiny"}),
     "vjepa-l": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-l"}),
     "vjepa-h": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-h"}),
+    "vjepa-h-384": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-h-384"}),
     "vjepa-tiny+T": (f"{_HERE}:VJEPAVideoBackbone", {"size": "vjepa-tiny"}),
     "vjepa-l+T": (f"{_HERE}:VJEPAVideoBackbone", {"size": "vjepa-l"}),
     "vjepa-h+T": (f"{_HERE}:VJEPAVideoBackbone", {"size": "vjepa-h"}),

@@ -24,7 +24,7 @@ from embodiswap.models.policy.policy import Policy
 from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ProbeSettings
 
 HAVE_TIMM = importlib.util.find_spec("timm") is not None
-BIG = {"vjepa-l", "vjepa-h", "vjepa-l+T", "vjepa-h+T"}  # built on the meta device: names, not numbers
+BIG = {"vjepa-l", "vjepa-h", "vjepa-h-384", "vjepa-l+T", "vjepa-h+T"}  # built on the meta device: names, not numbers
 PRECOMPUTED = {"octo", "pi0", "roboflamingo"}
 
 
@@ -61,7 +61,7 @@ def test_every_registered_backbone(name, tmp_path):
     elif name in BIG:
         with torch.device("meta"):
             bb = build_backbone(name, allow_random=True)
-        assert bb.info.pretrained is False and bb.info.token_dim in (1024, 1280) and bb.info.img_size == 224
+        assert bb.info.pretrained is False and bb.info.token_dim in (1024, 1280) and bb.info.img_size in (224, 384)
         return
     else:
         bb = build_backbone(name, allow_random=True)

@@ -94,3 +94,28 @@ def test_clip_input_and_loader():
     np.testing.assert_allclose(x0.mean(dim=(0, 2, 3)).numpy(), np.zeros(4), atol=1e-6)
     b = next(iter(DataLoader(ds, batch_size=2)))
     assert b["frames"].shape == (2, 3, 4, 32, 32) and b["label"].shape == (2, 9) and b["clip_id"] == ["a", "a"]
+
+
+def test_clips_to_error_table_end_to_end():
+    """Labelled clips -> Dataset -> training steps -> held-out predictions -> errors beside both baselines."""
+    from embodiswap.models.policy.metrics import errors_with_baselines, table_markdown
+    from embodiswap.models.policy.policy import TrainSettings, build_policy, make_optimizer, predict_loader, training_step
+    from embodiswap.models.policy.probe import ProbeSettings, action_inputs
+
+    torch.manual_seed(0)
+    clips = [make_clip(f"c{i}", [0, 2, 3, 5], seed=i) for i in range(4)]
+    train_ids, val_ids = split_by_clip([c.clip_id for c in clips], 0.25)
+    policy = build_policy("vjepa-tiny", action_inputs("pour"), allow_random=True, probe=ProbeSettings(dim=32, num_heads=4))
+    size = AugmentSettings(out_size=policy.backbone.info.img_size)
+    train = PolicyFrames([c for c in clips if c.clip_id in train_ids], size, train=True)
+    held = PolicyFrames([c for c in clips if c.clip_id in val_ids], size, train=False)
+    opt = make_optimizer(policy, TrainSettings())
+    for epoch in range(2):
+        train.set_epoch(epoch)
+        for b in DataLoader(train, batch_size=4, shuffle=True):
+            assert np.isfinite(training_step(policy, opt, b, lr=1e-3))
+    out = predict_loader(policy, DataLoader(held, batch_size=3))
+    assert out["pred"].shape == (4, 9) and set(out["clip_id"]) == set(val_ids)
+    errs = errors_with_baselines(out["pred"], out["label"], train.labels())
+    assert set(errs) == {"model", "no_motion", "train_mean"} and all(e.n == 4 for e in errs.values())
+    assert "RANDOM" in table_markdown({"pour": errs}, "vjepa-tiny", pretrained=False, synthetic=True)
