@@ -258,6 +258,36 @@ def solve_poses(
     return best_q, best_e
 
 
+
+def ik_solutions(robot: Robot, T_base_tool: np.ndarray, starts: int = 64, settings: IKSettings | None = None) -> np.ndarray:
+    """Distinct solutions (K, J) for one tool pose (4, 4), from `starts` random starts (K may be 0).
+
+    For choosing among IK branches (elbow up or down, wrist flipped) with a criterion IK does
+    not know, such as how the arm looks from the camera (see `placement.start_configuration`).
+    """
+    import pytorch_kinematics as pk
+    import torch
+
+    settings = settings or robot.spec.ik
+    T = np.asarray(T_base_tool, dtype=np.float64).reshape(1, 4, 4)
+    lim = robot.joint_limits
+    bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
+    q0 = np.random.default_rng(settings.seed).uniform(lim[:, 0], lim[:, 1], size=(starts, robot.dof))
+    ik = pk.PseudoInverseIK(
+        robot.chain, max_iterations=settings.batch_iterations, retry_configs=torch.from_numpy(q0),
+        joint_limits=torch.from_numpy(lim), early_stopping_any_converged=False, early_stopping_no_improvement="all",
+        pos_tolerance=bound[0] * 0.2, rot_tolerance=bound[1] * 0.2, lr=0.5, enforce_joint_limits=True,
+    )
+    cand = np.clip(ik.solve(pk.Transform3d(matrix=torch.from_numpy(T))).solutions.numpy()[0], lim[:, 0], lim[:, 1])
+    cand = refine(robot, cand, np.repeat(T, starts, axis=0), settings.refine_iterations, settings)
+    err = np.nan_to_num(pose_error(robot.fk(cand), T), nan=np.inf)
+    cand = cand[np.all(err <= bound, axis=-1)]
+    out: list[np.ndarray] = []
+    for q in cand:
+        if all(np.abs(q - o).max() > 1e-2 for o in out):
+            out.append(q)
+    return np.array(out).reshape(-1, robot.dof)
+
 def solve_trajectory(
     robot: Robot,
     T_base_tool: np.ndarray,

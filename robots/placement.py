@@ -6,8 +6,10 @@ until the whole gripper trajectory is inside the arm's workspace with a margin.
 
 Procedure (all in the world frame of the camera poses, `up` = settings.world_up):
 
-1. Forward f = the mean camera viewing direction projected on the ground plane, unit.
-   Start p0 = mean camera position - behind_m * f - below_m * up. Base z axis = up.
+1. Forward f = the mean camera viewing direction projected on the ground plane, unit; right r
+   = the camera's x axis on the ground plane. Start p0 = mean camera position - behind_m * f
+   - below_m * up + side_m * r (- side_m * r for a left hand; 0 when the hand is unknown).
+   Base z axis = up.
 2. Workspace model from the robot itself: 4000 random joint configurations give positions of
    the wrist point w (the origin of the last arm link, fixed in the tool frame, so orientation
    needs are counted) around the shoulder s (origin of the first moving link at rest);
@@ -18,6 +20,11 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    margin is the smallest margin over the valid frames. Candidates are ranked by: margin capped at settings.margin_m (reach
    first), then nearness to p0, then yaw nearest facing forward, then the full margin.
 4. The winner is verified with batched IK on up to 40 frames; the report says how many solved.
+5. The start configuration: of the IK solutions for the first valid frame (64 random starts),
+   the 4 that look most like a human arm from the camera are tracked through the clip, and the
+   one whose trajectory looks best wins (`arm_look_cost`: the arm at least camera_clearance_m
+   from the camera, below the tool in the image, few invalid frames). Pass it on:
+   `solve_trajectory(..., q_init=placement.q_start)`; tracking keeps that branch.
 
 A user-given `settings.T_world_base` skips the search (its margin is still reported).
 """
@@ -43,6 +50,7 @@ class Placement:
         ik_checked: frames verified by IK.
         ik_solved: of those, frames IK solved within the bounds.
         report: how the pose was chosen (start, offset, yaw, candidates, source).
+        q_start: (J,) human-looking IK solution for the first valid frame, or None.
     """
 
     T_world_base: np.ndarray
@@ -51,6 +59,7 @@ class Placement:
     ik_checked: int
     ik_solved: int
     report: dict = field(default_factory=dict)
+    q_start: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -115,6 +124,8 @@ def place_base(
     T_world_camera: np.ndarray,
     settings: PlacementSettings | None = None,
     verify_ik: bool = True,
+    *,
+    hand: str | None = None,
 ) -> Placement:
     """Choose the base pose for a clip (see the module docstring for the procedure).
 
@@ -124,7 +135,8 @@ def place_base(
         valid: (T,) frames that have a target (default: those with finite poses).
         T_world_camera: (T, 4, 4) camera poses in the world frame (OpenCV convention).
         settings: placement settings (default: the robot's spec).
-        verify_ik: check the winner with batched IK on up to 40 frames.
+        verify_ik: check the winner with batched IK on up to 40 frames, and choose `q_start`.
+        hand: "right" or "left", the acting hand: the base starts on that side, like its shoulder.
 
     Returns:
         Placement with the base pose, margin and report.
@@ -145,7 +157,9 @@ def place_base(
         f = T_cam[:, :3, 1].mean(axis=0)
         f = -(f - np.dot(f, up) * up)
     f /= np.linalg.norm(f)
-    side = np.cross(up, f)
+    side = np.cross(up, f)  # left of forward
+    right = -side
+    sign = {"right": 1.0, "left": -1.0}.get(hand or "", 0.0)
     targets = T_tool[ok]
     report: dict = {"frames": int(len(T_tool)), "valid_frames": int(ok.sum())}
 
@@ -156,7 +170,7 @@ def place_base(
         T_best = np.asarray(settings.T_world_base, dtype=np.float64)
         report.update(source="user")
     else:
-        p0 = cam_pos - settings.behind_m * f - settings.below_m * up
+        p0 = cam_pos - settings.behind_m * f - settings.below_m * up + sign * settings.side_m * right
         step = settings.search_radius_m / 2
         offs = np.arange(-2, 3) * step
         yaws = np.arange(8) * (np.pi / 4)
@@ -186,6 +200,7 @@ def place_base(
         margins[ok] = margins_for(T_best)
     margin = float(np.nanmin(margins)) if ok.any() else float("nan")
     checked = solved = 0
+    q_start = None
     if verify_ik and len(targets):
         from embodiswap.robots.ik import solve_poses
 
@@ -193,6 +208,68 @@ def place_base(
         _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[pick])
         bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
         checked, solved = len(pick), int(np.all(err <= bound, axis=1).sum())
+        q_start, start_info = start_configuration(robot, T_best, T_tool, ok, T_cam, settings)
+        report.update(start_configuration=start_info)
     report.update(margin_m=round(margin, 4), wanted_margin_m=settings.margin_m, ik_checked=checked, ik_solved=solved,
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
-    return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved, report=report)
+    return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
+                     report=report, q_start=q_start)
+
+
+def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
+                  clearance_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """How unlike a human arm configurations (K, J) look from cameras (K, 4, 4) or one (4, 4).
+
+    The arm is the polyline through its joint origins, sampled 8 times per segment. Cost =
+    10 x the sum of clearance shortfalls (points nearer the camera than `clearance_m`) + the mean
+    height of the points above the tool in the image (camera y points down), metres.
+
+    Returns:
+        cost (K,) and the smallest distance of the arm to the camera (K,), metres.
+    """
+    import torch
+
+    with torch.no_grad():
+        frames = robot.chain.forward_kinematics(torch.from_numpy(np.atleast_2d(q)), end_only=False)
+    names = [robot.base_link] + [j.child for j in robot.arm_joints] + [robot.tool_link]
+    pts = np.stack([frames[n].get_matrix().numpy()[:, :3, 3] for n in names], axis=1)  # (K, L, 3) base frame
+    w = np.linspace(0.0, 1.0, 8, endpoint=False)[None, None, :, None]
+    dense = (pts[:, :-1, None] * (1 - w) + pts[:, 1:, None] * w).reshape(len(pts), -1, 3)
+    dense = np.concatenate([dense, pts[:, -1:]], axis=1)
+    T_camera_base = np.linalg.inv(np.asarray(T_world_camera)) @ T_world_base  # (4, 4) or (K, 4, 4)
+    R, t = T_camera_base[..., :3, :3], T_camera_base[..., :3, 3]
+    p_cam = np.einsum("...ij,...nj->...ni", R, dense) + t[..., None, :]
+    dist = np.linalg.norm(p_cam, axis=-1)
+    rise = np.maximum(0.0, p_cam[:, -1:, 1] - p_cam[:, :-1, 1]).mean(axis=1)
+    cost = 10.0 * np.maximum(0.0, clearance_m - dist).sum(axis=1) + rise
+    return cost, dist.min(axis=1)
+
+
+def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
+                        T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int = 4) -> tuple[np.ndarray | None, dict]:
+    """The first-frame IK solution whose tracked trajectory looks most like a human arm.
+
+    The `candidates` best-looking solutions of the first valid frame are each tracked through
+    the clip; the winner has the lowest mean look cost over up to 20 frames, with each invalid
+    frame costing 10.
+    """
+    from embodiswap.robots.ik import ik_solutions, solve_trajectory
+
+    frames = np.flatnonzero(valid)
+    sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]])
+    if not len(sols):
+        return None, {"solutions": 0}
+    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m)
+    order = np.argsort(cost0)[:candidates]
+    T_base_tool = np.linalg.inv(T_world_base) @ T_world_tool
+    look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
+    best = None
+    for k in order:
+        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k])
+        cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look], settings.camera_clearance_m)
+        total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
+        if best is None or total < best[0]:
+            best = (total, k, float(clearance.min()), float(res.valid[frames].mean()))
+    total, k, clearance, ok = best
+    return sols[k], {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
+                     "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4)}

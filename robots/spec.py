@@ -107,6 +107,10 @@ class PlacementSettings(BaseModel):
     """How far behind the camera (against its forward direction) the base is first put."""
     below_m: float = 0.55
     """How far below the camera (world down) the base is first put."""
+    side_m: float = 0.25
+    """How far towards the acting hand's side (camera right for a right hand) the base is first put."""
+    camera_clearance_m: float = 0.3
+    """The arm's joints should stay at least this far from the camera (start configuration choice)."""
     margin_m: float = 0.05
     """Wanted reachability margin: every target this far inside the workspace boundary."""
     search_radius_m: float = 0.5

@@ -21,8 +21,8 @@ def test_hand_to_composite(robots):
     ret = api.retarget_hand(kps, "right", aperture_range_m=robot.gripper.aperture_range_m)
     T_world_hand = T_world_camera @ ret.T_camera_hand
     T_world_tool = robot.tool_from_hand(T_world_hand)
-    place = api.place_base(robot, T_world_tool, ret.valid, T_world_camera)
-    ik = api.solve_trajectory(robot, np.linalg.inv(place.T_world_base) @ T_world_tool, ret.valid)
+    place = api.place_base(robot, T_world_tool, ret.valid, T_world_camera, hand="right")
+    ik = api.solve_trajectory(robot, np.linalg.inv(place.T_world_base) @ T_world_tool, ret.valid, q_init=place.q_start)
     assert ik.valid.all(), ik.reason
     scene_rgb = np.full((120, 160, 3), 90, np.uint8)
     scene_depth = np.full((120, 160), 3.0, np.float32)

@@ -26,7 +26,7 @@ def test_placement_reaches_the_clip_like_a_human_arm(robots, name):
     valid = np.ones(len(T_world_tool), bool)
     valid[5] = False
     T_world_tool[5] = np.nan
-    p = place_base(robot, T_world_tool, valid, T_world_camera)
+    p = place_base(robot, T_world_tool, valid, T_world_camera, hand="right")
     assert p.margin_m >= robot.spec.placement.margin_m
     assert p.ik_checked > 0 and p.ik_solved == p.ik_checked
     assert np.isnan(p.margins_m[5]) and np.nanmin(p.margins_m) == pytest.approx(p.margin_m)
@@ -36,11 +36,15 @@ def test_placement_reaches_the_clip_like_a_human_arm(robots, name):
     assert base[2] < cam[2] - 0.1  # below the camera
     assert np.dot(base - cam, forward) <= 0  # behind the camera plane
     np.testing.assert_allclose(p.T_world_base[:3, 2], [0, 0, 1])  # upright
-    # The whole clip then solves.
-    res = solve_trajectory(robot, np.linalg.inv(p.T_world_base) @ T_world_tool, valid)
+    # A right arm's shoulder is to the right of the camera.
+    assert np.dot(base - cam, T_world_camera[0, :3, 0]) > 0.1
+    # The whole clip then solves, from the human-looking start configuration, clear of the camera.
+    assert p.q_start is not None and p.report["start_configuration"]["camera_clearance_m"] > 0.15
+    res = solve_trajectory(robot, np.linalg.inv(p.T_world_base) @ T_world_tool, valid, q_init=p.q_start)
     assert res.valid[valid].all()
+    np.testing.assert_allclose(res.joints[0], p.q_start, atol=0.05)
     # Deterministic.
-    again = place_base(robot, T_world_tool, valid, T_world_camera, verify_ik=False)
+    again = place_base(robot, T_world_tool, valid, T_world_camera, verify_ik=False, hand="right")
     np.testing.assert_array_equal(again.T_world_base, p.T_world_base)
 
 
@@ -58,3 +62,19 @@ def test_user_fixed_base_is_kept_and_scored(robots):
 def test_bad_override_is_refused():
     with pytest.raises(ValueError, match="proper rotation"):
         PlacementSettings(T_world_base=(np.diag([1, 1, -1, 1])).tolist())
+
+
+def test_look_cost_prefers_an_arm_away_from_the_camera(robots):
+    """Of two solutions for one pose, the one that does not cross in front of the camera looks better."""
+    from embodiswap.robots.camera import look_at
+    from embodiswap.robots.ik import ik_solutions
+    from embodiswap.robots.placement import arm_look_cost
+
+    robot = robots("ur10_2f85")
+    T_base_tool = robot.fk(np.array([[0.0, -1.2, 1.4, -1.8, -1.57, 0.0]]))[0]
+    sols = ik_solutions(robot, T_base_tool)
+    assert len(sols) >= 4  # a UR10 has up to 8 branches
+    cam = look_at(T_base_tool[:3, 3] + [0.0, 0.0, 0.6], T_base_tool[:3, 3], up=(0, 1, 0))  # above the tool
+    cost, clearance = arm_look_cost(robot, sols, np.eye(4), cam, 0.3)
+    assert clearance[np.argmin(cost)] >= clearance.min()
+    assert cost.min() < cost.max()
