@@ -147,13 +147,17 @@ def cosine_lr(step: int, total_steps: int, settings: TrainSettings) -> float:
     return settings.final_lr + 0.5 * (settings.lr - settings.final_lr) * (1 + math.cos(math.pi * progress))
 
 
+_LEARNED_TOKENS = {"queries", "type_embed", "proprio_placeholder", "location_placeholder"}
+
+
 def make_optimizer(policy: Policy, settings: TrainSettings) -> torch.optim.AdamW:
     """AdamW over the trainable parameters; no weight decay on norms, biases and learned tokens."""
     decay, no_decay = [], []
     for name, p in policy.named_parameters():
         if not p.requires_grad:
             continue
-        (no_decay if p.dim() < 2 or "token" in name or "placeholder" in name or "queries" in name else decay).append(p)
+        learned_token = name.rsplit(".", 1)[-1] in _LEARNED_TOKENS or ".mask_tokens." in f".{name}"
+        (no_decay if p.dim() < 2 or learned_token else decay).append(p)
     groups = [
         {"params": decay, "weight_decay": settings.weight_decay},
         {"params": no_decay, "weight_decay": 0.0},

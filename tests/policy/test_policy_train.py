@@ -202,3 +202,14 @@ def test_predict_loader_collects_everything():
     assert out["pred"].shape == (5, 9) and out["label"].shape == (5, 9)
     assert out["clip_id"] == ["c0", "c1", "c0", "c1", "c0"] and out["frame"].tolist() == [0, 1, 2, 3, 4]
     np.testing.assert_allclose(out["pred"], predict(policy, b).numpy(), atol=1e-5)
+
+
+def test_weight_decay_skips_norms_biases_and_learned_tokens():
+    policy = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE)
+    opt = make_optimizer(policy, TrainSettings())
+    decayed = {id(p) for p in opt.param_groups[0]["params"]}
+    names = {n: id(p) in decayed for n, p in policy.named_parameters() if p.requires_grad}
+    assert names["probe.token_proj.weight"] and names["backbone.predictor.predictor_blocks.0.attn.qkv.weight"]
+    assert not names["probe.queries"] and not names["backbone.predictor.mask_tokens.0"]
+    assert not names["probe.head.bias"] and not names["probe.norm.weight"] and not names["probe.proprio_placeholder"]
+    assert opt.param_groups[0]["weight_decay"] == 0.01 and opt.param_groups[1]["weight_decay"] == 0.0
