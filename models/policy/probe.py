@@ -86,7 +86,7 @@ class ProbeSettings(BaseModel):
         num_heads: attention heads.
         num_queries: learned queries; the head reads their mean.
         cross_layers: cross-attention layers (queries attend to the tokens).
-        self_layers: self-attention layers among the queries.
+        self_layers: self-attention layers over the queries and the proprio and location tokens.
         mlp_ratio: MLP hidden width over `dim`.
         proprio_numbers: 12 (the top three rows of the 4x4 pose) or 16 (all of it).
     """
@@ -97,7 +97,7 @@ class ProbeSettings(BaseModel):
     num_heads: int = Field(8, description="attention heads")
     num_queries: int = Field(4, description="learned queries; the head reads their mean")
     cross_layers: int = Field(2, description="cross-attention layers")
-    self_layers: int = Field(2, description="self-attention layers among the queries")
+    self_layers: int = Field(2, description="self-attention layers over the queries and the 2 extra tokens")
     mlp_ratio: float = Field(4.0, description="MLP hidden width over dim")
     proprio_numbers: int = Field(12, description="12 (top 3 rows of the pose) or 16 numbers")
 
@@ -188,9 +188,9 @@ class AttentionProbe(nn.Module):
         kv = torch.cat([x, extra], dim=1)  # (B, N + 2, dim)
         for blk in self.cross:
             q = blk(q, kv)
-        # The self-attention runs over the queries and the two extra tokens: among 1372 visual
-        # tokens those two get about 1/1374 of the cross-attention at the start, too little
-        # gradient to ever learn to use them; here they are a quarter of what each query sees.
+        # The self-attention runs over the queries and the two extra tokens too: among 1372 visual
+        # tokens those two get about 1/1374 of the cross-attention at the start, and so almost no
+        # gradient; here each is one of the Q + 2 tokens every query attends to.
         n_q = q.shape[1]
         q = torch.cat([q, extra], dim=1)  # (B, Q + 2, dim)
         for blk in self.self_attn:
