@@ -254,15 +254,19 @@ class Pour(Action):
         cup_colour = jitter(rng, VESSEL_COLOURS)
         self.cup = b.body([("mesh", cup_colour, cup_mesh(self.cup_r, self.cup_h))])
         self.prop_names[self.cup] = "cup"
-        vessel = "bowl" if rng.random() < 0.6 else "pan"
-        self.vessel_r = rng.uniform(0.075, 0.095) if vessel == "bowl" else rng.uniform(0.09, 0.11)
-        vh = rng.uniform(0.05, 0.07) if vessel == "bowl" else 0.035
-        parts = [("mesh", jitter(rng, VESSEL_COLOURS), bowl_mesh(self.vessel_r, vh))]
-        if vessel == "pan":
-            parts = [("mesh", (0.22, 0.22, 0.24), bowl_mesh(self.vessel_r, vh, 0.004))]
-            parts.append(("box", (0.1, 0.1, 0.1), (0.07, 0.012, 0.008), (-self.vessel_r - 0.06, 0, vh - 0.01)))
+        vessel = ("bowl", "pan", "tray")[int(rng.choice(3, p=[0.5, 0.3, 0.2]))]
         self.vessel_c = np.array([rng.uniform(-0.10, -0.03), rng.uniform(0.10, 0.2), TABLE_Z])
-        b.body(parts, make_T(t=self.vessel_c))
+        if vessel == "tray":  # pybullet_data's textured tray, 21 cm square, walls 4.5 cm
+            self.vessel_r, vh = 0.09, 0.045
+            b.urdf("tray/traybox.urdf", make_T(rot_z(rng.uniform(-0.3, 0.3)), self.vessel_c + [0, 0, 0.0043]), scale=0.35)
+        else:
+            self.vessel_r = rng.uniform(0.075, 0.095) if vessel == "bowl" else rng.uniform(0.09, 0.11)
+            vh = rng.uniform(0.05, 0.07) if vessel == "bowl" else 0.035
+            parts = [("mesh", jitter(rng, VESSEL_COLOURS), bowl_mesh(self.vessel_r, vh))]
+            if vessel == "pan":
+                parts = [("mesh", (0.22, 0.22, 0.24), bowl_mesh(self.vessel_r, vh, 0.004))]
+                parts.append(("box", (0.1, 0.1, 0.1), (0.07, 0.012, 0.008), (-self.vessel_r - 0.06, 0, vh - 0.01)))
+            b.body(parts, make_T(t=self.vessel_c))
         self.floor_z = TABLE_Z + 0.008
         self.target_point = self.vessel_c + np.array([0, 0, vh * 0.5])
         self.keep_out.append((self.vessel_c[0], self.vessel_c[1], self.vessel_r + 0.03))
