@@ -75,8 +75,8 @@ def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
     if not path:
         raise URDFError(urdf.source, "no movable joint between the root and any link: nothing for IK to move",
                         "give a URDF of an arm (revolute/prismatic joints), or pass --tool-link")
-    # Step back up over the fixed joints that end in a leaf is not done: the branch link is the
-    # gripper's base, a frame IK can reach; users name a TCP link with --tool-link.
+    # The gripper's base, not a point between the fingertips: a URDF rarely has a TCP link, and
+    # where it has one (or the hand frame sits elsewhere) the spec or --tool-link names it.
     return link
 
 
