@@ -4,9 +4,11 @@ The actor moves, so a pixel it hides in one frame is often seen in another. For 
 the other frames are tried, near ones first, then farther at growing steps: each is aligned to it by a homography (ORB features
 on the unmasked pixels of both frames, matched and fitted with RANSAC; a homography is exact
 for a rotating camera and for a planar scene, and close for small camera motion), warped, and
-its unmasked pixels vote for the missing ones, after a per-channel gain that matches its
-exposure to the frame's own pixels around the hole: the median where enough frames see a
-pixel, the nearest frame's value where few do. What no frame shows is filled by OpenCV
+its unmasked pixels vote for the missing ones: the median where enough frames see a pixel,
+the nearest frame's value where few do. (An exposure gain per source, and a diffused
+correction of the shade difference at the hole's edge, were tried and measured: both lowered
+the PSNR on the drawn test scene, by 1.6 and 10 dB, and changed the synthetic clips by under
+0.5 dB.) What no frame shows is filled by OpenCV
 inpainting. Frames with an empty mask are returned unchanged.
 """
 
@@ -41,7 +43,6 @@ class TemporalInpaint:
         min_inliers: a homography with fewer RANSAC inliers is not trusted.
         ransac_px: RANSAC reprojection threshold.
         match_ratio: Lowe's ratio test for descriptor matches.
-        gain: match each source's exposure to the target around the hole.
         fallback_radius_px: OpenCV inpainting radius for what no frame shows.
     """
 
@@ -56,7 +57,6 @@ class TemporalInpaint:
         min_inliers: int = 25,
         ransac_px: float = 2.0,
         match_ratio: float = 0.75,
-        gain: bool = True,
         fallback_radius_px: int = 5,
     ) -> None:
         self.dilate_px = dilate_px
@@ -68,7 +68,6 @@ class TemporalInpaint:
         self.min_inliers = min_inliers
         self.ransac_px = ransac_px
         self.match_ratio = match_ratio
-        self.gain = gain
         self.fallback = OpenCVInpaint(radius_px=fallback_radius_px, dilate_px=0)
 
     def _holes(self, mask: np.ndarray) -> np.ndarray:
@@ -159,7 +158,7 @@ class TemporalInpaint:
                     pair_H[(s, t)] = self.homography(features(s), features(t), matcher)
             return pair_H[(s, t)]
 
-        pad = 10  # the exposure ring (7 px) and the erosions fit inside
+        pad = 4  # room for the erosion at the hole's edge
         for t in todo:
             ys, xs = np.nonzero(holes[t])
             x0, y0 = max(0, xs.min() - pad), max(0, ys.min() - pad)
@@ -168,7 +167,6 @@ class TemporalInpaint:
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
             hole = holes[t, y0:y1, x0:x1]
             frame = out[t, y0:y1, x0:x1]
-            ring = (cv2.dilate(hole.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0) & ~hole
             votes: list[np.ndarray] = []  # (bh, bw, 3) float32, NaN where the source does not see
             count = np.zeros((bh, bw), np.int32)
             tried = 0
@@ -184,16 +182,10 @@ class TemporalInpaint:
                 Hb = shift @ Hm
                 seen = cv2.warpPerspective((~holes[s]).astype(np.uint8), Hb, (bw, bh), flags=cv2.INTER_NEAREST, borderValue=0)
                 # stay a pixel away from the source's own hole edge and the image border
-                visible = cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0
-                seen = visible & hole
+                seen = (cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0) & hole
                 if not seen.any():
                     continue
                 src = cv2.warpPerspective(rgb[s], Hb, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-                if self.gain:
-                    both = ring & visible
-                    if both.sum() >= 50:
-                        g = (frame[both].astype(np.float32).mean(0) + 1.0) / (src[both].mean(0) + 1.0)
-                        src = src * np.clip(g, 0.67, 1.5)
                 src[~seen] = np.nan
                 votes.append(src)
                 count += seen
