@@ -79,6 +79,15 @@ def wobble(rng: np.random.Generator, amplitude: float):
     return f
 
 
+def grip(u: float, weights: dict[str, float], settle: float = 0.12, flutter: float = 0.0) -> np.ndarray:
+    """Finger angles holding a grasp: the fingers finish closing over the first `settle` of
+    the clip (the grasp has just happened), then hold with a little tightening and easing."""
+    closed = phase(u, 0.0, settle)
+    w = {k: v * (0.85 + 0.15 * closed) for k, v in weights.items()}
+    w["open"] = w.get("open", 0.0) + 0.15 * (1.0 - closed)
+    return blend_poses(w) * (1.0 + flutter * np.sin(2 * np.pi * 1.3 * u))
+
+
 def overhand_grip(bar: np.ndarray, into: np.ndarray, shape: HandShape, pitch: float) -> np.ndarray:
     """Hand pose hooking a horizontal bar from above: fingers forward-down, back of hand up.
 
@@ -112,6 +121,7 @@ class Action:
     def __init__(self, rng: np.random.Generator, shape: HandShape) -> None:
         self.rng, self.shape = rng, shape
         self.warp = time_warp(rng)
+        self.flutter = float(rng.uniform(0.0, 0.05))  # the grip eases and tightens a little
         self.target_point: np.ndarray | None = None
         self.keep_out: list[tuple[float, float, float]] = []
         self.props: dict = {}
@@ -221,8 +231,7 @@ class _Articulated(Action):
         into = rot_z(self.yaw_jitter) @ into
         T_hand = overhand_grip(bar, into, self.shape, self.pitch)
         T_hand[:3, :3] = rot_axis(T_hand[:3, 1], self.hand_wobble(u)[0]) @ T_hand[:3, :3]
-        tight = phase(u, 0.0, 0.15)
-        angles = blend_poses({"hook": self.grip + 0.1 * tight, "power": 1 - self.grip, "open": 0.1 * (1 - tight)})
+        angles = grip(u, {"hook": self.grip, "power": 1 - self.grip}, flutter=self.flutter)
         return FrameState(T_hand, angles, [(self.moving, T_obj)], progress)
 
 
@@ -341,7 +350,7 @@ class Pour(Action):
                 R = rot_axis([1, 0.3, 0], 4.0 * tau) @ T_rel[:3, :3] @ self.piece_rot[i]
                 landed += tau >= 1.0
             poses.append((body, make_T(R, p)))
-        angles = blend_poses({"power": self.grip, "open": 1 - self.grip})
+        angles = grip(u, {"power": self.grip, "open": 1 - self.grip}, flutter=self.flutter)
         progress = {"cup_tilt_deg": float(np.rad2deg(tilt)), "pieces_in_vessel": float(landed), "pieces": float(len(self.pieces))}
         return FrameState(T_hand, angles, poses, progress)
 
@@ -457,7 +466,7 @@ class Cut(Action):
         R_slice = rot_axis([0, 1, 0], 0.35 * fallen)
         T_slice = make_T(t=self.slice_pivot) @ make_T(R_slice) @ make_T(t=-self.slice_pivot) @ self.slice_T0
         T_slice[0, 3] += 0.006 * fallen
-        angles = blend_poses({"power": self.grip, "hook": 1 - self.grip})
+        angles = grip(u, {"power": self.grip, "hook": 1 - self.grip}, flutter=self.flutter)
         progress = {"knife_edge_above_board_m": float(edge_z - self.board_top), "food_height_m": self.food_h}
         return FrameState(T_hand, angles, [(self.knife, T_knife), (self.food_b, T_slice)], progress)
 
@@ -527,7 +536,7 @@ class Place(Action):
         R_hand = R_turn @ self.R0
         T_obj = make_T(R_turn @ rot_z(self.obj_yaw0), base)
         T_hand = make_T(R_hand, base - R_hand @ self.p_hand_obj)
-        angles = blend_poses({"pinch": self.grip, "power": 1 - self.grip})
+        angles = grip(u, {"pinch": self.grip, "power": 1 - self.grip}, flutter=self.flutter)
         dist = float(np.linalg.norm(base - self.target_point))
         return FrameState(T_hand, angles, [(self.obj, T_obj)], {"object_to_target_m": dist})
 
