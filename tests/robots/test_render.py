@@ -92,3 +92,25 @@ def test_aperture_drives_finger_and_mimic_joints(robots):
             assert {"left_inner_finger_pad", "right_inner_finger_pad"} & names
     # Open and closed grippers look different.
     assert (masks[0.09] != masks[0.01]).sum() > 100
+
+
+def test_three_finger_gripper_follows_the_aperture(fixtures):
+    """A three-finger hand: all three knuckles (and their mimic tips) close together with the aperture."""
+    from embodiswap.robots.spec import GripperSpec, RobotSpec
+
+    robot = load_robot(fixtures / "three_finger.urdf", RobotSpec(gripper=GripperSpec(kind="three-finger")))
+    assert robot.tool_link == "palm" and robot.gripper.kind == "three-finger"
+    assert robot.gripper_joints == ["finger_0_knuckle", "finger_1_knuckle", "finger_2_knuckle"]
+    lo, hi = robot.gripper.aperture_range_m
+    assert 0 <= lo < hi
+    open_, closed = robot.gripper_joint_values(hi), robot.gripper_joint_values(lo)
+    for i in range(3):
+        assert open_[f"finger_{i}_knuckle"] != closed[f"finger_{i}_knuckle"]
+        assert closed[f"finger_{i}_tip_joint"] == pytest.approx(0.8 * closed[f"finger_{i}_knuckle"])
+    cam = PinholeCamera.from_fov(200, 150, 40.0)
+    T_world_camera = look_at([0.6, 0.4, 0.7], [0.0, 0.0, 0.45])
+    with RobotRenderer(robot, cam) as rr:
+        masks = [rr.render(np.zeros(3), a, np.eye(4), T_world_camera, return_links=True)[3] for a in (hi, lo)]
+    for i in range(3):
+        tip = rr.link_names.index(f"finger_{i}_tip")
+        assert (masks[0] == tip).sum() > 5 and not np.array_equal(masks[0] == tip, masks[1] == tip)
