@@ -32,9 +32,19 @@ from pydantic import BaseModel, ConfigDict
 
 from embodiswap.models.policy.augment import AugmentSettings
 from embodiswap.models.policy.backbones import BACKBONES, TABLE_I, MissingWeightsError, UnknownBackboneError
-from embodiswap.models.policy.data import PolicyFrames
+from embodiswap.models.policy.data import PolicyFrames, split_by_clip
 from embodiswap.models.policy.metrics import errors_with_baselines, table_markdown
-from embodiswap.models.policy.policy import Policy, TrainSettings, build_policy, cosine_lr, make_optimizer, predict, training_step
+from embodiswap.models.policy.policy import (
+    Policy,
+    PolicySpec,
+    TrainSettings,
+    cosine_lr,
+    load_policy_weights,
+    make_optimizer,
+    policy_weights,
+    predict_loader,
+    training_step,
+)
 from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ActionInputs, ProbeSettings, action_inputs, l1_loss
 from embodiswap.storage.policy_data import LabelledClip, PolicyRunDir, open_dataset, read_labelled_clip, usable_clips
 
@@ -105,21 +115,14 @@ def _key(data: dict) -> str:
 
 
 def split_clips(clip_ids: list[str], fraction: float, seed: int, action: str) -> dict[str, list[str]]:
-    """Held-out clips of one action: a seeded choice of round(fraction * n) clips, at least one.
-
-    The order of `clip_ids` does not matter (they are sorted first), so the same clips give the
-    same split.
-    """
-    ids = sorted(clip_ids)
-    if len(ids) < 2:
+    """Held-out clips of one action (`data.split_by_clip`: seeded, whole clips, at least one)."""
+    train, held = split_by_clip(clip_ids, fraction, seed)
+    if not held:
         raise TrainingError(
-            f"action {action!r} has {len(ids)} usable clip(s); a held-out split by clip needs at least 2. "
-            "Make more clips, e.g. embodiswap run --out DATA --actions " + action + " --clips 3"
+            f"action {action!r} has {len(train)} usable clip(s); a held-out split by clip needs at least 2. "
+            f"Make more clips, e.g. embodiswap run --out DATA --actions {action} --clips 3"
         )
-    n_held = min(len(ids) - 1, max(1, int(round(fraction * len(ids)))))
-    rng = np.random.default_rng([seed, int.from_bytes(hashlib.sha256(action.encode()).digest()[:4], "little")])
-    held = sorted(rng.choice(ids, size=n_held, replace=False).tolist())
-    return {"train": [c for c in ids if c not in held], "held_out": held}
+    return {"train": train, "held_out": held}
 
 
 @task(name="split-by-clip", cache_policy=NO_CACHE, persist_result=False)
@@ -152,51 +155,36 @@ def split_task(req: TrainRequest) -> dict[str, Any]:
 # --------------------------------------------------------------------------- building and saving a policy
 
 
+def policy_spec(config: dict) -> PolicySpec:
+    """The `PolicySpec` a run's `config.json` records."""
+    return PolicySpec.model_validate(config["spec"])
+
+
 def build_from_config(config: dict) -> Policy:
     """Build the policy a `config.json` describes (random parts seeded as in training)."""
-    torch.manual_seed(int(config["settings"]["seed"]))
     req = TrainRequest.model_validate(config["request"])
-    extra = {"encoder_key": req.encoder_key} if req.backbone.startswith("vjepa") else {}
-    return build_policy(
-        req.backbone, probe_inputs(req), weights=req.checkpoint, allow_random=random_allowed(req),
-        probe=ProbeSettings(**config["probe"]), train=config["settings"]["train"], **extra,
-    )
+    return policy_spec(config).build(weights=req.checkpoint, allow_random=random_allowed(req))
 
 
-def _learned_prefixes(policy: Policy) -> tuple[str, ...]:
-    tunable = policy.backbone.tunable_modules() if policy.train_part == "predictor+probe" else []
-    names = {id(m): n for n, m in policy.named_modules()}
-    return ("probe.",) + tuple(names[id(m)] + "." for m in tunable)
-
-
-def learned_state(policy: Policy) -> dict[str, torch.Tensor]:
-    """The tensors training changes (probe, and the predictor when tuned): what checkpoints hold."""
-    prefixes = _learned_prefixes(policy)
-    return {k: v.detach().clone() for k, v in policy.state_dict().items() if k.startswith(prefixes)}
-
-
-def frozen_fingerprint(policy: Policy) -> list[float]:
-    """[count, sum, sum of squares] of the frozen parameters: a checkpoint restored onto another
-    backbone (another weights file, another seed) is caught by it."""
-    prefixes = _learned_prefixes(policy)
-    vals = [p.detach().double() for n, p in policy.named_parameters() if not n.startswith(prefixes)]
+def frozen_fingerprint(policy: Policy, saved: dict[str, torch.Tensor]) -> list[float]:
+    """[count, sum, sum of squares] of the parameters a weights file does not hold: loading it onto
+    another backbone (another weights file) is caught by it."""
+    vals = [p.detach().double() for n, p in policy.named_parameters() if n not in saved]
     if not vals:
         return [0.0, 0.0, 0.0]
     return [float(sum(v.numel() for v in vals)), float(sum(v.sum() for v in vals)), float(sum((v * v).sum() for v in vals))]
 
 
 def load_learned(policy: Policy, state: dict[str, torch.Tensor], fingerprint: list[float], where: Path) -> None:
-    """Load the learned tensors and check the frozen backbone is the one they were trained on."""
-    expected = set(learned_state(policy))
-    missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
-    if missing or unexpected:
-        raise TrainingError(f"{where} does not fit this policy (missing {missing[:5]}, unexpected {unexpected[:5]}); "
-                            "was it written by another version or another --train setting?")
-    now = frozen_fingerprint(policy)
+    """Load saved weights and check the frozen backbone is the one they were trained on."""
+    try:
+        load_policy_weights(policy, state)
+    except ValueError as exc:
+        raise TrainingError(f"{where}: {exc}") from None
+    now = frozen_fingerprint(policy, state)
     if not np.allclose(now, fingerprint, rtol=1e-6, atol=1e-6):
         raise TrainingError(f"the frozen backbone differs from the one {where} was trained with (fingerprint {now} vs {fingerprint}); "
-                            "pass the same --checkpoint file and seed as in training")
-    policy.load_state_dict(state, strict=False)
+                            "pass the same --checkpoint file as in training")
 
 
 def load_trained(run: PolicyRunDir) -> tuple[Policy, dict, dict]:
@@ -225,30 +213,18 @@ def read_clips(data: str, ids: list[str], frames: bool = True) -> list[LabelledC
 def make_frames(policy: Policy, clips: list[LabelledClip], train: bool, seed: int) -> PolicyFrames:
     """The torch Dataset for a policy's backbone (its input size and kind)."""
     info = policy.backbone.info
+    bank = policy.backbone.bank if info.input == "features" else None
     return PolicyFrames(clips, AugmentSettings(out_size=info.img_size or 224), train=train, seed=seed,
-                        input_kind=info.input, clip_frames=info.clip_frames)
-
-
-def _batch_inputs(policy: Policy, ds: PolicyFrames, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    if policy.backbone.info.input == "features":
-        ids = [ds.clips[int(c)].clip_id for c in batch["clip"]]
-        batch = dict(batch, frames=policy.backbone.bank.lookup(ids, [int(f) for f in batch["frame"]]))
-    return batch
+                        clip_frames=info.clip_frames, features=bank)
 
 
 def predict_all(policy: Policy, ds: PolicyFrames, batch_size: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Predictions and labels (N, 9) over a dataset, in eval mode (seeded for the noisy location)."""
+    """Predictions and labels (N, 9) over a dataset, in eval mode (seeded: the noisy location draws)."""
     from torch.utils.data import DataLoader
 
     torch.manual_seed(seed)
-    preds, labels = [], []
-    for batch in DataLoader(ds, batch_size=batch_size, shuffle=False):
-        batch = _batch_inputs(policy, ds, batch)
-        preds.append(predict(policy, batch).double().numpy())
-        labels.append(batch["label"].double().numpy())
-    if not preds:
-        return np.zeros((0, 9)), np.zeros((0, 9))
-    return np.concatenate(preds), np.concatenate(labels)
+    out = predict_loader(policy, DataLoader(ds, batch_size=batch_size, shuffle=False))
+    return out["pred"], out["label"]
 
 
 class _Bars:
@@ -358,11 +334,14 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     if req.backbone not in BACKBONES:
         raise UnknownBackboneError(f"unknown backbone {req.backbone!r}; known: {', '.join(sorted(BACKBONES))}")
     probe = ProbeSettings(dim=req.probe_dim, num_heads=8 if req.probe_dim % 8 == 0 else 4)
+    spec = PolicySpec(backbone=req.backbone, action=req.action, inputs=probe_inputs(req), probe=probe, train=settings.train,
+                      backbone_settings={"encoder_key": req.encoder_key} if req.backbone.startswith("vjepa") else {},
+                      seed=settings.seed)
     config = {"format": "embodiswap-policy-run/1", "request": req.model_dump(), "settings": settings.model_dump(),
-              "probe": probe.model_dump()}
+              "spec": spec.model_dump(mode="json")}
     # What must match for a checkpoint to be resumed: everything but bookkeeping options.
     same = {k: v for k, v in req.model_dump().items() if k not in ("restart", "threads", "data", "out")}
-    config_key = _key({"request": same, "settings": settings.model_dump(), "probe": probe.model_dump(), "split": split["held_out"]})
+    config_key = _key({"request": same, "settings": settings.model_dump(), "spec": config["spec"], "split": split["held_out"]})
     config["key"] = config_key
     policy = build_from_config(config)
     info = policy.describe()
@@ -421,7 +400,6 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
             losses = []
             lr_epoch = optimizer.param_groups[0]["lr"]
             for batch in DataLoader(train_ds, batch_size=settings.batch_size, sampler=order.tolist()):
-                batch = _batch_inputs(policy, train_ds, batch)
                 loss = training_step(policy, optimizer, batch, lr=None, grad_clip=settings.grad_clip)
                 scheduler.step()
                 step = len(history["step_loss"])
@@ -439,9 +417,10 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
                      "seconds": round(time.perf_counter() - t0, 3)}
             history["epochs"].append(entry)
             _log_epoch(rec, entry)
+            weights = policy_weights(policy)
             run.save_torch(run.checkpoint, {
                 "format": CHECKPOINT_FORMAT, "config_key": config_key, "epoch": epoch + 1, "step": len(history["step_loss"]),
-                "model": learned_state(policy), "frozen_fingerprint": frozen_fingerprint(policy),
+                "model": weights, "frozen_fingerprint": frozen_fingerprint(policy, weights),
                 "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                 "rng": {"torch": torch.get_rng_state()}, "history": history,
             })

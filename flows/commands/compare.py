@@ -1,0 +1,48 @@
+"""`embodiswap compare-backbones`: the paper's frozen-backbone comparison on your data."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from embodiswap.flows.cli_models import add_model_arguments, model_from_args
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from embodiswap.flows.policy import CompareRequest
+    from embodiswap.models.policy.policy import TrainSettings
+
+    add_model_arguments(parser, CompareRequest)
+    add_model_arguments(parser, TrainSettings)
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
+
+
+def run(args: argparse.Namespace) -> int:
+    from embodiswap.flows.policy import CompareRequest, TrainingError
+    from embodiswap.flows.prefect_env import quiet_prefect
+    from embodiswap.models.policy.policy import TrainSettings
+    from embodiswap.storage.dataset import DatasetError
+
+    try:
+        req = model_from_args(CompareRequest, args)
+        settings = model_from_args(TrainSettings, args)
+    except Exception as exc:
+        print(f"embodiswap compare-backbones: {exc}", file=sys.stderr)
+        return 2
+    quiet_prefect(Path(req.out) / "prefect.log", args.verbose)
+    from embodiswap.flows.policy import compare_flow
+
+    try:
+        result = compare_flow(request=req.model_dump(), settings=settings.model_dump())
+    except (TrainingError, DatasetError, ValueError) as exc:
+        print(f"embodiswap compare-backbones: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({k: v for k, v in result.items() if k != "markdown"}, indent=2, default=str))
+    else:
+        print(result["markdown"])
+        print(f"\ntable: {result['table']}\nchart: {result['chart']}")
+    return 0
