@@ -114,3 +114,21 @@ def test_three_finger_gripper_follows_the_aperture(fixtures):
     for i in range(3):
         tip = rr.link_names.index(f"finger_{i}_tip")
         assert (masks[0] == tip).sum() > 5 and not np.array_equal(masks[0] == tip, masks[1] == tip)
+
+
+def test_base_with_offset_inertia_is_placed_by_its_link_frame(fixtures, tmp_path):
+    """PyBullet positions a body by its base's centre of mass; the renderer and IK use the URDF frame."""
+    from embodiswap.robots.ik import _solver
+
+    text = (fixtures / "sphere_arm.urdf").read_text().replace('filename="meshes/', f'filename="{fixtures}/meshes/')
+    text = text.replace('<link name="base"/>', '<link name="base"><inertial><origin xyz="0.1 0.2 0.3" rpy="0.3 0 0"/>'
+                        '<mass value="2"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>')
+    (tmp_path / "a.urdf").write_text(text)
+    robot = load_robot(tmp_path / "a.urdf", tool_link="ball")
+    T = np.eye(4)
+    T[:3, 3] = [0.5, -0.3, 0.2]
+    T[:2, :2] = [[np.cos(0.7), -np.sin(0.7)], [np.sin(0.7), np.cos(0.7)]]
+    q = np.array([0.4, 0.3])
+    with RobotRenderer(robot, PinholeCamera.from_fov(64, 48, 60)) as rr:
+        np.testing.assert_allclose(rr.link_origin_world(q, 0.0, T, "ball"), (T @ robot.fk(q)[0])[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(_solver(robot).tool_pose(q), robot.fk(q)[0], atol=1e-6)
