@@ -93,9 +93,12 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
     status = egl_status() if renderer == "auto" else None
     with RobotRenderer(robot, cam, renderer=renderer) as rr:
         rr.render(q_show, robot.gripper.aperture_range_m[1], np.eye(4), T_world_camera)  # warm-up
-        t0 = time.perf_counter()
-        rgb, depth, mask = rr.render(q_show, robot.gripper.aperture_range_m[1], np.eye(4), T_world_camera)
-        render_ms = (time.perf_counter() - t0) * 1000
+        times = []
+        for _ in range(3):  # median of three: the machine may be shared
+            t0 = time.perf_counter()
+            rgb, depth, mask = rr.render(q_show, robot.gripper.aperture_range_m[1], np.eye(4), T_world_camera)
+            times.append(time.perf_counter() - t0)
+        render_ms = float(np.median(times)) * 1000
         name = rr.renderer_name
     if status is None:
         note = "TinyRenderer (CPU), as asked" if renderer == "tiny" else "EGL, as asked"
