@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import fcntl
+import fnmatch
 import hashlib
 import json
 import math
@@ -304,7 +305,11 @@ class Dataset:
         spec = None if image_codec is None else _parse_codec(image_codec, f"dataset {path}")
         if path.exists() and not path.is_dir():
             raise DatasetError(f"{path} is a file, not a dataset folder: choose a new path")
-        if path.exists() and _read_node(path) is None and any(path.iterdir()):
+        # zarr writes zarr.json as "zarr.<uuid>.partial" and renames it: another process may be
+        # creating this very dataset
+        if path.exists() and _read_node(path) is None and any(
+            not fnmatch.fnmatch(p.name, "zarr.*.partial") for p in path.iterdir()
+        ):
             raise DatasetError(
                 f"{path} exists and is not a dataset (no zarr.json): choose a new path or remove it"
             )
@@ -321,7 +326,7 @@ class Dataset:
             except zarr.errors.ContainsGroupError:
                 pass  # another process created it just now: open it below like any existing one
             else:
-                zarr.open_group(store, path="clips", mode="a", zarr_format=3)
+                _require_group(store, "clips")
                 return cls(path, "r+")
         dataset = cls.open(path, "r+")
         existing = dataset.image_codec
@@ -442,7 +447,7 @@ class Dataset:
         fields = info.to_attrs()
         clip = Clip(self, clip_id)
         if not self.has_clip(clip_id):
-            zarr.open_group(self._store, path="clips", mode="a", zarr_format=3)
+            _require_group(self._store, "clips")
             try:
                 zarr.create_group(self._store, path=f"clips/{clip_id}", attributes={**fields, "steps": {}}, overwrite=False)
                 return clip
@@ -576,12 +581,13 @@ class Clip:
         node = _read_node(final)
         if node is not None and node.get("node_type") != "array":
             raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
-        group = zarr.open_group(self.dataset._store, path=self._zpath, mode="r+")
-        for part in parts[:-1]:
-            try:
-                group = group.require_group(part)
-            except (TypeError, zarr.errors.ContainsArrayError):
-                raise DatasetError(f"{where}: {part} is an array, not a group") from None
+        for i in range(1, len(parts)):
+            prefix = "/".join(parts[:i])
+            parent = _read_node(self._dir.joinpath(*parts[:i]))
+            if parent is not None and parent.get("node_type") == "array":
+                raise DatasetError(f"{where}: {prefix} is an array, not a group")
+            if parent is None:
+                _require_group(self.dataset._store, f"{self._zpath}/{prefix}")
         for stale in final.parent.glob(f".{final.name}.*-*"):  # left by a writer that was killed
             shutil.rmtree(stale, ignore_errors=True)
         fam = schema.family(name)
@@ -599,7 +605,7 @@ class Clip:
                 config={"write_empty_chunks": True},
                 dimension_names=[d if isinstance(d, str) else None for d in fam.shape] if fam else None,
                 zarr_format=3,
-                **spec.zarr_codecs(),
+                **spec.zarr_codecs(data.dtype),
             )
             array[...] = data
             _replace_folder(temp, final)
@@ -766,6 +772,14 @@ def _check_json(value: Any, what: str) -> None:
         json.dumps(value, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"{what} must be JSON values (str, number, bool, None, list, dict): {exc}") from None
+
+
+def _require_group(store: LocalStore, zpath: str) -> None:
+    """Make sure a group exists at ``zpath``; another process may be creating it at the same time."""
+    try:
+        zarr.create_group(store, path=zpath, zarr_format=3, overwrite=False)
+    except zarr.errors.ContainsGroupError:
+        pass
 
 
 def _update_group_attrs(store: LocalStore, folder: Path, zpath: str, change) -> None:

@@ -31,7 +31,7 @@ def test_parse_codec_canonical_forms_and_errors():
     assert parse_codec("jpeg:90").lossy and not parse_codec("png").lossy and not parse_codec("jpegxl:lossless").lossy
     for bad, message in [("gif", "unknown codec 'gif'; known codecs: zstd"), ("jpeg:0", "outside 1-100"),
                          ("jpeg:high", "not an integer"), ("png:5", "lossless"), ("avif:lossless", "no lossless"),
-                         ("zstd:30", "outside 1-22")]:
+                         ("zstd:10", "outside 1-9")]:
         with pytest.raises(ValueError, match=message):
             parse_codec(bad)
     for spec in SPECS:
@@ -105,3 +105,22 @@ def test_damaged_chunk_gives_a_clear_error(tmp_path, make_attrs, make_rgb):
     chunk.write_bytes(b"garbage" + chunk.read_bytes())
     with pytest.raises(ValueError, match="damaged"):
         clip.read_array("source/rgb")
+
+
+def test_zstd_shuffles_multi_byte_arrays_and_stays_lossless(tmp_path, make_attrs):
+    clip = Dataset.create(tmp_path / "d.zarr").create_clip("c0", make_attrs(num_frames=4))
+    # a tilted plane seen by a camera: smooth, but every float32 differs in its low bits
+    y, x = np.mgrid[0:48, 0:64].astype(np.float32)
+    depth = np.stack([1.0 / (0.01 * y + 0.003 * x + 0.5 + 0.01 * t) for t in range(4)]).astype(np.float32)
+    clip.write_array("annotations/depth", depth)
+    clip.write_array("annotations/mask", depth > 1.5)
+    np.testing.assert_array_equal(clip.read_array("annotations/depth"), depth)
+    (blosc,) = clip.array_info("annotations/depth")["codecs"][1:]
+    assert blosc["name"] == "blosc" and blosc["configuration"]["cname"] == "zstd"
+    assert blosc["configuration"]["shuffle"] == "shuffle"
+    assert [c["name"] for c in clip.array_info("annotations/mask")["codecs"]] == ["bytes", "zstd"]
+    stored = sum(p.stat().st_size for p in (tmp_path / "d.zarr/clips/c0/annotations/depth").glob("c.*"))
+    import numcodecs
+
+    plain = len(numcodecs.Zstd(level=3).encode(depth.tobytes()))
+    assert stored < 0.9 * plain, (stored, plain)  # 0.83 here; 0.54 on rendered depth

@@ -228,7 +228,7 @@ def test_arrays_are_chunked_along_time_only(tmp_path, make_attrs, make_arrays):
         assert info["chunks"][1:] == list(data.shape[1:]), name
     rgb = clip.write_array("source/rgb", arrays["source/rgb"], chunk_frames=3)
     assert rgb["codec"] == DEFAULT_IMAGE_CODEC and clip.array_info("source/rgb")["chunks"] == [3, H, W, 3]
-    assert clip.array_info("annotations/depth")["codecs"][-1]["name"] == "zstd"
+    assert clip.array_info("annotations/depth")["codecs"][-1]["name"] == "blosc"  # zstd, byte-shuffled
     # 40 frames in chunks of 3: the last chunk is partial and must read back right
     assert clip.read_array("source/rgb", slice(38, 40)).shape == (2, H, W, 3)
     with pytest.raises(DatasetError, match="chunk_frames"):
@@ -397,9 +397,10 @@ WORKER = textwrap.dedent(
         time.sleep(0.01)
     ds = Dataset.create(path, attrs={"robot": "panda"})
     K = [[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]
-    # both processes create this one at the same moment
-    Dataset.create(path + "-new", attrs={"robot": "panda"}).create_clip(
-        f"w{worker}", ClipAttrs(source="test", action="open", hand="left", fps=30, K=K, size=(64, 48), num_frames=8))
+    # both processes create these at the same moment, and a clip in each
+    for k in range(20):
+        Dataset.create(f"{path}-new{k}", attrs={"robot": "panda"}).create_clip(
+            f"w{worker}", ClipAttrs(source="test", action="open", hand="left", fps=30, K=K, size=(64, 48), num_frames=8))
     for i in range(n_clips):
         seed = worker * 100 + i
         rng = np.random.default_rng(seed)
@@ -426,7 +427,7 @@ def test_two_processes_writing_different_clips_lose_nothing(tmp_path, make_attrs
         subprocess.Popen([sys.executable, str(script), str(path), str(w), str(n_clips), str(tmp_path / "ready")])
         for w in (0, 1)
     ]
-    assert [p.wait(timeout=120) for p in procs] == [0, 0]
+    assert [p.wait(timeout=300) for p in procs] == [0, 0], "a writer process failed (its traceback is above)"
     ds = Dataset.open(path, mode="r")
     expected_ids = sorted(["shared"] + [f"w{w}-{i}" for w in (0, 1) for i in range(n_clips)])
     assert ds.clip_ids() == expected_ids
@@ -438,8 +439,9 @@ def test_two_processes_writing_different_clips_lose_nothing(tmp_path, make_attrs
             np.testing.assert_array_equal(clip.read_array("source/rgb"), rng.integers(0, 255, (8, 48, 64, 3), dtype=np.uint8))
             np.testing.assert_array_equal(clip.read_array("annotations/depth"), rng.uniform(0.5, 2, (8, 48, 64)).astype(np.float32))
             assert clip.step("ingest").key == f"k{seed}" and clip.info.extra == {"seed": seed}
-    assert Dataset.open(f"{path}-new").clip_ids() == ["w0", "w1"]
-    assert Dataset.open(f"{path}-new").attrs["robot"] == "panda"
+    for k in range(20):
+        assert Dataset.open(f"{path}-new{k}").clip_ids() == ["w0", "w1"]
+        assert Dataset.open(f"{path}-new{k}").attrs["robot"] == "panda"
     assert sorted(ds.clip("shared").steps()) == sorted(f"w{w}-step{j}" for w in (0, 1) for j in range(30))
 
 
