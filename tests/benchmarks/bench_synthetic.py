@@ -20,21 +20,24 @@ FRAMES = int(os.environ.get("EMBODISWAP_BENCH_SYNTH_FRAMES", 8))
 SIZES = ("320x240", "640x480", "1280x720")
 
 
-def _fps(settings: SynthSettings) -> float:
-    best = float("inf")
+def _rate(settings: SynthSettings) -> tuple[float, float]:
+    """(frames per second of wall time, CPU ms per frame), best of two runs."""
+    wall = cpu = float("inf")
     for _ in range(2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for action in settings.actions:
             generate_clip(action, 0, settings)
-        best = min(best, time.perf_counter() - t0)
-    return len(settings.actions) * settings.frames / best
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    n = len(settings.actions) * settings.frames
+    return n / wall, 1000 * cpu / n
 
 
 def test_bench_synthetic_fps():
     print(f"\nsynthetic clips: renderer TinyRenderer (PyBullet, CPU); actions {','.join(ACTIONS)}, {FRAMES} frames each")
-    print(f"{'size':>10} {'frames/s':>9} {'ms/frame':>9} {'full-bg frames/s':>17} {'speed-up':>9}")
+    print("CPU ms/frame is this process's CPU time: on a shared machine it is the steadier number.")
+    print(f"{'size':>10} {'frames/s':>9} {'CPU ms/frame':>13} {'full-bg frames/s':>17} {'full-bg CPU ms':>15} {'speed-up':>9}")
     for size in SIZES:
         s = SynthSettings(actions=ACTIONS, frames=FRAMES, size=size, seed=0)
-        fast = _fps(s)
-        full = _fps(s.model_copy(update={"exact_background": True}))
-        print(f"{size:>10} {fast:9.2f} {1000 / fast:9.1f} {full:17.2f} {fast / full:8.2f}x")
+        fast, fast_cpu = _rate(s)
+        full, full_cpu = _rate(s.model_copy(update={"exact_background": True}))
+        print(f"{size:>10} {fast:9.2f} {fast_cpu:13.1f} {full:17.2f} {full_cpu:15.1f} {full_cpu / fast_cpu:8.2f}x")
