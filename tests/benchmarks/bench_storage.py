@@ -25,8 +25,9 @@ CODECS = ["zstd", "png", "jpegxl:lossless", "jpeg:90", "jpeg:95", "avif:80", "jp
 REPEATS = 3  # best of three: the machine is shared
 
 
-def synthetic_frames(n: int = FRAMES) -> np.ndarray:
-    """(n, H, W, 3) uint8 renders of a table scene from pybullet_data, camera moving."""
+def synthetic_frames(n: int = FRAMES, with_depth: bool = False):
+    """(n, H, W, 3) uint8 renders of a table scene from pybullet_data, camera moving; with
+    ``with_depth`` also (n, H, W) float32 depth in metres and the (n, H, W) bool mask of the teddy."""
     import pybullet as pb
     import pybullet_data
 
@@ -39,16 +40,20 @@ def synthetic_frames(n: int = FRAMES) -> np.ndarray:
         pb.loadURDF("table/table.urdf", [0, 0, 0], physicsClientId=client)
         pb.loadURDF("tray/traybox.urdf", [0.15, 0.1, 0.63], globalScaling=0.6, physicsClientId=client)
         pb.loadURDF("duck_vhacd.urdf", [-0.2, 0.05, 0.65], globalScaling=1.2, physicsClientId=client)
-        pb.loadURDF("teddy_vhacd.urdf", [0.05, -0.2, 0.65], globalScaling=2.0, physicsClientId=client)
+        teddy = pb.loadURDF("teddy_vhacd.urdf", [0.05, -0.2, 0.65], globalScaling=2.0, physicsClientId=client)
         for i, colour in enumerate([(0.8, 0.2, 0.2, 1), (0.2, 0.6, 0.3, 1), (0.2, 0.3, 0.8, 1)]):
             body = pb.loadURDF("cube_small.urdf", [-0.1 + 0.1 * i, 0.2, 0.65], globalScaling=1.5, physicsClientId=client)
             pb.changeVisualShape(body, -1, rgbaColor=colour, physicsClientId=client)
         camera = PinholeCamera.from_fov(W, H, 65.0)
-        frames = []
+        frames, depths, masks = [], [], []
         for t in range(n):
             eye = [0.05 * np.sin(t / 6), -0.55 + 0.01 * t, 1.15 + 0.02 * np.cos(t / 5)]
-            rgb, _, _ = render(client, camera, look_at(eye, [0.0, 0.05, 0.63]), shadow=True, light_direction=(0.4, -0.3, 1.0))
+            rgb, depth, seg = render(client, camera, look_at(eye, [0.0, 0.05, 0.63]), shadow=True, light_direction=(0.4, -0.3, 1.0))
             frames.append(rgb)
+            depths.append(depth)
+            masks.append((seg & ((1 << 24) - 1)) == teddy)
+        if with_depth:
+            return np.stack(frames), np.stack(depths).astype(np.float32), np.stack(masks)
         return np.stack(frames)
     finally:
         pb.disconnect(client)
@@ -173,3 +178,26 @@ def test_bench_image_chunking(tmp_path, shared_data):
     frames = real_frames(shared_data / "video/hawor_kitchen_plate.mp4")
     rows = [measure_codec(tmp_path, frames, "jpeg:90", chunk_frames=k) for k in (1, 2, 4, 8, 24)]
     print_table("real frames, jpeg:90 by frames per chunk", frames, rows, rows[0])
+
+
+def test_bench_depth_and_masks(tmp_path):
+    """Rendered depth (float32, metres) and a body-like mask with the default codec (zstd,
+    byte-shuffled for multi-byte dtypes) against plain zstd of the same bytes."""
+    import numcodecs
+
+    _, depth, mask = synthetic_frames(with_depth=True)
+    n = len(depth)
+    ds = Dataset.create(tmp_path / "d.zarr")
+    K = [[500.0, 0, W / 2], [0, 500.0, H / 2], [0, 0, 1]]
+    clip = ds.create_clip("c0", ClipAttrs(source="bench", action="open", hand="right", fps=30, K=K, size=(W, H), num_frames=n))
+    print(f"\nrendered depth and mask, {n} frames {W}x{H}; mask covers {mask.mean():.1%} of the pixels")
+    print(f"{'array':18s} {'raw kB/frame':>12s} {'stored kB/frame':>15s} {'x raw':>7s} {'plain zstd x raw':>16s} {'write ms':>9s} {'read ms':>8s}")
+    for name, data in (("annotations/depth", depth), ("annotations/mask", mask)):
+        write_s = best_time(lambda: clip.write_array(name, data))
+        read_s = best_time(lambda: clip.read_array(name))
+        assert np.array_equal(clip.read_array(name), data)
+        stored = folder_bytes(ds.path / "clips/c0" / name) / n
+        plain = len(numcodecs.Zstd(level=3).encode(data.tobytes())) / n
+        raw = data[0].nbytes
+        print(f"{name:18s} {raw / 1e3:12.1f} {stored / 1e3:15.2f} {raw / stored:7.1f} {raw / plain:16.1f} "
+              f"{1e3 * write_s / n:9.2f} {1e3 * read_s / n:8.2f}")
