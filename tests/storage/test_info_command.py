@@ -52,3 +52,16 @@ def test_info_on_a_non_dataset_fails_clearly(tmp_path, capsys):
     assert main(["info", str(tmp_path / "nothing.zarr")]) == 2
     err = capsys.readouterr().err
     assert "no dataset at" in err and "nothing.zarr" in err
+
+
+def test_info_reports_a_clip_with_bad_attributes_and_goes_on(tmp_path, make_attrs, capsys):
+    ds = make_dataset(tmp_path / "d.zarr", make_attrs)
+    meta_path = ds.path / "clips/pour-0/zarr.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["attributes"]["hand"]
+    meta_path.write_text(json.dumps(meta))
+    assert main(["info", str(ds.path), "--json"]) == 0
+    by_id = {c["id"]: c for c in json.loads(capsys.readouterr().out)["clips"]}
+    assert "hand" in by_id["pour-0"]["error"] and by_id["open-0"]["action"] == "open"
+    assert main(["info", str(ds.path)]) == 0
+    assert "bad attributes" in capsys.readouterr().out
