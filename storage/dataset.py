@@ -430,7 +430,8 @@ class Dataset:
 
         An existing clip with the same attributes is left as it is. One whose attributes differ
         (another source, frame count, content hash, ...) takes the new attributes and loses its
-        step markers, so every step is redone; its arrays stay until they are rewritten.
+        step markers, so every step is redone; its arrays stay until they are rewritten. An empty
+        ``content_hash`` keeps the stored one.
 
         Args:
             clip_id: letters, digits, ``_``, ``-``, ``.``; starting with a letter or digit.
@@ -455,9 +456,12 @@ class Dataset:
                 pass  # created by another process since the check
 
         def renew(current: dict[str, Any]) -> dict[str, Any]:
-            if all(current.get(k) == v for k, v in fields.items()):
+            new = dict(fields)
+            if not new["content_hash"]:  # "" means not known by this caller, not "changed"
+                new["content_hash"] = current.get("content_hash", "")
+            if all(current.get(k) == v for k, v in new.items()):
                 return current
-            return {**current, **fields, "steps": {}}
+            return {**current, **new, "steps": {}}
 
         _update_group_attrs(self._store, clip._dir, f"clips/{clip_id}", renew)
         return clip

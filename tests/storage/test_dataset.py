@@ -179,6 +179,11 @@ def test_create_clip_is_idempotent_and_new_attrs_reset_the_steps(tmp_path, make_
     clip.mark_step("ik", key="k1")
     again = ds.create_clip("c0", make_attrs())
     assert again.steps()["ik"].key == "k1" and again.array_names() == ["ik/valid"]
+    clip.update_attrs(content_hash="h1")
+    assert ds.create_clip("c0", make_attrs()).steps()["ik"].key == "k1", "no content hash given: keep it"
+    assert clip.info.content_hash == "h1"
+    assert ds.create_clip("c0", make_attrs().model_copy(update={"content_hash": "h2"})).steps() == {}
+    clip.mark_step("ik", key="k1")
     changed = ds.create_clip("c0", make_attrs(num_frames=T + 1))
     assert changed.info.num_frames == T + 1
     assert changed.steps() == {}, "a clip whose source changed must redo every step"
