@@ -70,11 +70,13 @@ def test_bench_vjepa_l_single_frame_forward():
     torch.manual_seed(0)
     bb = build_backbone("vjepa-l", allow_random=True).eval()
     frame = torch.rand(1, 3, 224, 224)
+    clip = frame_to_tubelet(frame)
+    full = enc = float("inf")
     with torch.no_grad():
         bb(frame)  # warm-up
-        full = _best(lambda: bb(frame), 2)
-        clip = frame_to_tubelet(frame)
-        enc = _best(lambda: bb.encoder(clip, bb.context_index), 2)
+        for _ in range(3):  # interleaved, so load from other users hits both alike
+            full = min(full, _best(lambda: bb(frame), 1))
+            enc = min(enc, _best(lambda: bb.encoder(clip, bb.context_index), 1))
     print(
         f"\n[bench_policy] vjepa-l, one 224x224 frame, random weights, {THREADS} thread(s):"
         f"\n  encoder (196 tokens) + predictor (1372 targets): {full * 1e3:.0f} ms"
