@@ -37,6 +37,9 @@ class GrabCutMask:
         background_margin: ring of probable background beyond the probable foreground, fraction
             of hand size; beyond it is sure background.
         temporal: vote each frame's mask with its neighbours' (motion-compensated).
+        forearm_sure: length of the forearm's axis marked sure foreground, in hand sizes, so
+            the sleeve's colour is in GrabCut's foreground model (it differs from the skin).
+        forearm_widening: the band's half-width grows by this fraction per hand size along it.
         forearm_prior: "shoulder": the forearm runs from the wrist to the shoulder of the
             hand's side, below the image (first-person video); "axis": it continues the hand's
             axis (a straight wrist; third-person views).
@@ -54,6 +57,8 @@ class GrabCutMask:
         forearm_width: float = 1.4,
         background_margin: float = 0.6,
         temporal: bool = True,
+        forearm_sure: float = 3.0,
+        forearm_widening: float = 0.25,
         forearm_prior: str = "shoulder",
         shoulder_xy: tuple[float, float] = (1.0, 1.1),
     ) -> None:
@@ -68,6 +73,8 @@ class GrabCutMask:
         if forearm_prior not in ("shoulder", "axis", "between"):
             raise ValueError(f"forearm_prior must be 'shoulder', 'axis' or 'between', not {forearm_prior!r}")
         self.forearm_prior = forearm_prior
+        self.forearm_sure = forearm_sure
+        self.forearm_widening = forearm_widening
         self.shoulder_xy = tuple(shoulder_xy)
 
     def forearm_direction(self, uv: np.ndarray, height: int, width: int, hand: str | None, rgb: np.ndarray | None = None) -> np.ndarray:
@@ -150,10 +157,15 @@ class GrabCutMask:
         if self.forearm:
             d = uv[WRIST] - uv[MIDDLE_MCP] if forearm_dir is None else np.asarray(forearm_dir, dtype=np.float64)
             d = d / (np.linalg.norm(d) + 1e-9)
-            end = uv[WRIST] + d * 2.0 * (width + height)  # well past the border
-            band = max(1, int(round(self.forearm_width * palm_px)))
-            cv2.line(probable, tuple(map(int, uv[WRIST])), tuple(map(int, np.clip(end, -1e5, 1e5))), 1, band)
-            near = uv[WRIST] + d * 0.6 * hand_px
+            length = 1.5 * (width + height)  # well past the border
+            n = np.array([-d[1], d[0]])
+            # the forearm comes nearer the camera towards the border, so it widens (perspective)
+            w0 = 0.5 * self.forearm_width * palm_px
+            w1 = w0 * (1.0 + self.forearm_widening * length / hand_px)
+            far = uv[WRIST] + d * length
+            band = np.array([uv[WRIST] + w0 * n, far + w1 * n, far - w1 * n, uv[WRIST] - w0 * n])
+            cv2.fillConvexPoly(probable, np.round(np.clip(band, -1e5, 1e5)).astype(np.int32), 1)
+            near = uv[WRIST] + d * self.forearm_sure * hand_px
             cv2.line(sure, tuple(map(int, uv[WRIST])), tuple(map(int, near)), 1, max(1, bone))
         ring = max(2, int(round(self.background_margin * hand_px)))
         maybe_bg = cv2.dilate(probable, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring + 1,) * 2))
