@@ -36,8 +36,9 @@ import re
 import shutil
 import traceback
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Literal
@@ -250,6 +251,16 @@ def _locked(folder: Path) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
+
+
+@dataclass(frozen=True)
+class _WritePlan:
+    """A checked write: array path parts, the data, its codec and frames per chunk."""
+
+    parts: list[str]
+    data: np.ndarray
+    spec: CodecSpec
+    chunk_frames: int
 
 
 def _replace_folder(new: Path, final: Path) -> None:
@@ -567,13 +578,40 @@ class Clip:
                 cannot store this array, or a read-only dataset.
         """
         self.dataset._require_writable()
+        return self._commit(self._plan(name, data, codec, chunk_frames, self.info))
+
+    def write_arrays(self, arrays: Mapping[str, np.ndarray], *, codec: str | None = None) -> list[dict[str, Any]]:
+        """Write several arrays (e.g. a step's whole group) after checking all of them.
+
+        A bad array among them raises before any of them is written. Each is then written as
+        `write_array` does.
+
+        Args:
+            arrays: name -> array, e.g. ``{"hands/keypoints_2d": ..., "hands/valid": ...}``.
+            codec: codec spec for all of them; None picks by kind, as in `write_array`.
+
+        Returns:
+            The references of `write_array`, in the order of ``arrays``.
+        """
+        self.dataset._require_writable()
+        info = self.info
+        plans = [self._plan(name, data, codec, None, info) for name, data in arrays.items()]
+        return [self._commit(plan) for plan in plans]
+
+    def read_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """All arrays under a group, e.g. ``read_arrays("annotations")``, by their full names."""
+        parts = _check_name(prefix, "group name")
+        head = "/".join(parts) + "/"
+        return {name: self.read_array(name) for name in self.array_names() if name.startswith(head)}
+
+    def _plan(self, name: str, data: np.ndarray, codec: str | None, chunk_frames: int | None, info: ClipAttrs) -> _WritePlan:
+        """Every check of a write, with no side effect; raises DatasetError."""
         parts = _check_name(name, "array name")
         name = "/".join(parts)
         data = np.asarray(data)
         where = f"clip {self.id!r} in {self.dataset.path}: cannot write {name}"
         if data.ndim == 0 or data.dtype.kind not in "biuf":
             raise DatasetError(f"{where}: need a time-first numeric or bool array, got {data.dtype} shape {data.shape}")
-        info = self.info
         problem = schema.check_array(name, data, num_frames=info.num_frames, size_wh=tuple(info.size))
         if problem:
             raise DatasetError(f"{where}: {problem}")
@@ -581,17 +619,22 @@ class Clip:
         frames = default_chunk_frames(data.shape, data.dtype, spec) if chunk_frames is None else int(chunk_frames)
         if frames < 1:
             raise DatasetError(f"{where}: chunk_frames must be >= 1, got {chunk_frames}")
-        final = self._dir.joinpath(*parts)
-        node = _read_node(final)
+        node = _read_node(self._dir.joinpath(*parts))
         if node is not None and node.get("node_type") != "array":
             raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
         for i in range(1, len(parts)):
-            prefix = "/".join(parts[:i])
             parent = _read_node(self._dir.joinpath(*parts[:i]))
             if parent is not None and parent.get("node_type") == "array":
-                raise DatasetError(f"{where}: {prefix} is an array, not a group")
-            if parent is None:
-                _require_group(self.dataset._store, f"{self._zpath}/{prefix}")
+                raise DatasetError(f"{where}: {'/'.join(parts[:i])} is an array, not a group")
+        return _WritePlan(parts, data, spec, frames)
+
+    def _commit(self, plan: _WritePlan) -> dict[str, Any]:
+        parts, data, spec, frames = plan.parts, plan.data, plan.spec, plan.chunk_frames
+        name = "/".join(parts)
+        for i in range(1, len(parts)):
+            if _read_node(self._dir.joinpath(*parts[:i])) is None:
+                _require_group(self.dataset._store, f"{self._zpath}/{'/'.join(parts[:i])}")
+        final = self._dir.joinpath(*parts)
         for stale in final.parent.glob(f".{final.name}.*-*"):  # left by a writer that was killed
             shutil.rmtree(stale, ignore_errors=True)
         fam = schema.family(name)

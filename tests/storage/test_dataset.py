@@ -481,3 +481,23 @@ def test_default_chunks_keep_one_640x480_frame_per_image_chunk(tmp_path):
         assert clip.write_array("source/rgb", rgb, codec=codec)["chunk_frames"] == 1
     assert clip.write_array("annotations/depth", np.ones((3, 480, 640), np.float32))["chunk_frames"] == 3
     assert clip.write_array("annotations/hand_valid", np.ones(3, bool))["chunk_frames"] == 3
+
+
+def test_write_arrays_checks_all_before_writing_any(tmp_path, make_attrs, make_arrays):
+    ds = Dataset.create(tmp_path / "d.zarr", image_codec="zstd")
+    clip = ds.create_clip("c0", make_attrs())
+    arrays = {k: v for k, v in make_arrays().items() if k.startswith("annotations/")}
+    refs = clip.write_arrays(arrays)
+    assert [r["name"] for r in refs] == list(arrays)
+    back = clip.read_arrays("annotations")
+    assert sorted(back) == sorted(arrays)
+    for name, data in arrays.items():
+        np.testing.assert_array_equal(back[name], data)
+    before = tree_bytes(tmp_path / "d.zarr")
+    changed = {name: data.copy() for name, data in arrays.items()}
+    changed["annotations/depth"] += 1.0
+    changed["annotations/keypoints_2d"] = changed["annotations/keypoints_2d"].astype(np.float64)  # wrong dtype
+    with pytest.raises(DatasetError, match="keypoints_2d"):
+        clip.write_arrays(changed)
+    assert tree_bytes(tmp_path / "d.zarr") == before, "no array of a rejected group may be written"
+    assert clip.read_arrays("ik") == {}
