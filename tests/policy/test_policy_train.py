@@ -146,6 +146,7 @@ def test_vjepa_tiny_and_probe_learn_a_synthetic_regression(tmp_path, vjepa_layou
     baseline = l1_loss(label.mean(0).expand(n, 9), label).item()
     final = l1_loss(pred, label).item()
     assert sum(losses[-5:]) < 0.5 * sum(losses[:5])
+    print(f"loss first5 {sum(losses[:5]) / 5:.4f} last5 {sum(losses[-5:]) / 5:.4f}; final {final:.4f} vs train-mean {baseline:.4f}")
     assert final < 0.8 * baseline, (final, baseline)
     x_err = (pred[:, 0] - label[:, 0]).abs().mean().item()
     assert x_err < 0.5 * (label[:, 0] - label[:, 0].mean()).abs().mean().item()
