@@ -75,7 +75,7 @@ _FORMATS: dict[str, _Format] = {
         default_level=80,
         channels=(1, 3, 4),
         lossy=True,
-        description="AVIF (libaom, speed 8), quality 1-100",
+        description="AVIF (libavif, speed 8), quality 1-100",
     ),
     "jpegxl": _Format(
         encode=_jpegxl_encode,
