@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from embodiswap.models.hands.lifting import Detection, chirality, lift_to_camera, project, side_cue
+from embodiswap.models.hands.lifting import Detection, chirality, dorsal_cue, lift_to_camera, project, side_cue
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH, MediaPipeHands, MissingModelError, track_hands
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.registry import load_backend
@@ -110,6 +110,13 @@ def test_chirality_and_side_flip_under_mirroring():
     assert side_cue(uv, 640) > 0.3
     uv[:, 0] = 639 - uv[:, 0]
     assert side_cue(uv, 640) < -0.3
+    # seen from the back (palm away, +z), the right hand's 2D layout says right, rotated or not
+    K = pinhole_from_fov(640, 480, 70.0)
+    for R in (np.eye(3), np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])):
+        uv = project(right @ R.T + [0, 0, 0.4], K)
+        assert dorsal_cue(uv) > 0.8
+        uv[:, 0] = 639 - uv[:, 0]
+        assert dorsal_cue(uv) < -0.8
 
 
 def _det(frame: int, x: float, side: float, z: float = 0.5) -> Detection:
