@@ -75,5 +75,6 @@ def write_clip_arrays(clip: Clip, source: dict[str, Any]) -> None:
     src_size = tuple(source["source_size"]) if source.get("source_size") else None
     K = vio.read_intrinsics(source.get("intrinsics"), width=W, height=H,
                             fov_deg=source.get("fov_deg") or (None if source.get("intrinsics") else 90.0), source_size=src_size)
-    clip.write_array("source/rgb", rgb)
+    # The probe's frame count can differ from what decodes (a short last GOP): the frames decide.
     clip.update_attrs(K=np.asarray(K).tolist(), size=[W, H], num_frames=int(T), fps=float(fps))
+    clip.write_array("source/rgb", rgb)
