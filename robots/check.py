@@ -103,7 +103,7 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
     if status is None:
         note = "TinyRenderer (CPU), as asked" if renderer == "tiny" else "EGL, as asked"
     elif status.available and status.software and name == "tiny":
-        note = status.note + "; TinyRenderer kept (faster on CPU); --renderer egl forces EGL"
+        note = status.note + "; TinyRenderer kept (as fast or faster on a CPU at 640x480); --renderer egl forces EGL"
     else:
         note = status.note
     preview = np.where(mask[..., None], rgb, np.uint8(200)).astype(np.uint8)

@@ -41,7 +41,7 @@ def test_bench_ik(name):
     batch_s = _best_of(lambda: solve_poses(robot, batch_targets), repeats=1)
     per_track, per_batch = track_s / n * 1000, batch_s / 100 * 1000
     print(f"\n[robots] IK {name}: seeded tracking {per_track:.2f} ms/frame ({track.method.count('track')}/{n} tracked, "
-          f"{track.success_rate:.2f} valid); batched solve {per_batch:.2f} ms/pose (32 restarts); "
+          f"{track.success_rate:.2f} valid); batched solve {per_batch:.2f} ms/pose (8 restarts, 32 for the rest); "
           f"tracking is {per_batch / per_track:.1f}x faster per frame")
 
 
