@@ -34,9 +34,12 @@ def compute(ctx: StepContext) -> dict:
     placement_settings = robot.spec.placement
     if s.base is not None:
         placement_settings = placement_settings.model_copy(update={"T_world_base": s.base})
-    placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings)
+    hand = ctx.clip.attrs.get("hands_dominant") or ctx.clip.info.hand
+    # the base goes to the acting hand's side, and the first frame starts from the arm pose the
+    # placement chose (elbow out, away from the camera), not from a random IK branch
+    placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings, hand=hand)
     T_base_tool = np.linalg.inv(placement.T_world_base) @ T_world_tool
-    result = solve_trajectory(robot, T_base_tool, valid, ik_settings)
+    result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
     reasons = sorted(set(result.reason) - {""})
     codes = np.array([0 if r == "" else 1 + reasons.index(r) for r in result.reason], dtype=np.uint8)
     ctx.write("ik/joints", result.joints.astype(np.float64))
