@@ -29,6 +29,7 @@ from embodiswap.models.policy.vjepa import (
     VJEPAConfig,
     VJEPAEncoder,
     VJEPAPredictor,
+    fan_in_init,
     frame_to_tubelet,
     normalize_frames,
     single_frame_indices,
@@ -107,6 +108,7 @@ class VJEPAFrameBackbone(Backbone):
         num_future_tubelets: int | None = None,
         mask_index: int = 1,
         strict: bool = True,
+        random_init: Literal["vjepa", "fan-in"] = "fan-in",
     ):
         """
         Args:
@@ -120,6 +122,10 @@ class VJEPAFrameBackbone(Backbone):
                 its 8 small blocks and token 1 for its 2 large ones; the future-tubelet target (7/8
                 of the clip) is closest to the large-block masks, so 1 by default.
             strict: refuse a checkpoint with any missing, unexpected or mis-shaped tensor.
+            random_init: without weights, "fan-in" (`vjepa.fan_in_init`, the default: the frame
+                reaches the predictor's output, so a frozen random backbone still carries the
+                image) or "vjepa" (the pre-training initialisation, which is made for training
+                the encoder, not for freezing it). Ignored when weights are loaded.
         """
         super().__init__()
         config: VJEPAConfig = vjepa_config(size)
@@ -130,6 +136,11 @@ class VJEPAFrameBackbone(Backbone):
         self.load_report = None
         if weights is not None:
             self.load_report = load_vjepa_checkpoint(weights, self.encoder, self.predictor, encoder_key, strict)
+        elif random_init == "fan-in":
+            fan_in_init(self.encoder)
+            fan_in_init(self.predictor)
+        elif random_init != "vjepa":
+            raise ValueError(f"random_init must be 'vjepa' or 'fan-in', got {random_init!r}")
         ctx, tgt = single_frame_indices(config, num_future_tubelets)
         self.register_buffer("context_index", ctx, persistent=False)
         self.register_buffer("target_index", tgt, persistent=False)
@@ -159,7 +170,9 @@ class VJEPAVideoBackbone(Backbone):
         allow_random: bool = False,
         encoder_key: Literal["encoder", "target_encoder"] = "encoder",
         strict: bool = True,
+        random_init: Literal["vjepa", "fan-in"] = "fan-in",
     ):
+        """Settings as `VJEPAFrameBackbone`'s (there is no predictor here)."""
         super().__init__()
         config = vjepa_config(size)
         weights = _check_weights(name, weights, allow_random, f"the official V-JEPA file for {size}")
@@ -168,6 +181,10 @@ class VJEPAVideoBackbone(Backbone):
         self.load_report = None
         if weights is not None:
             self.load_report = load_vjepa_checkpoint(weights, self.encoder, None, encoder_key, strict)
+        elif random_init == "fan-in":
+            fan_in_init(self.encoder)
+        elif random_init != "vjepa":
+            raise ValueError(f"random_init must be 'vjepa' or 'fan-in', got {random_init!r}")
         self.info = BackboneInfo(
             name, "clip", config.embed_dim, config.img_size, weights is not None, weights, clip_frames=config.num_frames
         )

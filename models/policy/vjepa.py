@@ -225,6 +225,27 @@ def _init_weights(module: nn.Module, blocks: nn.ModuleList, std: float = 0.02) -
             blk.mlp.fc2.weight.div_(math.sqrt(2.0 * layer))
 
 
+def fan_in_init(module: nn.Module, generator: torch.Generator | None = None) -> None:
+    """Re-draw a module's random weights the way trained weights scale, for runs without a checkpoint.
+
+    Weight matrices and kernels get std 1 / sqrt(fan_in), norms weight 1 and bias 0, other biases 0,
+    mask tokens N(0, 1); fixed position tables are kept. With the pre-training initialisation
+    (std 0.02, zero mask tokens) an untrained predictor's output hardly depends on the frame
+    (measured at vjepa-tiny: its spread across frames is about 1/350 of its spread across tokens),
+    so a random-weight policy learns from the pixels only very slowly; with this one it is about half.
+    """
+    with torch.no_grad():
+        for name, p in module.named_parameters():
+            if "mask_tokens" in name:
+                p.normal_(generator=generator)
+            elif p.dim() >= 2:
+                p.normal_(generator=generator).div_(math.sqrt(p[0].numel()))
+            elif name.endswith("weight") and "norm" in name:
+                p.fill_(1.0)
+            else:
+                p.zero_()
+
+
 def gather_tokens(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Pick tokens by index: x (B, N, D), index (K,) or (B, K) -> (B, K, D)."""
     if index.dim() == 1:

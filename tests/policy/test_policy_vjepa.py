@@ -103,3 +103,21 @@ def test_sincos_table_layout():
     assert not np.allclose(table[196, :342], table[0, :342])
     assert np.allclose(table[196, 342:], table[0, 342:])
     assert np.allclose(table[1, :684], table[0, :684]) and not np.allclose(table[1, 684:], table[0, 684:])
+
+
+def test_fan_in_init_lets_the_frame_reach_the_predictor_output():
+    from embodiswap.models.policy.backbones import build_backbone
+
+    frames = torch.rand(6, 3, 64, 64, generator=torch.Generator().manual_seed(0))
+
+    def spread_ratio(init: str) -> float:
+        torch.manual_seed(0)
+        bb = build_backbone("vjepa-tiny", allow_random=True, random_init=init).eval()
+        with torch.no_grad():
+            t = bb(frames)  # (B, Nt, D)
+        return (t.std(0).mean() / t.std(1).mean()).item()  # across frames / across tokens
+
+    official, fan_in = spread_ratio("vjepa"), spread_ratio("fan-in")
+    assert official < 0.02 < 0.1 < fan_in
+    with pytest.raises(ValueError, match="random_init"):
+        build_backbone("vjepa-tiny", allow_random=True, random_init="xavier")
