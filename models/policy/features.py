@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 
 @dataclass(frozen=True)
@@ -105,15 +104,3 @@ class FeatureBank:
         rows = [self.clip(c).rows([f], c)[0] for c, f in zip(clip_ids, frames, strict=True)]
         return torch.from_numpy(np.stack(rows).astype(np.float32))
 
-
-class PrecomputedFeatures(nn.Module):
-    """The backbone of precomputed tokens: its input already is the tokens (B, N, D)."""
-
-    def __init__(self, token_dim: int):
-        super().__init__()
-        self.token_dim = token_dim
-
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        if features.dim() != 3 or features.shape[-1] != self.token_dim:
-            raise ValueError(f"precomputed features must be (B, N, {self.token_dim}); got {tuple(features.shape)}")
-        return features
