@@ -119,6 +119,10 @@ def create_app(config: DashboardConfig) -> FastAPI:
 
     pages = APIRouter()
 
+    @pages.get("/favicon.ico", include_in_schema=False)
+    async def favicon():
+        return Response(status_code=204)
+
     @pages.get("/", response_class=HTMLResponse)
     async def index(request: Request):
         items = await run_in_threadpool(dsv.list_datasets, root)

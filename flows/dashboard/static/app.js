@@ -17,7 +17,7 @@ async function postJSON(url) {
 function showRun(run) {
   const state = $("#run-state"), link = $("#run-link"), msg = $("#run-message");
   if (!state) return;
-  state.textContent = run ? run.state : "none yet";
+  state.textContent = run ? run.state : "none from the dashboard yet";
   state.className = "state " + (run ? run.state_type.toLowerCase() : "");
   if (run && run.url) { link.href = run.url; link.hidden = false; }
   if (msg) msg.textContent = run ? (run.message || run.error || "") : "";
