@@ -18,5 +18,6 @@ setup(
     package_dir={f"embodiswap.{folder}": folder for folder in FOLDERS},
     packages=packages,
     include_package_data=True,
-    package_data={"embodiswap.robots": ["assets/**/*"], "embodiswap.flows": ["web/**/*"]},
+    package_data={"embodiswap.robots": ["assets/**/*"], "embodiswap.flows": ["web/**/*"],
+                  "embodiswap.flows.dashboard": ["templates/*", "static/*"]},
 )
