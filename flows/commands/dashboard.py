@@ -12,6 +12,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-root", default="data", help="the folder of the datasets; the app reads and writes nothing outside it (default: ./data)")
     parser.add_argument("--prefect-port", type=int, default=4200,
                         help="port of the Prefect server it starts on 127.0.0.1 when PREFECT_API_URL is unset (default: 4200)")
+    parser.add_argument("--prefect-ui", default=None, metavar="URL",
+                        help="where the browser reaches Prefect's UI, for links to runs (default: the API's own address)")
+    parser.add_argument("--no-flows", dest="serve_flows", action="store_false",
+                        help="do not serve the flows here: another process runs `python -m embodiswap.flows.dashboard.deployment`")
     parser.add_argument("--viewer-port", type=int, default=9090, help="port of the Rerun web viewer, on the same --host (default: 9090)")
 
 
@@ -22,7 +26,8 @@ def run(args: argparse.Namespace) -> int:
         print(msg, flush=True)
 
     try:
-        return run_dashboard(args.host, args.port, args.data_root, args.prefect_port, args.viewer_port, log=log)
+        return run_dashboard(args.host, args.port, args.data_root, args.prefect_port, args.viewer_port, log=log,
+                             serve_flows=args.serve_flows, prefect_ui_url=args.prefect_ui)
     except StartError as exc:
         print(f"embodiswap dashboard: {exc}", file=sys.stderr)
         return 1

@@ -14,7 +14,7 @@ from embodiswap.flows.requests import RunRequest
 
 
 class RunConflict(RuntimeError):
-    """A run of this dataset is already scheduled or running."""
+    """A run of this dataset is already scheduled or running, or no flow server serves the deployment."""
 
 
 def dataset_tag(name: str) -> str:
@@ -66,6 +66,9 @@ async def start_run(name: str, req: RunRequest, settings: dict | None, mode: str
     """
     from prefect.deployments import arun_deployment
 
+    if not await deployment_ready():
+        raise RunConflict(f"no flow server has registered the deployment {DEPLOYMENT}: start `embodiswap dashboard` "
+                          "(without --no-flows), or `python -m embodiswap.flows.dashboard.deployment --data-root DIR`")
     current = await latest_run(name, ui_url)
     if current is not None and not current["final"]:
         raise RunConflict(f"dataset {name!r} already has a run in progress ({current['state']}): {current['url'] or current['id']}")
@@ -77,12 +80,13 @@ async def start_run(name: str, req: RunRequest, settings: dict | None, mode: str
 
 
 async def deployment_ready() -> bool:
-    """True once the flow server has registered the deployment."""
+    """True while a flow server serves the deployment (registered and not paused: a flow server
+    pauses it when it stops, so its runs would wait for nobody)."""
     from prefect.client.orchestration import get_client
 
     async with get_client() as client:
         try:
-            await client.read_deployment_by_name(DEPLOYMENT)
+            deployment = await client.read_deployment_by_name(DEPLOYMENT)
         except Exception:
             return False
-    return True
+    return not deployment.paused

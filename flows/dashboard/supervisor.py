@@ -124,8 +124,13 @@ def _raise_interrupt(signum, frame):  # SIGTERM (docker stop) stops the stack li
 
 
 def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, viewer_port: int,
-                  log=print) -> int:
-    """Start the stack, serve the app until Ctrl-C (or SIGTERM), then stop everything it started."""
+                  log=print, serve_flows: bool = True, prefect_ui_url: str | None = None) -> int:
+    """Start the stack, serve the app until Ctrl-C (or SIGTERM), then stop everything it started.
+
+    With `serve_flows=False` no flow server is started here: another process serves the
+    deployment (the Docker compose file's `worker` service). `prefect_ui_url` is where the
+    browser reaches Prefect's UI when that is not the API's own address (behind Docker).
+    """
     data_root = Path(data_root).expanduser().resolve()
     data_root.mkdir(parents=True, exist_ok=True)
     state = data_root / ".dashboard"
@@ -156,20 +161,25 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
             if not wait_http(api_url + "/health", 180, proc):
                 raise StartError(f"the Prefect server did not start; see {server_log}")
             ui_url = f"http://127.0.0.1:{prefect_port}"
+        ui_url = (prefect_ui_url or ui_url).rstrip("/")
         env["PREFECT_API_URL"] = api_url
         os.environ["PREFECT_API_URL"] = api_url
         # Runs are picked up within the poll interval (Prefect's default is 10 s).
         env.setdefault("PREFECT_RUNNER_POLL_FREQUENCY", "2")
         flows_log = state / "logs" / "flows.log"
-        flows = children.start("flow server", [sys.executable, "-m", "embodiswap.flows.dashboard.deployment",
-                                               "--data-root", str(data_root)], env, flows_log)
+        flows = None
+        if serve_flows:
+            flows = children.start("flow server", [sys.executable, "-m", "embodiswap.flows.dashboard.deployment",
+                                                   "--data-root", str(data_root)], env, flows_log)
         from prefect.settings import PREFECT_API_URL, temporary_settings
 
         with temporary_settings(updates={PREFECT_API_URL: api_url}):
-            _wait_deployment(flows, flows_log)
+            if flows is not None:
+                _wait_deployment(flows, flows_log)
             viewer_log = state / "logs" / "rerun-viewer.log"
-            viewer = children.start("rerun viewer", viewer_argv(host, viewer_port, f"http://127.0.0.1:{port}/"), env, viewer_log)
-            if not wait_http(f"http://127.0.0.1:{viewer_port}/", 60, viewer):
+            local = _local_host(host)
+            viewer = children.start("rerun viewer", viewer_argv(host, viewer_port, f"http://{local}:{port}/"), env, viewer_log)
+            if not wait_http(f"http://{local}:{viewer_port}/", 60, viewer):
                 raise StartError(f"the Rerun web viewer did not start on port {viewer_port}; see {viewer_log}")
             children.remember_descendants()
             _serve_app(host, port, data_root, ui_url, viewer_port, log, children)
@@ -180,6 +190,11 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
         children.stop()
         log("stopped")
     return 0
+
+
+def _local_host(host: str) -> str:
+    """The address to reach a server bound to `host` from this machine."""
+    return "127.0.0.1" if host in ("0.0.0.0", "::", "") else host
 
 
 def viewer_argv(host: str, port: int, placeholder_url: str) -> list[str]:
@@ -218,7 +233,7 @@ def _serve_app(host: str, port: int, data_root: Path, ui_url: str, viewer_port: 
 
     app = create_app(DashboardConfig(data_root=data_root, prefect_ui_url=ui_url, viewer_port=viewer_port))
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False))
-    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    shown = _local_host(host)
 
     def announce() -> None:
         while not server.started and not server.should_exit:
