@@ -31,9 +31,10 @@ def test_hand_to_composite(robots):
             rgb, depth, mask = rr.render(ik.joints[t], ret.aperture_m[t], place.T_world_base, T_world_camera[t])
             out = api.composite(scene_rgb, scene_depth, rgb, depth, mask)
             assert mask.sum() > 200
-            # The tool frame sits on the palm centre (T_tool_hand = identity for this robot) ...
+            # The tool frame sits where the robot spec puts it relative to the hand (T_tool_hand) ...
             T_world_tcp = place.T_world_base @ robot.fk(ik.joints[t])[0]
-            np.testing.assert_allclose(T_world_tcp, T_world_hand[t], atol=2e-3)
+            np.testing.assert_allclose(T_world_tcp, robot.tool_from_hand(T_world_hand[t]), atol=2e-3)
+            np.testing.assert_allclose(T_world_tcp @ robot.T_tool_hand, T_world_hand[t], atol=2e-3)
             # ... and the render shows gripper there: robot pixels within 6 px of the palm centre's projection.
             uv = cam.project(ret.T_camera_hand[t, :3, 3])
             ys, xs = np.nonzero(mask)
