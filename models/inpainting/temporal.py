@@ -52,6 +52,9 @@ class TemporalInpaint:
         max_sources: int = 8,
         max_tries: int = 16,
         votes: int = 3,
+        max_edge_error: float | None = 12.0,
+        edge_px: int = 6,
+        edge_sigma_px: float = 12.0,
         max_offset_frames: int = 60,
         features: int = 1000,
         min_inliers: int = 25,
@@ -63,6 +66,9 @@ class TemporalInpaint:
         self.max_sources = max_sources
         self.max_tries = max_tries
         self.votes = votes
+        self.max_edge_error = max_edge_error
+        self.edge_px = edge_px
+        self.edge_sigma_px = edge_sigma_px
         self.max_offset_frames = max_offset_frames
         self.features = features
         self.min_inliers = min_inliers
@@ -99,6 +105,24 @@ class TemporalInpaint:
         if H is None or int(inliers.sum()) < self.min_inliers:
             return None
         return H
+
+    def _agrees(self, src: np.ndarray, frame: np.ndarray, ring: np.ndarray) -> np.ndarray:
+        """(h, w) bool: where the aligned source is expected to match the frame.
+
+        The source and the frame are compared on the ring around the hole, where both are
+        seen; the error is spread inside by normalised Gaussian averaging of the nearby ring
+        pixels. Where it is large the source shows something else there: a prop the actor moved
+        (a drawer front, a lid), or scene parallax the homography does not model.
+        """
+        if ring.sum() < 8:
+            return np.zeros(ring.shape, bool)
+        err = np.zeros(ring.shape, np.float32)
+        err[ring] = np.abs(src[ring] - frame[ring].astype(np.float32)).mean(axis=1)
+        weight = cv2.GaussianBlur(ring.astype(np.float32), (0, 0), self.edge_sigma_px)
+        # far inside a large hole no ring pixel is near: there the whole ring's error decides
+        prior = 0.02
+        local = (cv2.GaussianBlur(err, (0, 0), self.edge_sigma_px) + prior * err[ring].mean()) / (weight + prior)
+        return local <= self.max_edge_error
 
     def source_order(self, t: int, T: int) -> list[int]:
         """Frames to try for frame t: a few neighbours, then farther at growing steps, then the rest.
@@ -158,7 +182,7 @@ class TemporalInpaint:
                     pair_H[(s, t)] = self.homography(features(s), features(t), matcher)
             return pair_H[(s, t)]
 
-        pad = 4  # room for the erosion at the hole's edge
+        pad = self.edge_px + 2  # the agreement ring and the erosion fit inside
         for t in todo:
             ys, xs = np.nonzero(holes[t])
             x0, y0 = max(0, xs.min() - pad), max(0, ys.min() - pad)
@@ -167,6 +191,7 @@ class TemporalInpaint:
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
             hole = holes[t, y0:y1, x0:x1]
             frame = out[t, y0:y1, x0:x1]
+            ring = (cv2.dilate(hole.astype(np.uint8), np.ones((2 * self.edge_px + 1,) * 2, np.uint8)) > 0) & ~hole
             votes: list[np.ndarray] = []  # (bh, bw, 3) float32, NaN where the source does not see
             count = np.zeros((bh, bw), np.int32)
             tried = 0
@@ -182,10 +207,13 @@ class TemporalInpaint:
                 Hb = shift @ Hm
                 seen = cv2.warpPerspective((~holes[s]).astype(np.uint8), Hb, (bw, bh), flags=cv2.INTER_NEAREST, borderValue=0)
                 # stay a pixel away from the source's own hole edge and the image border
-                seen = (cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0) & hole
+                visible = cv2.erode(seen, np.ones((3, 3), np.uint8)) > 0
+                seen = visible & hole
                 if not seen.any():
                     continue
                 src = cv2.warpPerspective(rgb[s], Hb, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+                if self.max_edge_error is not None:
+                    seen &= self._agrees(src, frame, ring & visible)
                 src[~seen] = np.nan
                 votes.append(src)
                 count += seen
