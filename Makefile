@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml setup.py Makefile
 	$(BIN)/pip install -q --upgrade pip "setuptools>=64" wheel
 	# the CPU build of torch that lies on this machine's disk, before anything can ask for torch
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test,dask]'
+	$(BIN)/pip install -q -e '.[test,dask,depth,sam2]' && SAM2_BUILD_CUDA=0 $(BIN)/pip install -q --no-deps --no-build-isolation 'sam2>=1.1,<1.2'
 	$(MAKE) mediapipe-model
 	touch $(STAMP)
 

@@ -8,9 +8,12 @@ from types import ModuleType
 # import name -> (extra that provides it, pip line)
 OPTIONAL: dict[str, tuple[str, str]] = {
     "mediapipe": ("hands", "make mediapipe-model (it runs pip install --no-deps 'mediapipe>=1.2,<1.3' and builds the hand model bundle)"),
-    "sam2": ("sam2", "pip install 'embodiswap[sam2]'"),
+    "sam2": ("sam2", "pip install 'embodiswap[sam2]' && SAM2_BUILD_CUDA=0 pip install --no-deps --no-build-isolation 'sam2>=1.1,<1.2' (without --no-deps it pulls torchvision and a new torch; see README)"),
     "transformers": ("depth", "pip install 'embodiswap[depth]'"),
     "diffusers": ("inpaint", "pip install 'embodiswap[inpaint]'"),
+    "peft": ("inpaint", "pip install 'embodiswap[inpaint]'"),
+    "unidepth": ("unidepth", "git clone https://github.com/lpiccinelli-eth/UniDepth && pip install --no-deps -e UniDepth, then its requirements.txt without torch/torchvision/xformers pins (not on PyPI)"),
+    "ultralytics": ("hawor", "pip install 'ultralytics>=8.1' (HaWoR's hand detector; see the HaWoR README)"),
     "timm": ("timm", "pip install 'embodiswap[timm]' (needs torch==2.14.1 torchvision==0.29.1, see README)"),
 }
 

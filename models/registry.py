@@ -14,20 +14,26 @@ BACKENDS: dict[str, dict[str, str]] = {
     "hands": {
         "annotations": "embodiswap.models.hands.annotations:AnnotationHands",
         "mediapipe": "embodiswap.models.hands.mediapipe:MediaPipeHands",
+        "hawor": "embodiswap.models.hands.hawor:HaWoRHands",
     },
     "segment": {
         "annotations": "embodiswap.models.segmentation.annotations:AnnotationMask",
         "grabcut": "embodiswap.models.segmentation.grabcut:GrabCutMask",
+        "sam2": "embodiswap.models.segmentation.sam2:SAM2Mask",
     },
     "depth": {
         "annotations": "embodiswap.models.depth.annotations:AnnotationDepth",
         "none": "embodiswap.models.depth.none:NoDepth",
         "hand-anchored": "embodiswap.models.depth.anchored:HandAnchoredDepth",
+        "unidepth": "embodiswap.models.depth.unidepth:UniDepthV2Depth",
+        "depth-anything": "embodiswap.models.depth.depth_anything:DepthAnythingMetric",
     },
     "inpaint": {
         "annotations": "embodiswap.models.inpainting.annotations:AnnotationBackground",
         "opencv": "embodiswap.models.inpainting.opencv:OpenCVInpaint",
         "temporal": "embodiswap.models.inpainting.temporal:TemporalInpaint",
+        "lama": "embodiswap.models.inpainting.lama:LamaInpaint",
+        "omnieraser": "embodiswap.models.inpainting.omnieraser:OmniEraserInpaint",
     },
 }
 
