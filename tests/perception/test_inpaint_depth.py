@@ -72,6 +72,11 @@ def test_hand_anchored_depth_lies_behind_the_hand():
     np.testing.assert_allclose(empty.depth_m, 0.8)
 
 
-@pytest.mark.parametrize("stage,name", [(s, n) for s in ("hands", "segment", "depth", "inpaint") for n in backend_names(s)])
-def test_every_registered_backend_builds(stage, name):
+EMBEDDED = [("hands", "mediapipe"), ("segment", "grabcut"), ("depth", "none"), ("depth", "hand-anchored"), ("inpaint", "opencv"), ("inpaint", "temporal")]
+
+
+@pytest.mark.parametrize("stage,name", EMBEDDED)
+def test_every_embedded_backend_is_registered_and_builds_without_settings(stage, name):
+    # the embedded CPU defaults need no weights or paths: they build from their defaults
+    assert name in backend_names(stage)
     assert callable(load_backend(stage, name))
