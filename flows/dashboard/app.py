@@ -145,17 +145,22 @@ def create_app(config: DashboardConfig) -> FastAPI:
             return _page(request, "new.html", {"fields": form_fields(), "values": values, "error": str(exc)}, 400)
         return RedirectResponse(f"/datasets/{name}?run={run['id']}", status_code=303)
 
+    async def _summary_or_run(name: str) -> dict[str, Any]:
+        """The dataset's summary with its latest run; a dataset not made yet needs a run that makes it."""
+        if root.dataset_path(name).is_dir():
+            return await _with_run(await run_in_threadpool(dsv.dataset_summary, root, name) | {"exists": True})
+        found = await _with_run({"name": name, "exists": False})
+        if not found["run"] or found["run"].get("error"):
+            raise dsv.NotFound(f"no dataset {name!r} under the data root, and no run making it")
+        return found
+
     @pages.get("/datasets/{name}", response_class=HTMLResponse)
     async def dataset_page(request: Request, name: str):
-        path = root.dataset_path(name)
-        if not path.is_dir():
-            # A run just started from the form may not have created the dataset yet.
-            summary = {"name": name, "clips": {}, "clip_states": {"done": 0, "failed": 0, "partial": 0},
-                       "per_step": {}, "per_action": {}, "progress": {"finished_steps": 0, "total_steps": 0},
-                       "failures": [], "settings": None, "steps": [], "robot": None, "pending": True}
-        else:
-            summary = await run_in_threadpool(dsv.dataset_summary, root, name)
-        return _page(request, "dataset.html", {"d": await _with_run(summary)})
+        d = await _summary_or_run(name)
+        if not d["exists"]:  # a run just started from the form has not created it yet
+            d |= {"clips": {}, "clip_states": {"done": 0, "failed": 0, "partial": 0}, "progress":
+                  {"finished_steps": 0, "total_steps": 0}, "pending": True}
+        return _page(request, "dataset.html", {"d": d})
 
     @pages.get("/datasets/{name}/clips/{clip_id}", response_class=HTMLResponse)
     async def clip_page(request: Request, name: str, clip_id: str):
@@ -176,11 +181,7 @@ def create_app(config: DashboardConfig) -> FastAPI:
 
     @api.get("/datasets/{name}")
     async def api_dataset(name: str):
-        root.dataset_path(name)
-        if not root.dataset_path(name).is_dir():
-            # Not made yet: a new run may still be starting; the run says whether it is.
-            return await _with_run({"name": name, "exists": False})
-        return await _with_run(await run_in_threadpool(dsv.dataset_summary, root, name) | {"exists": True})
+        return await _summary_or_run(name)
 
     @api.get("/datasets/{name}/clips/{clip_id}")
     async def api_clip(name: str, clip_id: str):

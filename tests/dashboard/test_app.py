@@ -173,3 +173,35 @@ def test_form_errors_are_shown_on_the_page(client):
     assert "size" in r.text and "160by120" in r.text and "WIDTHxHEIGHT" in r.text
     r = client.post("/api/runs", json={"out": "fresh", "clips": 0})
     assert r.status_code == 422 and "at least 1" in r.json()["error"]
+
+
+def test_unknown_dataset_is_404(client):
+    assert client.get("/api/datasets/nothing").status_code == 404
+    r = client.get("/datasets/nothing")
+    assert r.status_code == 404 and "no dataset &#39;nothing&#39;" in r.text
+
+
+def test_resume_and_retry_requests(data_root, dataset_factory):
+    from embodiswap.flows.dashboard.forms import resume_request
+
+    root = DataRoot(data_root)
+    # Made outside the dashboard: continue its clips with the settings it was made with.
+    req, settings = resume_request(root, "kitchen", only_failed=True)
+    assert req.source == "dataset" and req.only_failed and req.out == str((data_root / "kitchen.zarr").resolve())
+    assert settings["render"]["feather_px"] == 0
+    # Made by the dashboard: replay its request (a killed run may not have created every clip).
+    ds = dataset_factory(data_root / "made.zarr", {"c000": {"action": "cut"}})
+    ds.update_attrs(request={"out": "/elsewhere/made.zarr", "source": "synthetic", "actions": ["cut"], "clips": 3})
+    req, _ = resume_request(root, "made", only_failed=False)
+    assert req.source == "synthetic" and req.clips == 3 and req.out == str((data_root / "made.zarr").resolve())
+    # A recorded request that reads outside the root is not replayed.
+    ds.update_attrs(request={"out": "x", "source": "video", "video": "/etc/hosts"})
+    with pytest.raises(FormError, match="outside the data root"):
+        resume_request(root, "made", only_failed=False)
+
+
+def test_runs_need_prefect(client):
+    r = client.post("/api/datasets/kitchen/resume")
+    assert r.status_code == 409 and "Prefect" in r.json()["error"]
+    r = client.post("/api/runs", json={"out": "fresh", "actions": ["open"], "frames": "8", "size": "160x120"})
+    assert r.status_code == 409

@@ -184,8 +184,10 @@ def test_dashboard_in_a_browser(tmp_path, prefect_server, start_dashboard, brows
     clip_id = page.locator("#clips tbody a").first.inner_text()
     page.locator("#clips tbody a").first.click()
     page.wait_for_url(f"{d.url}/datasets/first/clips/{clip_id}")
-    for img in page.locator("#thumbs img").all():
-        assert img.evaluate("i => i.complete && i.naturalWidth > 0"), img.get_attribute("src")
+    thumbs = page.locator("#thumbs img").all()
+    assert len(thumbs) == 16  # 8 frames, source and composite
+    for img in thumbs:  # each one a decoded JPEG from the app (decode() rejects a broken image)
+        assert img.evaluate("i => i.decode().then(() => i.naturalWidth)") == 160, img.get_attribute("src")
     assert page.locator("#steps tbody tr").count() == 12
     page.frame_locator("#viewer").locator("canvas").first.wait_for(timeout=90_000)
     phase("viewer canvas")
