@@ -23,6 +23,9 @@ def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
     if verbose:
         return
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+    # the embedded server's own services log harmless shutdown races ("database is locked",
+    # "Error flushing events") as tracebacks; keep them out of the terminal
+    os.environ.setdefault("PREFECT_SERVER_LOGGING_LEVEL", "CRITICAL")
     import prefect  # noqa: F401  (sets up Prefect's logging, which we then redirect)
 
     handler: logging.Handler
