@@ -13,15 +13,10 @@ from typing import Protocol
 
 import numpy as np
 
-# The MANO / OpenPose order of the 21 hand keypoints (PAPER.md section 2).
-KEYPOINT_NAMES: tuple[str, ...] = (
-    "wrist",
-    "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
-    "index_mcp", "index_pip", "index_dip", "index_tip",
-    "middle_mcp", "middle_pip", "middle_dip", "middle_tip",
-    "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
-    "pinky_mcp", "pinky_pip", "pinky_dip", "pinky_tip",
-)  # fmt: skip
+# The MANO / OpenPose order of the 21 hand keypoints (PAPER.md section 2), defined once with
+# the hand model that makes them.
+from embodiswap.robots.hand import KEYPOINT_NAMES  # noqa: E402
+
 # Bones of the hand skeleton, as pairs of keypoint indices (for drawing).
 HAND_BONES: tuple[tuple[int, int], ...] = tuple(
     (0 if j % 4 == 1 else j - 1, j) for j in range(1, 21)
