@@ -95,7 +95,8 @@ class HaWoRHands:
         device: str = "cuda",
     ) -> None:
         if not repo_dir or not (Path(repo_dir) / "lib" / "models" / "hawor.py").is_file():
-            raise MissingDependencyError(f"{WHAT} needs a HaWoR checkout in the setting 'repo_dir' ({repo_dir!r} is none). To get it: {INSTALL}")
+            given = "none given" if not repo_dir else f"{str(repo_dir)!r} has no lib/models/hawor.py"
+            raise MissingDependencyError(f"{WHAT} needs a HaWoR checkout in the setting 'repo_dir' ({given}). To get it: {INSTALL}")
         repo = Path(repo_dir).resolve()
         self.checkpoint = require_weights(checkpoint or repo / "weights/hawor/checkpoints/hawor.ckpt", what=WHAT, setting="checkpoint", source=INSTALL)
         require_weights(self.checkpoint.parent.parent / "model_config.yaml", what=WHAT, setting="checkpoint (its ../../model_config.yaml)", source=INSTALL)
