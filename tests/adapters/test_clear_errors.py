@@ -28,6 +28,9 @@ def test_importable_and_fails_clearly_without_weights(stage, name, named):
     with pytest.raises((MissingWeightsError, MissingDependencyError)) as e:
         load_backend(stage, name)  # no settings: nothing local to load
     msg = str(e.value)
+    if name == "sam2" and importlib.util.find_spec("sam2") is None:  # the package is checked first
+        assert "embodiswap[sam2]" in msg and "--no-deps" in msg
+        return
     for word in named:
         assert word in msg, (word, msg)
 
