@@ -33,6 +33,14 @@ demo: venv
 		--actions open,close,pour,cut,place --clips 1 --frames 36 --size 320x240 --seed 0 \
 		--contact-sheet $(DEMO_OUT)/contact_sheet.png
 	$(BIN)/embodiswap info $(DEMO_OUT)/demo.zarr
+	# the policy: two more open clips (the held-out split is by clip), then vjepa-tiny (random weights)
+	# trained on open and evaluated against the no-motion and train-mean baselines; one torch thread
+	# (two threads ran 10x slower than one on a shared 2-core machine)
+	$(BIN)/embodiswap run --out $(DEMO_OUT)/demo.zarr --robot ur10_2f85 --source synthetic \
+		--actions open --clips 2 --frames 36 --size 320x240 --seed 1
+	$(BIN)/embodiswap train --data $(DEMO_OUT)/demo.zarr --action open --out $(DEMO_OUT)/policy-open \
+		--backbone vjepa-tiny --epochs 5 --batch-size 8 --threads 1
+	$(BIN)/embodiswap evaluate --data $(DEMO_OUT)/demo.zarr --model $(DEMO_OUT)/policy-open
 
 test: venv
 	$(BIN)/pytest -q

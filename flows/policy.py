@@ -605,7 +605,11 @@ def compare_row(req: CompareRequest, settings: TrainSettings, backbone: str, act
             split = split_task.fn(treq)
             summary = fit(treq, settings, split, quiet=True)
             ev = evaluate_run(req.data, treq.out, settings.batch_size)
-        except (MissingWeightsError, MissingDependencyError, CheckpointMismatchError, FileNotFoundError) as exc:
+        except MissingWeightsError as exc:
+            what = str(exc).split("; pass ")[0]
+            row["reason"] = f"{what}; pass --weights {backbone}=PATH" + ("" if BACKBONES[backbone][0].endswith("PrecomputedBackbone") else ", or --random-weights")
+            return row
+        except (MissingDependencyError, CheckpointMismatchError, FileNotFoundError) as exc:
             row["reason"] = str(exc).splitlines()[0]
             return row
         except Exception as exc:  # recorded on the row: the comparison goes on with the other backbones
@@ -671,13 +675,14 @@ def comparison_chart(rows: list[dict], path: Path, synthetic: bool) -> Path:
         vals = [np.mean([v["model"][key] for v in r["actions"].values()]) if not r["reason"] else 0.0 for r in rows]
         colors = ["C0" if not r["reason"] and r["pretrained"] else ("C7" if not r["reason"] else "white") for r in rows]
         ax.bar(range(len(rows)), vals, color=colors, edgecolor="0.3")
+        bases = {b: float(np.mean([v[b][key] for v in done[0]["actions"].values()])) for b in ("no_motion", "train_mean")} if done else {}
+        top = max(vals + list(bases.values()) + [1e-6])
         for i, r in enumerate(rows):
             if r["reason"]:
-                ax.text(i, 0, "n/a", ha="center", va="bottom", fontsize=7, rotation=90)
-        if done:
-            for base, style in (("no_motion", "--"), ("train_mean", ":")):
-                ax.axhline(np.mean([v[base][key] for v in done[0]["actions"].values()]), ls=style, color="C3",
-                           label=base.replace("_", " "))
+                ax.text(i, 0.03 * top, "not run", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
+        for (base, value), style in zip(bases.items(), ("--", ":")):
+            ax.axhline(value, ls=style, color="C3", label=base.replace("_", " ") + " (baseline)")
+        if bases:
             ax.legend(fontsize=7)
         ax.set_xticks(range(len(rows)), names, rotation=60, ha="right", fontsize=7)
         ax.set_title(title, fontsize=9)

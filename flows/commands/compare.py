@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from embodiswap.flows.cli_models import add_model_arguments, model_from_args
 
@@ -22,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from embodiswap.flows.policy import CompareRequest, TrainingError
-    from embodiswap.flows.prefect_env import quiet_prefect
+    from embodiswap.flows.commands.train import prefect_setup
     from embodiswap.models.policy.policy import TrainSettings
     from embodiswap.storage.dataset import DatasetError
 
@@ -32,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:
         print(f"embodiswap compare-backbones: {exc}", file=sys.stderr)
         return 2
-    quiet_prefect(Path(req.out) / "prefect.log", args.verbose)
+    prefect_setup(req.out, args.verbose)
     from embodiswap.flows.policy import compare_flow
 
     try:

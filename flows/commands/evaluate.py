@@ -17,9 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def execute(data: str, model: str, *, verbose: bool = False) -> dict:
     """Run the evaluate flow and return its result (also written to MODEL/eval.md and eval.json)."""
-    from embodiswap.flows.prefect_env import quiet_prefect
+    from embodiswap.flows.commands.train import prefect_setup
 
-    quiet_prefect(Path(model) / "prefect.log", verbose)
+    prefect_setup(model, verbose)
     from embodiswap.flows.policy import evaluate_flow
 
     return evaluate_flow(data=data, model_dir=model)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -20,11 +21,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
 
 
-def execute(request, settings, *, verbose: bool = False) -> dict:
-    """Run the train flow (Prefect) and return its summary."""
+def prefect_setup(folder: str | Path, verbose: bool) -> None:
+    """Prefect for the policy commands: logs to FOLDER/prefect.log; the embedded server gets 120 s to
+    start (Prefect's 20 s default timed out on a loaded 2-core machine)."""
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
     from embodiswap.flows.prefect_env import quiet_prefect
 
-    quiet_prefect(Path(request.out) / "prefect.log", verbose)
+    quiet_prefect(Path(folder) / "prefect.log", verbose)
+
+
+def execute(request, settings, *, verbose: bool = False) -> dict:
+    """Run the train flow (Prefect) and return its summary."""
+    prefect_setup(request.out, verbose)
     from embodiswap.flows.policy import train_flow
 
     return train_flow(request=request.model_dump(), settings=settings.model_dump())

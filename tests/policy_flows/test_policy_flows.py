@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from embodiswap.flows.cli import main
 from embodiswap.flows.commands import evaluate as evaluate_cmd
 from embodiswap.flows.commands import train as train_cmd
 from embodiswap.flows.policy import TrainingError, TrainRequest, make_frames, load_trained, read_clips, split_clips
@@ -139,28 +140,33 @@ def test_evaluate_constant_predictor_reproduces_hand_numbers(trained, policy_dat
     assert "no motion" in md and "train mean" in md
 
 
-def test_reports_say_random_weights_and_synthetic_data(trained, policy_dataset):
+def test_reports_say_random_weights_and_synthetic_data(trained, policy_dataset, capsys):
     out, summary = trained
     assert summary["honesty"] == "random weights, synthetic data"
-    proc = subprocess.run([EXE, "evaluate", "--data", str(policy_dataset), "--model", str(out)], capture_output=True, text=True,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "random weights" in proc.stdout and "RANDOM" in proc.stdout and "data: synthetic" in proc.stdout
-    assert "| no motion |" in proc.stdout and "| train mean |" in proc.stdout
-    proc = subprocess.run([EXE, "evaluate", "--data", str(policy_dataset), "--model", str(out), "--json"], capture_output=True,
-                          text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=300)
-    data = json.loads(proc.stdout)
+    assert main(["evaluate", "--data", str(policy_dataset), "--model", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "random weights" in text and "RANDOM" in text and "data: synthetic" in text
+    assert "| no motion |" in text and "| train mean |" in text
+    assert main(["evaluate", "--data", str(policy_dataset), "--model", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
     assert data["weights"] == "random weights" and data["data_kind"] == "synthetic"
     assert set(data["results"]["open"]) == {"model", "no_motion", "train_mean"}
+    # the training summary table says it too
+    train_cmd.print_summary(summary)
+    text = capsys.readouterr().out
+    assert "random weights, synthetic data" in text and "vjepa-tiny (random weights)" in text
 
 
-def test_backbone_without_weights_is_refused(policy_dataset, tmp_path):
-    proc = subprocess.run([EXE, "train", "--data", str(policy_dataset), "--action", "open", "--out", str(tmp_path / "l"),
-                           "--backbone", "vjepa-l"], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2
-    assert "--checkpoint" in proc.stderr and "--random-weights" in proc.stderr and "Traceback" not in proc.stderr
+def test_backbone_without_weights_is_refused(policy_dataset, tmp_path, capsys):
+    code = main(["train", "--data", str(policy_dataset), "--action", "open", "--out", str(tmp_path / "l"), "--backbone", "vjepa-l"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "--checkpoint" in err and "--random-weights" in err and "Traceback" not in err
+    code = main(["train", "--data", str(policy_dataset), "--action", "pour", "--out", str(tmp_path / "p"), "--backbone", "vjepa-tiny"])
+    assert code == 2 and "no usable clip of action 'pour'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_killed_training_resumes_where_it_stopped(trained, policy_dataset, tmp_path):
     ref_out, ref = trained
     out = tmp_path / "resume"
@@ -193,11 +199,38 @@ def test_killed_training_resumes_where_it_stopped(trained, policy_dataset, tmp_p
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-5, msg=k)
     # a finished run asked again trains nothing more
-    third = subprocess.run(cli_args(policy_dataset, out) + ["--json"], capture_output=True, text=True, env=env, timeout=600)
-    assert json.loads(third.stdout[third.stdout.index("{"):])["steps"] == len(hist["step_loss"])
+    assert train(policy_dataset, out)["steps"] == len(hist["step_loss"])
 
 
 def test_other_settings_in_the_same_folder_are_refused(trained, policy_dataset, tmp_path):
     out, _ = trained
     with pytest.raises(TrainingError, match="other settings"):
         train(policy_dataset, out, epochs=EPOCHS + 1)
+
+
+def _fake_vjepa_file(path: Path, seed: int) -> Path:
+    """A V-JEPA file in the released layout (`module.backbone.` names) holding random tiny weights."""
+    from embodiswap.models.policy.backbones import build_backbone
+
+    torch.manual_seed(seed)
+    bb = build_backbone("vjepa-tiny", allow_random=True)
+    enc = {f"module.backbone.{k}": v for k, v in bb.encoder.state_dict().items()}
+    pred = {f"module.backbone.{k}": v for k, v in bb.predictor.state_dict().items()}
+    torch.save({"encoder": enc, "predictor": pred, "target_encoder": enc, "epoch": 1}, path)
+    return path
+
+
+def test_checkpoint_backbone_is_pretrained_and_must_match(policy_dataset, tmp_path, capsys):
+    weights = _fake_vjepa_file(tmp_path / "vjepa-tiny.pth.tar", seed=7)
+    out = tmp_path / "pre"
+    summary = train(policy_dataset, out, epochs=1, checkpoint=str(weights))
+    assert summary["pretrained"] is True and summary["honesty"] == "pretrained, synthetic data"
+    saved = torch.load(out / "model.pt", weights_only=True)["model"]
+    # the frozen encoder comes back from its own file: the model file holds the trained parts only
+    assert saved and all(k.startswith(("probe.", "backbone.predictor.")) for k in saved)
+    assert main(["evaluate", "--data", str(policy_dataset), "--model", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "backbone weights: pretrained" in text and "RANDOM" not in text
+    _fake_vjepa_file(weights, seed=8)  # another encoder under the same name
+    assert main(["evaluate", "--data", str(policy_dataset), "--model", str(out)]) == 2
+    assert "frozen backbone differs" in capsys.readouterr().err
