@@ -78,3 +78,17 @@ def test_bad_settings_fail_before_loading():
         SAM2Mask(checkpoint="x.pt", mode="webcam")
     with pytest.raises(ValueError, match="prompt"):
         SAM2Mask(checkpoint="x.pt", prompt="text")
+
+
+def test_run_settings_reach_the_adapter(random_checkpoint, tiny_clip):
+    """`--set segment.options.X=...` (values as JSON) builds the adapter the segment step calls."""
+    from embodiswap.flows.commands.run import parse_overrides
+    from embodiswap.models.registry import load_backend
+    from embodiswap.tasks.settings import PipelineSettings
+
+    sets = ["segment.name=sam2", f"segment.options.checkpoint={random_checkpoint}", f"segment.options.config={CONFIG}",
+            'segment.options.hydra_overrides=["++model.image_size=128"]', "segment.options.mode=image"]  # fmt: skip
+    choice = PipelineSettings.model_validate(parse_overrides(sets)).segment
+    clip, hands = tiny_clip
+    mask = load_backend("segment", choice.name, **choice.options)(clip, hands)
+    assert mask.shape == (2, 48, 64) and mask.dtype == bool
