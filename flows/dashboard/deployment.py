@@ -60,12 +60,39 @@ def dashboard_run(request: dict[str, Any], settings: dict[str, Any] | None = Non
     return {k: summary[k] for k in ("dataset", "clip_states", "per_step", "steps_ran", "steps_cached") if k in summary}
 
 
+async def crash_orphans() -> list[str]:
+    """Mark as Crashed the runs of this deployment left Pending or Running by a flow server that
+    died without stopping them (SIGKILL, power loss): nobody runs them any more, and an active
+    run blocks the dashboard from starting another on its dataset. Call it before serving; one
+    flow server serves this deployment (the dashboard's own, or the compose file's worker)."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import (DeploymentFilter, DeploymentFilterName, FlowFilter, FlowFilterName,
+                                                FlowRunFilter, FlowRunFilterState, FlowRunFilterStateType)
+    from prefect.client.schemas.objects import StateType
+    from prefect.states import Crashed
+
+    async with get_client() as client:
+        runs = await client.read_flow_runs(
+            flow_filter=FlowFilter(name=FlowFilterName(any_=[FLOW_NAME])),
+            deployment_filter=DeploymentFilter(name=DeploymentFilterName(any_=[DEPLOYMENT_NAME])),
+            flow_run_filter=FlowRunFilter(state=FlowRunFilterState(type=FlowRunFilterStateType(
+                any_=[StateType.PENDING, StateType.RUNNING]))),
+        )
+        for run in runs:
+            await client.set_flow_run_state(run.id, Crashed(message="its flow server stopped without ending it"), force=True)
+    return [str(r.id) for r in runs]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="serve the dashboard's flow as a Prefect deployment")
     parser.add_argument("--data-root", required=True, help="the only folder runs may read and write")
     parser.add_argument("--limit", type=int, default=4, help="runs at most this many flow runs at once")
     args = parser.parse_args(argv)
     os.environ[DATA_ROOT_ENV] = str(args.data_root)
+    import asyncio
+
+    for run_id in asyncio.run(crash_orphans()):
+        print(f"marked flow run {run_id} Crashed: its flow server had stopped without ending it", flush=True)
     dashboard_run.serve(name=DEPLOYMENT_NAME, limit=args.limit, print_starting_message=False,
                         description="Start or resume a dataset from the EmbodiSwap dashboard")
     return 0

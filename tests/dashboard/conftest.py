@@ -69,6 +69,20 @@ def port_is_free(port: int) -> bool:
     return True
 
 
+def alive(procs) -> list:
+    """The processes of `procs` (psutil) still running (zombies, already dead, count as gone)."""
+    import psutil
+
+    out = []
+    for p in procs:
+        try:
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                out.append(p)
+        except psutil.Error:
+            pass
+    return out
+
+
 class DashboardProcess:
     """`embodiswap dashboard` started as a subprocess (its own session, like a terminal's job)."""
 
@@ -98,6 +112,10 @@ class DashboardProcess:
             if self.proc.poll() is not None or time.time() > deadline:
                 raise AssertionError(f"the dashboard did not start:\n{self.log()}")
             time.sleep(0.5)
+
+    def left_behind(self, below: list) -> list[str]:
+        """Descriptions of the processes of `below` still alive."""
+        return [f"{p.pid} {' '.join(p.cmdline())[:120]}" for p in alive(below)]
 
     def descendants(self) -> list:
         import psutil

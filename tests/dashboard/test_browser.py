@@ -208,5 +208,5 @@ def test_dashboard_in_a_browser(tmp_path, prefect_server, start_dashboard, brows
     page.close()
     below = d.descendants()
     assert d.interrupt() == 0, d.log()
-    assert not [p for p in below if p.is_running() and p.status() != "zombie"]
+    assert not d.left_behind(below), d.left_behind(below)
     phase("stopped")

@@ -51,8 +51,7 @@ def test_dashboard_serves_and_one_ctrl_c_stops_everything(tmp_path, start_dashbo
     assert len(below) >= 3  # the Prefect server, the flow server, the viewer (and their own children)
 
     assert d.interrupt() == 0, d.log()
-    alive = [p for p in below if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
-    assert not alive, f"left behind: {[(p.pid, p.cmdline()) for p in alive]}"
+    assert not d.left_behind(below), f"left behind: {d.left_behind(below)}"
     taken = [p for p in ports if not _free(p)]
     assert not taken, f"ports still taken: {taken}"
     assert "stopped" in d.log()
