@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 import urllib.request
 
 import psutil
@@ -41,6 +42,21 @@ def test_dashboard_serves_and_one_ctrl_c_stops_everything(tmp_path, start_dashbo
     assert _get(f"http://127.0.0.1:{d.prefect_port}/api/health")[0] == 200
     assert _get(f"http://127.0.0.1:{d.viewer_port}/")[0] == 200
 
+    # A run in flight when Ctrl-C comes: its flow-run process must go too.
+    req = urllib.request.Request(d.url + "/api/runs", method="POST", headers={"Content-Type": "application/json"},
+                                 data=json.dumps({"out": "inflight", "actions": ["open"], "frames": "8", "size": "160x120"}).encode())
+    with urllib.request.urlopen(req, timeout=60) as r:
+        run = json.loads(r.read())
+    assert run["dataset"] == "inflight" and run["url"].startswith(f"http://127.0.0.1:{d.prefect_port}/runs/flow-run/")
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        state = json.loads(_get(d.url + "/api/datasets/inflight")[1])["run"]["state"]
+        if state == "Running" and (root / "inflight.zarr").is_dir():
+            break
+        time.sleep(0.5)
+    else:
+        raise AssertionError(f"the run did not start: {state}\n{(root / '.dashboard/logs/flows.log').read_text()[-3000:]}")
+
     # Everything listens on 127.0.0.1 only.
     ports = {d.port, d.viewer_port, d.prefect_port}
     below = d.descendants()
@@ -48,7 +64,8 @@ def test_dashboard_serves_and_one_ctrl_c_stops_everything(tmp_path, start_dashbo
     listening = [c for c in psutil.net_connections("tcp") if c.status == psutil.CONN_LISTEN and c.pid in pids]
     assert {c.laddr.port for c in listening} >= ports
     assert all(c.laddr.ip == "127.0.0.1" for c in listening if c.laddr.port in ports), listening
-    assert len(below) >= 3  # the Prefect server, the flow server, the viewer (and their own children)
+    # the Prefect server, the flow server, the viewer, and the flow run's process below the flow server
+    assert len(below) >= 4, [p.cmdline() for p in below]
 
     assert d.interrupt() == 0, d.log()
     assert not d.left_behind(below), f"left behind: {d.left_behind(below)}"
