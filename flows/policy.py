@@ -83,6 +83,8 @@ class TrainRequest(BaseModel):
     """Seed of the held-out split by clip."""
     threads: int = 0
     """torch CPU threads (0: torch's default)."""
+    device: str = "auto"
+    """Where to train: auto (cuda when there is one, else cpu), cpu, cuda, cuda:1, ..."""
     restart: bool = False
     """Discard the model folder's checkpoint and start again instead of resuming."""
 
@@ -99,6 +101,20 @@ def random_allowed(req: TrainRequest) -> bool:
 def probe_inputs(req: TrainRequest) -> ActionInputs:
     """The probe's extra inputs for the request."""
     return NO_EXTRA_INPUTS if req.inputs == "none" else action_inputs(req.action)
+
+
+def resolve_device(name: str) -> torch.device:
+    """"auto" -> cuda when available, else cpu; anything else as torch names it."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise TrainingError(f"--device {name}: this torch sees no CUDA GPU; use --device cpu (or auto)")
+    return device
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
 
 
 def _console():
@@ -218,12 +234,13 @@ def make_frames(policy: Policy, clips: list[LabelledClip], train: bool, seed: in
                         clip_frames=info.clip_frames, features=bank)
 
 
-def predict_all(policy: Policy, ds: PolicyFrames, batch_size: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def predict_all(policy: Policy, ds: PolicyFrames, batch_size: int, seed: int = 0,
+                device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
     """Predictions and labels (N, 9) over a dataset, in eval mode (seeded: the noisy location draws)."""
     from torch.utils.data import DataLoader
 
     torch.manual_seed(seed)
-    out = predict_loader(policy, DataLoader(ds, batch_size=batch_size, shuffle=False))
+    out = predict_loader(policy, DataLoader(ds, batch_size=batch_size, shuffle=False), device)
     return out["pred"], out["label"]
 
 
@@ -340,10 +357,11 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     config = {"format": "embodiswap-policy-run/1", "request": req.model_dump(), "settings": settings.model_dump(),
               "spec": spec.model_dump(mode="json")}
     # What must match for a checkpoint to be resumed: everything but bookkeeping options.
-    same = {k: v for k, v in req.model_dump().items() if k not in ("restart", "threads", "data", "out")}
+    same = {k: v for k, v in req.model_dump().items() if k not in ("restart", "threads", "device", "data", "out")}
     config_key = _key({"request": same, "settings": settings.model_dump(), "spec": config["spec"], "split": split["held_out"]})
     config["key"] = config_key
-    policy = build_from_config(config)
+    device = resolve_device(req.device)
+    policy = build_from_config(config).to(device)
     info = policy.describe()
     synthetic = all(s == "synthetic" for s in split["sources"].values())
     config.update(policy=info, synthetic=synthetic, honesty=honesty(info["pretrained"], synthetic, split["sources"]))
@@ -377,6 +395,8 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
         optimizer.load_state_dict(ck["optimizer"])
         scheduler.load_state_dict(ck["scheduler"])
         torch.set_rng_state(ck["rng"]["torch"])
+        if device.type == "cuda" and "cuda" in ck["rng"]:
+            torch.cuda.set_rng_state(ck["rng"]["cuda"], device)
         history = ck["history"]
         start_epoch = resumed = int(ck["epoch"])
     run.write_json(run.config, config)
@@ -400,7 +420,7 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
             losses = []
             lr_epoch = optimizer.param_groups[0]["lr"]
             for batch in DataLoader(train_ds, batch_size=settings.batch_size, sampler=order.tolist()):
-                loss = training_step(policy, optimizer, batch, lr=None, grad_clip=settings.grad_clip)
+                loss = training_step(policy, optimizer, _to(batch, device), lr=None, grad_clip=settings.grad_clip)
                 scheduler.step()
                 step = len(history["step_loss"])
                 history["step_loss"].append(loss)
@@ -411,7 +431,7 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
                 bars.step(loss)
             held_l1 = None
             if len(held_ds):
-                pred, target = predict_all(policy, held_ds, settings.batch_size, seed=settings.seed)
+                pred, target = predict_all(policy, held_ds, settings.batch_size, seed=settings.seed, device=device)
                 held_l1 = float(l1_loss(torch.from_numpy(pred), torch.from_numpy(target)))
             entry = {"epoch": epoch + 1, "train_l1": float(np.mean(losses)), "held_out_l1": held_l1, "lr": lr_epoch,
                      "seconds": round(time.perf_counter() - t0, 3)}
@@ -422,7 +442,8 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
                 "format": CHECKPOINT_FORMAT, "config_key": config_key, "epoch": epoch + 1, "step": len(history["step_loss"]),
                 "model": weights, "frozen_fingerprint": frozen_fingerprint(policy, weights),
                 "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-                "rng": {"torch": torch.get_rng_state()}, "history": history,
+                "rng": {"torch": torch.get_rng_state(), **({"cuda": torch.cuda.get_rng_state(device)} if device.type == "cuda" else {})},
+                "history": history,
             })
             run.write_json(run.history, history)
             plot_losses(history, run.loss_png, label)
@@ -485,10 +506,12 @@ def train_flow(request: dict[str, Any], settings: dict[str, Any]) -> dict[str, A
 # --------------------------------------------------------------------------- evaluation
 
 
-def evaluate_run(data: str, model_dir: str, batch_size: int = 32) -> dict[str, Any]:
+def evaluate_run(data: str, model_dir: str, batch_size: int = 32, device: str = "auto") -> dict[str, Any]:
     """Errors of a trained policy on its held-out clips, beside both baselines on the same frames."""
     run = PolicyRunDir(model_dir)
     policy, config, loaded = load_trained(run)
+    dev = resolve_device(device)
+    policy.to(dev)
     split = run.read_json(run.split)
     req = TrainRequest.model_validate(config["request"])
     listing = usable_clips(open_dataset(data), [req.action])
@@ -502,7 +525,7 @@ def evaluate_run(data: str, model_dir: str, batch_size: int = 32) -> dict[str, A
     ds = make_frames(policy, held, train=False, seed=int(config["settings"]["seed"]))
     if len(ds) == 0:
         raise TrainingError(f"the held-out clips {split['held_out']} have no valid frame to evaluate")
-    pred, target = predict_all(policy, ds, batch_size, seed=int(config["settings"]["seed"]))
+    pred, target = predict_all(policy, ds, batch_size, seed=int(config["settings"]["seed"]), device=dev)
     results = {req.action: errors_with_baselines(pred, target, train_labels)}
     info = config["policy"]
     synthetic = bool(config["synthetic"])
