@@ -83,10 +83,11 @@ class GrabCutMask:
         Two priors bound it: the hand's own axis continued (middle knuckle -> wrist; right for
         a straight wrist) and, in first-person video, the direction to the shoulder of the
         hand's side below the image (`shoulder_xy`; right for a bent wrist). With an image,
-        directions in the fan between them (and a little beyond) are scored by how many
-        pixels along each look like the forearm's start just beyond the wrist; the prior
-        (`forearm_prior`) breaks ties, which is what happens when the sleeve has the colour
-        of the table.
+        directions in the fan between them (and 20 degrees beyond) are scored by how uniform
+        the image is along each (a sleeve or bare skin) times how different it is beside it;
+        the prior (`forearm_prior`) breaks ties, which is what happens when the sleeve has the
+        colour of the table. (Scoring by likeness to the pixels just beyond the wrist, and a
+        fan of +-90 degrees, were measured worse on the synthetic clips.)
         """
         axis = uv[WRIST] - uv[MIDDLE_MCP]
         axis = axis / (np.linalg.norm(axis) + 1e-9)
@@ -112,23 +113,21 @@ class GrabCutMask:
             p = points[ok].astype(int)
             return img[p[:, 1], p[:, 0]]
 
-        # the forearm's start: just beyond the wrist, over the fan
-        ref = []
-        for a in angles:
-            d = np.array([np.cos(a), np.sin(a)])
-            ref.append(uv[WRIST] + d * 0.4 * hand_px)
-        ref = colours(np.array(ref))
-        if len(ref) == 0:
-            return prior
-        ref_colour = np.median(ref, axis=0)
         scores = []
         along = np.linspace(0.8, 3.0, 10) * hand_px
         for a in angles:
             d = np.array([np.cos(a), np.sin(a)])
             n = np.array([-d[1], d[0]])
-            pts = np.concatenate([uv[WRIST] + along[:, None] * d + k * 0.25 * palm_px * n for k in (-1, 0, 1)])
-            c = colours(pts)
-            scores.append(np.mean(np.linalg.norm(c - ref_colour, axis=1) < 30.0) if len(c) >= 6 else 0.0)
+            c = colours(np.concatenate([uv[WRIST] + along[:, None] * d + k * 0.25 * palm_px * n for k in (-1, 0, 1)]))
+            if len(c) < 6:
+                scores.append(0.0)
+                continue
+            # a forearm is one colour along its axis (skin or sleeve) and unlike what lies beside it
+            median = np.median(c, axis=0)
+            coherent = np.mean(np.linalg.norm(c - median, axis=1) < 30.0)
+            beside = np.concatenate([colours(uv[WRIST] + along[:, None] * d + k * 1.3 * palm_px * n) for k in (-1, 1)])
+            contrast = np.mean(np.linalg.norm(beside - median, axis=1) >= 30.0) if len(beside) else 0.0
+            scores.append(coherent * contrast)
         scores = np.array(scores)
         a_prior = np.arctan2(prior[1], prior[0])
         gap = np.abs((angles - a_prior + np.pi) % (2 * np.pi) - np.pi)
