@@ -598,6 +598,8 @@ class CompareRequest(BaseModel):
     """Seed of the split by clip (the same split for every backbone)."""
     threads: int = 0
     """torch CPU threads (0: torch's default)."""
+    device: str = "auto"
+    """Where to train: auto (cuda when there is one, else cpu), cpu, cuda, ..."""
 
 
 def _weights_map(items: list[str]) -> dict[str, str]:
@@ -623,11 +625,12 @@ def compare_row(req: CompareRequest, settings: TrainSettings, backbone: str, act
     for action in actions:
         treq = TrainRequest(data=req.data, action=action, out=str(Path(req.out) / backbone / action), backbone=backbone,
                             checkpoint=weights, random_weights=req.random_weights, inputs="none", probe_dim=req.probe_dim,
-                            held_out=req.held_out, split_seed=req.split_seed, threads=req.threads)
+                            held_out=req.held_out, split_seed=req.split_seed, threads=req.threads,
+                            device=req.device)
         try:
             split = split_task.fn(treq)
             summary = fit(treq, settings, split, quiet=True)
-            ev = evaluate_run(req.data, treq.out, settings.batch_size)
+            ev = evaluate_run(req.data, treq.out, settings.batch_size, req.device)
         except MissingWeightsError as exc:
             what = str(exc).split("; pass ")[0]
             row["reason"] = f"{what}; pass --weights {backbone}=PATH" + ("" if BACKBONES[backbone][0].endswith("PrecomputedBackbone") else ", or --random-weights")

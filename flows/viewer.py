@@ -28,18 +28,24 @@ def serve_folder(folder: Path, host: str = "127.0.0.1", port: int = 0) -> Thread
     return server
 
 
-def start_web_viewer(port: int = 0) -> int:
-    """Start Rerun's web viewer (served from the wheel, offline); returns its port."""
-    import socket
+def viewer_argv(host: str, port: int, placeholder_url: str) -> list[str]:
+    """The Rerun binary of the rerun-sdk wheel serving only its web viewer on host:port.
 
-    import rerun as rr
+    Given a URL to show, `--serve-web` hosts the viewer alone (no gRPC proxy port); pages pass
+    their own `?url=`. The binary is run directly, not through the `rerun` Python wrapper, whose
+    death would leave the binary holding the port; `rr.serve_web_viewer` would bind 0.0.0.0.
+    """
+    import rerun_cli
 
-    if port == 0:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-    rr.serve_web_viewer(web_port=port, open_browser=False)
-    return port
+    exe = Path(rerun_cli.__file__).resolve().parent / "rerun"
+    return [str(exe), "--serve-web", "--bind", host, "--web-viewer-port", str(port), placeholder_url]
+
+
+def start_web_viewer(port: int, placeholder_url: str, host: str = "127.0.0.1"):
+    """Start Rerun's web viewer (from the wheel, offline) bound to `host`; returns the process."""
+    import subprocess
+
+    return subprocess.Popen(viewer_argv(host, port, placeholder_url), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def viewer_url(viewer_port: int, rrd_url: str, host: str = "127.0.0.1") -> str:

@@ -88,6 +88,7 @@ def compute(ctx: StepContext) -> dict:
     comp = ctx.read("composite/rgb")
     label = ctx.read("labels/relative_pose")
     label_valid = ctx.read("labels/valid")
+    aperture = ctx.read("retarget/aperture")
     T_world_base = np.asarray(clip.attrs.get("ik_base_pose", np.eye(4).tolist()))
 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -101,16 +102,21 @@ def compute(ctx: StepContext) -> dict:
     robot = robot_for(ctx.settings.robot)
     urdf_path = str(robot.urdf.path)
     rec.log_file_from_path(urdf_path, entity_path_prefix="world/robot", static=True)
-    rec.log("world/robot", rr.Transform3D(translation=T_world_base[:3, 3], mat3x3=T_world_base[:3, :3]), static=True)
     joint_names = list(robot.joint_names)
-    tree = None
+    urdf_joints: dict = {}
+    root_frame = robot.urdf.root
     try:
         import rerun.urdf as rru
 
         tree = rru.UrdfTree.from_file_path(urdf_path, entity_path_prefix="world/robot")
         urdf_joints = {j.name: j for j in tree.joints()}
-    except Exception:  # an old or unusual URDF the viewer's parser refuses: the robot render still shows it
-        urdf_joints = {}
+        root_frame = tree.root_link().name
+    except Exception:  # a URDF the viewer's parser refuses: the robot render still shows the robot
+        pass
+    # The URDF's links live in named transform frames; hang its root frame on our world entity
+    # (the implicit frame `tf#/world`) at the clip's base placement.
+    rec.log("world/robot_base", rr.Transform3D(translation=T_world_base[:3, 3], mat3x3=T_world_base[:3, :3],
+                                               parent_frame="tf#/world", child_frame=root_frame), static=True)
 
     q = s.jpeg_quality
     for t in range(rgb.shape[0]):
@@ -126,9 +132,9 @@ def compute(ctx: StepContext) -> dict:
             d = np.where(np.isfinite(depth[t]), depth[t], 0.0).astype(np.float32)
             rec.log("world/camera/image/depth", rr.DepthImage(d, meter=1.0))
         if valid[t]:
-            rec.log("world/camera/image/keypoints", rr.Points2D(kp2[t], class_ids=0, keypoint_ids=np.arange(21), radii=2.0))
+            rec.log("world/camera/image/keypoints", rr.Points2D(kp2[t], class_ids=0, keypoint_ids=np.arange(21), radii=2.0, show_labels=False))
             kw = (Tc[:3, :3] @ kp3[t].T).T + Tc[:3, 3]
-            rec.log("world/hand", rr.Points3D(kw, class_ids=0, keypoint_ids=np.arange(21), radii=0.004))
+            rec.log("world/hand", rr.Points3D(kw, class_ids=0, keypoint_ids=np.arange(21), radii=0.004, show_labels=False))
             Tg = Tc @ gripper[t]
             rec.log("world/gripper", rr.Transform3D(translation=Tg[:3, 3], mat3x3=Tg[:3, :3]), rr.TransformAxes3D(0.08))
         else:
@@ -140,7 +146,10 @@ def compute(ctx: StepContext) -> dict:
             rec.log("world/label", rr.Arrows3D(origins=[Tg[:3, 3]], vectors=[future - Tg[:3, 3]], colors=[(255, 200, 0)], radii=0.003))
         else:
             rec.log("world/label", rr.Clear(recursive=False))
-        for name, value in zip(joint_names, joints[t]):
+        values = dict(zip(joint_names, joints[t]))
+        if np.isfinite(aperture[t]):
+            values.update(robot.gripper_joint_values(float(aperture[t])))
+        for name, value in values.items():
             j = urdf_joints.get(name)
             if j is not None:
                 rec.log("world/robot/transforms", j.compute_transform(float(value), clamp=False))

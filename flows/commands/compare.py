@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from embodiswap.models.policy.policy import TrainSettings
 
     add_model_arguments(parser, CompareRequest)
-    add_model_arguments(parser, TrainSettings)
+    add_model_arguments(parser, TrainSettings, skip=("train",))  # the comparison trains the probe only
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
 

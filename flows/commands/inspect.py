@@ -42,14 +42,25 @@ def run(args: argparse.Namespace) -> int:
         return subprocess.call([exe, str(rrd)])
     from embodiswap.flows.viewer import serve_folder, start_web_viewer, viewer_url
 
+    import socket
+
     files = serve_folder(rrd.parent)
     rrd_url = f"http://127.0.0.1:{files.server_address[1]}/{rrd.name}"
-    port = start_web_viewer(args.port)
+    port = args.port
+    if port == 0:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+    viewer = start_web_viewer(port, rrd_url)
     print(f"Rerun web viewer: {viewer_url(port, rrd_url)}", flush=True)
     print("Ctrl-C to stop", flush=True)
     try:
-        while True:
-            time.sleep(3600)
+        while viewer.poll() is None:
+            time.sleep(0.5)
     except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.terminate()
+        viewer.wait(timeout=10)
         files.shutdown()
     return 0

@@ -11,6 +11,7 @@ included). The Rerun web viewer is the wheel's binary, a child too, bound like t
 
 from __future__ import annotations
 
+from embodiswap.flows.viewer import viewer_argv  # noqa: F401  (shared with `embodiswap inspect --serve`)
 import os
 import signal
 import socket
@@ -195,19 +196,6 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
 def _local_host(host: str) -> str:
     """The address to reach a server bound to `host` from this machine."""
     return "127.0.0.1" if host in ("0.0.0.0", "::", "") else host
-
-
-def viewer_argv(host: str, port: int, placeholder_url: str) -> list[str]:
-    """The Rerun binary of the rerun-sdk wheel serving only its web viewer on host:port.
-
-    Given a URL to show, `--serve-web` hosts the viewer alone (no gRPC proxy port); the clip
-    pages pass their own `?url=`. The binary is run directly, not through the `rerun` Python
-    wrapper, whose death would leave the binary holding the port.
-    """
-    import rerun_cli
-
-    exe = Path(rerun_cli.__file__).resolve().parent / "rerun"
-    return [str(exe), "--serve-web", "--bind", host, "--web-viewer-port", str(port), placeholder_url]
 
 
 def _wait_deployment(flows: subprocess.Popen, flows_log: Path, timeout_s: float = 120) -> None:
