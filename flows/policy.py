@@ -149,6 +149,9 @@ def split_task(req: TrainRequest) -> dict[str, Any]:
     listing = usable_clips(ds, [req.action])
     if run.split.is_file() and not req.restart:
         split = run.read_json(run.split)
+        if split.get("action") != req.action:
+            raise TrainingError(f"{run.root} holds a run for action {split.get('action')!r}, not {req.action!r}; "
+                                "use another --out folder (one model per action), or --restart to start over")
         known = set(listing.by_action.get(req.action, []))
         gone = [c for c in split["train"] + split["held_out"] if c not in known]
         if gone:

@@ -206,6 +206,8 @@ def test_other_settings_in_the_same_folder_are_refused(trained, policy_dataset, 
     out, _ = trained
     with pytest.raises(TrainingError, match="other settings"):
         train(policy_dataset, out, epochs=EPOCHS + 1)
+    with pytest.raises(TrainingError, match="holds a run for action 'open'"):
+        train(policy_dataset, out, action="pour")
 
 
 def _fake_vjepa_file(path: Path, seed: int) -> Path:
