@@ -7,6 +7,8 @@ import pytest
 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
+# task logs stay local: the session's server stops before the last log flush would reach it
+os.environ.setdefault("PREFECT_LOGGING_TO_API_ENABLED", "false")
 
 try:
     import torch

@@ -61,6 +61,14 @@ def test_bench_flow(prefect_server, tmp_path):
     shutil.copytree(base, loop_path)
     shutil.copytree(base, flow_path)
 
+    # warm-up (imports, the robot's load and workspace, first PyBullet client) on a scratch copy,
+    # so neither side of the ratio pays it
+    warm = tmp_path / "warm.zarr"
+    shutil.copytree(base, warm)
+    wds = Dataset.open(warm)
+    for cid in wds.clip_ids()[1:]:
+        wds.delete_clip(cid)
+    _plain_loop(warm, settings)
     t_loop = _plain_loop(loop_path, settings)
     entries = [{"clip_id": c, "source": {"kind": "dataset"}, "attrs": None} for c in Dataset.open(flow_path).clip_ids()]
     flow = dataset_flow.with_options(task_runner=task_runner("threads", 1))
