@@ -8,8 +8,8 @@ viewer). API: `GET /api/datasets`, `GET /api/datasets/{name}`, `GET /api/dataset
 `POST /api/datasets/{name}/resume`, `POST /api/datasets/{name}/retry-failed`.
 
 Every name from a URL goes through `DataRoot`; the app serves no other file than those above.
-The policy's training and evaluation pages will be one more router, added to `SECTIONS` and
-included in `create_app` beside the dataset routes.
+The policy's training and evaluation pages are one more router (`flows.dashboard.policy`), in
+`SECTIONS` and included in `create_app` beside the dataset routes.
 """
 
 from __future__ import annotations
@@ -30,11 +30,12 @@ from starlette.concurrency import run_in_threadpool
 from embodiswap.flows.dashboard import datasets as dsv
 from embodiswap.flows.dashboard.forms import FormError, form_fields, payload_from_form, request_from_payload, resume_request
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
+from embodiswap.flows.dashboard.policy import PolicySection, Starter, make_router, prefect_starter
 from embodiswap.flows.dashboard.runs import RunConflict, latest_run, start_run
 
 HERE = Path(__file__).resolve().parent
 # The sections in the navigation bar: (title, path). Training and evaluation join here.
-SECTIONS: list[tuple[str, str]] = [("Datasets", "/"), ("Start a dataset", "/new")]
+SECTIONS: list[tuple[str, str]] = [("Datasets", "/"), ("Start a dataset", "/new"), ("Policy", "/policy")]
 
 
 @dataclass(frozen=True)
@@ -74,8 +75,14 @@ def _error(status: int, message: str) -> JSONResponse:
     return JSONResponse({"error": message}, status_code=status)
 
 
-def create_app(config: DashboardConfig) -> FastAPI:
-    """The FastAPI app for one data root."""
+def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -> FastAPI:
+    """The FastAPI app for one data root.
+
+    Args:
+        config: the stack around the app.
+        policy_starter: starts the training and evaluation deployments (`flows.dashboard.policy.Starter`);
+            None: Prefect's (`prefect_starter`) when `config.prefect`, else starting is refused.
+    """
     root = DataRoot(config.data_root)
     app = FastAPI(title="EmbodiSwap dashboard", docs_url="/api/docs", redoc_url=None, openapi_url="/api/openapi.json")
     templates = Jinja2Templates(directory=str(HERE / "templates"))
@@ -236,4 +243,8 @@ def create_app(config: DashboardConfig) -> FastAPI:
     app.include_router(pages)
     app.include_router(api)
     app.include_router(files)
+    if policy_starter is None and config.prefect:
+        policy_starter = prefect_starter(config.prefect_ui_url)
+    app.include_router(make_router(PolicySection(
+        root, _page, lambda body: _Form(parse_qs(body.decode("utf-8", "replace"), keep_blank_values=True)), policy_starter)))
     return app

@@ -1,4 +1,7 @@
-"""The flow the dashboard starts, and the process that serves it as a Prefect deployment.
+"""The flows the dashboard starts, and the process that serves them as Prefect deployments.
+
+Three deployments, one `serve` process: `dashboard_run` (datasets), and the policy's `train_flow`
+and `evaluate_flow` (`flows.policy`; the web app checks their paths against the data root).
 
 `dashboard_run(request)` takes a RunRequest as a dict and calls the same code as `embodiswap
 run` (`flows.commands.run.execute`), so a dataset started from the browser is made exactly as
@@ -26,6 +29,8 @@ FLOW_NAME = "embodiswap-dashboard-run"
 DEPLOYMENT_NAME = "dashboard"
 DEPLOYMENT = f"{FLOW_NAME}/{DEPLOYMENT_NAME}"
 DATA_ROOT_ENV = "EMBODISWAP_DATA_ROOT"
+# The policy's flows, served beside dashboard_run under the same deployment name (flows.dashboard.policy).
+POLICY_FLOWS = ("embodiswap-train", "embodiswap-evaluate")
 
 
 @flow(name=FLOW_NAME, log_prints=True)
@@ -73,7 +78,7 @@ async def crash_orphans() -> list[str]:
 
     async with get_client() as client:
         runs = await client.read_flow_runs(
-            flow_filter=FlowFilter(name=FlowFilterName(any_=[FLOW_NAME])),
+            flow_filter=FlowFilter(name=FlowFilterName(any_=[FLOW_NAME, *POLICY_FLOWS])),
             deployment_filter=DeploymentFilter(name=DeploymentFilterName(any_=[DEPLOYMENT_NAME])),
             flow_run_filter=FlowRunFilter(state=FlowRunFilterState(type=FlowRunFilterStateType(
                 any_=[StateType.PENDING, StateType.RUNNING]))),
@@ -93,8 +98,14 @@ def main(argv: list[str] | None = None) -> int:
 
     for run_id in asyncio.run(crash_orphans()):
         print(f"marked flow run {run_id} Crashed: its flow server had stopped without ending it", flush=True)
-    dashboard_run.serve(name=DEPLOYMENT_NAME, limit=args.limit, print_starting_message=False,
-                        description="Start or resume a dataset from the EmbodiSwap dashboard")
+    from prefect import serve
+
+    from embodiswap.flows.policy import evaluate_flow, train_flow
+
+    serve(dashboard_run.to_deployment(name=DEPLOYMENT_NAME, description="Start or resume a dataset from the EmbodiSwap dashboard"),
+          train_flow.to_deployment(name=DEPLOYMENT_NAME, description="Train a policy from the EmbodiSwap dashboard"),
+          evaluate_flow.to_deployment(name=DEPLOYMENT_NAME, description="Evaluate a model folder from the EmbodiSwap dashboard"),
+          limit=args.limit, print_starting_message=False)
     return 0
 
 
