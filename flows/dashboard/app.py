@@ -30,7 +30,7 @@ from starlette.concurrency import run_in_threadpool
 from embodiswap.flows.dashboard import datasets as dsv
 from embodiswap.flows.dashboard.forms import FormError, form_fields, payload_from_form, request_from_payload, resume_request
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
-from embodiswap.flows.dashboard.policy import PolicySection, Starter, make_router, prefect_starter
+from embodiswap.flows.dashboard.policy import PolicySection, Starter, latest_tagged_run, make_router, prefect_starter
 from embodiswap.flows.dashboard.runs import RunConflict, latest_run, start_run
 
 HERE = Path(__file__).resolve().parent
@@ -246,5 +246,6 @@ def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -
     if policy_starter is None and config.prefect:
         policy_starter = prefect_starter(config.prefect_ui_url)
     app.include_router(make_router(PolicySection(
-        root, _page, lambda body: _Form(parse_qs(body.decode("utf-8", "replace"), keep_blank_values=True)), policy_starter)))
+        root, _page, lambda body: _Form(parse_qs(body.decode("utf-8", "replace"), keep_blank_values=True)), policy_starter,
+        (lambda tag: latest_tagged_run(tag, config.prefect_ui_url)) if config.prefect else None)))
     return app

@@ -275,23 +275,29 @@ async def deployment_ready(deployment: str) -> bool:
     return not dep.paused
 
 
+async def latest_tagged_run(tag: str, ui_url: str | None = None) -> dict[str, Any] | None:
+    """The newest flow run carrying `tag` (e.g. `model:<name>`), or None."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterTags
+    from prefect.client.schemas.sorting import FlowRunSort
+
+    async with get_client() as client:
+        runs = await client.read_flow_runs(flow_run_filter=FlowRunFilter(tags=FlowRunFilterTags(all_=[tag])),
+                                           sort=FlowRunSort.EXPECTED_START_TIME_DESC, limit=1)
+    return _describe(runs[0], ui_url) if runs else None
+
+
 def prefect_starter(ui_url: str | None) -> Starter:
     """The real starter: refuse while the model folder has an active run, then create a flow run and return at once."""
 
     async def start(deployment: str, parameters: dict[str, Any], tags: list[str]) -> dict[str, Any]:
-        from prefect.client.orchestration import get_client
-        from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterTags
-        from prefect.client.schemas.sorting import FlowRunSort
         from prefect.deployments import arun_deployment
 
         if not await deployment_ready(deployment):
             raise RunConflict(f"no flow server has registered the deployment {deployment}: start `embodiswap dashboard` "
                               "(without --no-flows), or `python -m embodiswap.flows.dashboard.deployment --data-root DIR`")
-        async with get_client() as client:
-            runs = await client.read_flow_runs(flow_run_filter=FlowRunFilter(tags=FlowRunFilterTags(all_=[tags[0]])),
-                                               sort=FlowRunSort.EXPECTED_START_TIME_DESC, limit=1)
-        if runs and not (runs[0].state and runs[0].state.is_final()):
-            cur = _describe(runs[0], ui_url)
+        cur = await latest_tagged_run(tags[0], ui_url)
+        if cur is not None and not cur["final"]:
             raise RunConflict(f"{tags[0]} already has a run in progress ({cur['state']}): {cur['url'] or cur['id']}")
         run = await arun_deployment(deployment, parameters=parameters, timeout=0, tags=tags, as_subflow=False)
         return _describe(run, ui_url)
@@ -311,6 +317,8 @@ class PolicySection:
     form: Callable[[bytes], Any]
     starter: Starter | None
     """None when no Prefect API is reachable: starting is refused with a message."""
+    latest: Callable[[str], Awaitable[dict[str, Any] | None]] | None = None
+    """`latest(tag)` -> the newest run with that tag (shown beside each model folder); None: not shown."""
 
 
 def make_router(s: PolicySection) -> APIRouter:
@@ -337,13 +345,28 @@ def make_router(s: PolicySection) -> APIRouter:
         params = await run_in_threadpool(evaluate_parameters, root, name)
         return await _start(EVALUATE_DEPLOYMENT, params, name, "evaluate")
 
+    async def _with_runs(models: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        if s.latest is None:
+            return models
+        out = []
+        for m in models:
+            try:
+                run = await s.latest(model_tag(m["name"]))
+            except Exception as exc:  # the page still shows the folder when Prefect is away
+                run = {"state": "Unknown", "final": True, "error": f"Prefect API not reachable: {exc}"}
+            out.append(m | {"run": run})
+        return out
+
+    async def _models() -> list[dict[str, Any]]:
+        return await _with_runs(await run_in_threadpool(list_models, root))
+
     def _train_page(request: Request, values: dict, error: str | None, status: int = 200):
         return s.page(request, "policy_train.html", {"fields": train_fields(root), "values": values, "error": error,
                                                      "datasets": root.dataset_names()}, status)
 
     @router.get("/policy", response_class=HTMLResponse)
     async def policy_page(request: Request, run: str | None = None, url: str | None = None, error: str | None = None):
-        models = await run_in_threadpool(list_models, root)
+        models = await _models()
         return s.page(request, "policy.html", {"models": models, "started": run, "started_url": url, "error": error})
 
     @router.get("/policy/train", response_class=HTMLResponse)
@@ -365,7 +388,7 @@ def make_router(s: PolicySection) -> APIRouter:
         try:
             run = await _evaluate(name)
         except (FormError, RunConflict) as exc:
-            models = await run_in_threadpool(list_models, root)
+            models = await _models()
             return s.page(request, "policy.html", {"models": models, "started": None, "started_url": None,
                                                    "error": str(exc)}, 400)
         return RedirectResponse(_started_url(run), status_code=303)
@@ -380,11 +403,11 @@ def make_router(s: PolicySection) -> APIRouter:
 
     @router.get("/api/models")
     async def api_models():
-        return await run_in_threadpool(list_models, root)
+        return await _models()
 
     @router.get("/api/models/{name}")
     async def api_model(name: str):
-        return await run_in_threadpool(model_info, root, name, detail=True)
+        return (await _with_runs([await run_in_threadpool(model_info, root, name, detail=True)]))[0]
 
     @router.post("/api/train")
     async def api_train(body: dict[str, Any]):

@@ -203,6 +203,14 @@ def test_dashboard_in_a_browser(tmp_path, prefect_server, start_dashboard, brows
     assert _wait_drawn(page, "#viewer", 90), "the Rerun viewer drew nothing in 90 s"
     _shot(page, tmp_path, "7-clip-viewer", full_page=False)
     phase("viewer drawn")
+
+    # 6. The Policy page (no model folder yet) and its training form, which offers the datasets.
+    page.goto(d.url + "/policy")
+    assert page.locator("#no-models").count() == 1
+    _shot(page, tmp_path, "8-policy")
+    page.click("#train-link")
+    assert page.locator("#f-data option[value=first]").count() == 1
+    _shot(page, tmp_path, "9-policy-train-form")
     assert not errors, errors
 
     page.close()
