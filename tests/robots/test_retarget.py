@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import right_hand_keypoints
+from hand_samples import right_hand_keypoints
 
 from embodiswap.robots.retarget import SmoothingSettings, aperture, hand_frame, retarget_hand
 

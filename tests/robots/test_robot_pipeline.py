@@ -1,7 +1,7 @@
 """Hand keypoints to composite, end to end on a synthetic clip: the gripper lands where the hand was."""
 
 import numpy as np
-from conftest import right_hand_keypoints
+from hand_samples import right_hand_keypoints
 
 from embodiswap.robots import api
 
