@@ -3,6 +3,8 @@ retargeted gripper poses. Unreachable frames are kept, marked invalid with the r
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from embodiswap.tasks.base import StepContext, make_task
@@ -40,8 +42,11 @@ def compute(ctx: StepContext) -> dict:
     placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings, hand=hand)
     T_base_tool = np.linalg.inv(placement.T_world_base) @ T_world_tool
     result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
-    reasons = sorted(set(result.reason) - {""})
-    codes = np.array([0 if r == "" else 1 + reasons.index(r) for r in result.reason], dtype=np.uint8)
+    # reason codes by kind (decimal amounts masked: "IK error # mm / # deg over the bound ..."); the
+    # per-frame amounts are in ik/error
+    kinds = [re.sub(r"\d+(\.\d+)?", "#", r) for r in result.reason]
+    reasons = sorted(set(kinds) - {""})
+    codes = np.array([0 if r == "" else 1 + reasons.index(r) for r in kinds], dtype=np.uint8)
     ctx.write("ik/joints", result.joints.astype(np.float64))
     ctx.write("ik/error", np.nan_to_num(result.error, nan=np.inf).astype(np.float64))
     ctx.write("ik/valid", np.asarray(result.valid, dtype=bool))
