@@ -44,7 +44,7 @@ def compute(ctx: StepContext) -> dict:
     result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
     # reason codes by kind (decimal amounts masked: "IK error # mm / # deg over the bound ..."); the
     # per-frame amounts are in ik/error
-    kinds = [re.sub(r"\d+(\.\d+)?", "#", r) for r in result.reason]
+    kinds = [re.sub(r"\d+\.\d+", "#", r) for r in result.reason]
     reasons = sorted(set(kinds) - {""})
     codes = np.array([0 if r == "" else 1 + reasons.index(r) for r in kinds], dtype=np.uint8)
     ctx.write("ik/joints", result.joints.astype(np.float64))
