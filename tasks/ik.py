@@ -11,7 +11,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "ik"
-VERSION = "1"
+VERSION = "2"
 UPSTREAM = ("retarget",)
 OUTPUTS = "ik"
 
