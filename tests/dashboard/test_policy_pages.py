@@ -8,7 +8,6 @@ no training runs in this file."""
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
