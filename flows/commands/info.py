@@ -80,14 +80,17 @@ def _print_tables(report: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    import sys
+
+    # a log or a pipe gets the whole table; a terminal its own width
+    console = Console(width=None if sys.stdout.isatty() else 200)
     summary = report["summary"]
     console.print(
         f"[bold]{report['path']}[/]  schema {report['schema_version']}, images {report['image_codec']}, "
         f"{summary['clips']} clips, {summary['frames']} frames"
     )
     steps = list(summary["steps"])
-    table = Table(title="clips")
+    table = Table(title="clips (step state and seconds)")
     for column in ("clip", "action", "hand", "size", "frames", *steps):
         table.add_column(column, justify="right" if column == "frames" else "left")
     problems = []
@@ -102,7 +105,8 @@ def _print_tables(report: dict[str, Any]) -> None:
             if marker is None:
                 cells.append(f"[{_STYLE[MISSING]}]-[/]")
                 continue
-            cells.append(f"[{_STYLE[marker['status']]}]{marker['status']}[/] {marker['seconds']:.1f}s")
+            short = {"done": "ok", "failed": "FAIL", "running": "run"}.get(marker["status"], marker["status"])
+            cells.append(f"[{_STYLE[marker['status']]}]{short}[/] {marker['seconds']:.1f}")
             if marker["status"] == "failed":
                 problems.append((clip["id"], step, marker["reason"] or "(no reason given)"))
         w, h = clip["size"]
