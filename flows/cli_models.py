@@ -10,7 +10,7 @@ from typing import Any, Literal, get_args, get_origin
 from pydantic import BaseModel
 
 
-def _plain(annotation: Any) -> tuple[Any, bool]:
+def plain_annotation(annotation: Any) -> tuple[Any, bool]:
     """The annotation without Optional, and whether it was optional."""
     if get_origin(annotation) in (typing.Union, getattr(__import__("types"), "UnionType", None)):
         args = [a for a in get_args(annotation) if a is not type(None)]
@@ -32,7 +32,7 @@ def add_model_arguments(parser: argparse.ArgumentParser, model: type[BaseModel],
     for name, field in model.model_fields.items():
         if name in skip:
             continue
-        ann, _ = _plain(field.annotation)
+        ann, _ = plain_annotation(field.annotation)
         flag = "--" + name.replace("_", "-")
         help_ = (field.description or "").strip()
         default = field.get_default(call_default_factory=True)

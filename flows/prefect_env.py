@@ -19,7 +19,8 @@ def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
     # native libraries' own loggers (MediaPipe's glog/absl, TensorFlow Lite)
     os.environ.setdefault("GLOG_minloglevel", "2")
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
-    os.environ.setdefault("PREFECT_UI_ENABLED", "false") if not os.environ.get("PREFECT_API_URL") else None
+    if not os.environ.get("PREFECT_API_URL"):
+        os.environ.setdefault("PREFECT_UI_ENABLED", "false")
     if verbose:
         return
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")

@@ -22,16 +22,13 @@ DEFAULT_BACKENDS: dict[str, dict[str, str]] = {
 
 
 def parse_size(text: str | None) -> tuple[int, int] | None:
-    """'640x480' -> (640, 480)."""
-    if text in (None, ""):
-        return None
-    try:
-        w, h = (int(v) for v in str(text).lower().split("x"))
-    except ValueError:
-        raise ValueError(f"size {text!r} is not WIDTHxHEIGHT, e.g. 640x480") from None
-    if w <= 0 or h <= 0 or w > 8192 or h > 8192:
+    """'640x480' -> (640, 480), parsed by `storage.video.parse_size`, at most 8192 per side."""
+    from embodiswap.storage.video import parse_size as parse_wxh
+
+    size = parse_wxh(text)
+    if size is not None and max(size) > 8192:
         raise ValueError(f"size {text!r} is out of range (1..8192 per side)")
-    return w, h
+    return size
 
 
 class RunRequest(BaseModel):

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from embodiswap.models.protocols import ClipFrames
-from embodiswap.storage.dataset import Clip, Dataset
+from embodiswap.storage.dataset import Clip, Dataset, describe_error
 from embodiswap.tasks.settings import PipelineSettings
 
 # Bump a step's version when its code changes what it writes: its key, and its dependents', change.
@@ -160,12 +160,10 @@ def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], output
             clip.update_attrs(**extra)
     except Exception as exc:
         seconds = time.perf_counter() - t0
-        tb = traceback.format_exc()
         reason = one_line(exc)
-        clip.mark_step(job.step, key=job.key, status="failed", reason=reason, seconds=seconds, error={
-            "type": type(exc).__name__, "message": str(exc)[:2000],
-            "traceback_digest": hashlib.sha256(tb.encode()).hexdigest()[:16], "traceback_tail": tb[-2000:],
-        })
+        error = {**describe_error(exc), "traceback_tail": traceback.format_exc()[-2000:]}
+        error["message"] = error["message"][:2000]
+        clip.mark_step(job.step, key=job.key, status="failed", reason=reason, seconds=seconds, error=error)
         raise StepFailed(f"clip {job.clip_id}: step {job.step} failed: {reason}") from exc
     seconds = time.perf_counter() - t0
     clip.mark_step(job.step, key=job.key, status="done", seconds=seconds)

@@ -30,9 +30,10 @@ def settings_of(settings) -> dict:
 
 def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Translation (m) and rotation (deg) differences between pose arrays (N, 4, 4)."""
+    from embodiswap.models.policy.geometry import geodesic_deg
+
     dt = np.linalg.norm(T_a[:, :3, 3] - T_b[:, :3, 3], axis=-1)
-    tr = np.einsum("nij,nij->n", T_a[:, :3, :3], T_b[:, :3, :3])
-    return dt, np.degrees(np.arccos(np.clip((tr - 1) / 2, -1, 1)))
+    return dt, geodesic_deg(T_a[:, :3, :3], T_b[:, :3, :3])
 
 
 def psnr(a: np.ndarray, b: np.ndarray) -> float:

@@ -113,11 +113,9 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # pydantic's message names the field and the problem
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2
-    from embodiswap.storage.video import SourceError
-
     try:
         summary = execute(req, overrides, verbose=args.verbose)
-    except (SourceError, ValueError) as exc:  # bad input found before any clip ran: nothing was written
+    except ValueError as exc:  # bad input found before any clip ran (a SourceError too): nothing was written
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2
     if args.contact_sheet:

@@ -16,6 +16,7 @@ from typing import Any, Literal, get_args, get_origin
 
 from pydantic import ValidationError
 
+from embodiswap.flows.cli_models import plain_annotation
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
 from embodiswap.flows.requests import DEFAULT_BACKENDS, RunRequest
 from embodiswap.models.registry import BACKENDS, backend_names
@@ -48,11 +49,7 @@ class FormField:
 
 
 def _plain(annotation: Any) -> Any:
-    if get_origin(annotation) in (typing.Union, getattr(__import__("types"), "UnionType", None)):
-        args = [a for a in get_args(annotation) if a is not type(None)]
-        if len(args) == 1:
-            return args[0]
-    return annotation
+    return plain_annotation(annotation)[0]
 
 
 def _builtin_robots() -> tuple[str, ...]:

@@ -11,7 +11,6 @@ included). The Rerun web viewer is the wheel's binary, a child too, bound like t
 
 from __future__ import annotations
 
-from embodiswap.flows.viewer import viewer_argv  # noqa: F401  (shared with `embodiswap inspect --serve`)
 import os
 import signal
 import socket
@@ -21,6 +20,8 @@ import time
 import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from embodiswap.flows.viewer import viewer_argv  # noqa: F401  (shared with `embodiswap inspect --serve`)
 
 
 class StartError(RuntimeError):
