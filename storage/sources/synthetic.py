@@ -1,7 +1,7 @@
 """The synthetic source: procedural human demonstrations with exact ground truth.
 
 A procedural forearm and hand (`embodiswap.robots.hand`) performs one of five scripted
-actions (`synthetic_actions`) on a tabletop (`synthetic_scene`), seen by an egocentric camera
+actions (`embodiswap.robots.sim.actions`) on a tabletop (`embodiswap.robots.sim.scene`), seen by an egocentric camera
 with EPIC-KITCHENS-like intrinsics and a little head motion. PyBullet's TinyRenderer draws each
 frame twice: with the hand (RGB, metric depth, segmentation) and without it (the hand-free
 background). No shadows are cast, so the two renders differ only where the hand is.
@@ -28,8 +28,8 @@ from embodiswap.robots._pybullet import pybullet, quiet_fds
 from embodiswap.robots.camera import PinholeCamera, look_at, render
 from embodiswap.robots.hand import NUM_KEYPOINTS, sample_hand_shape
 from embodiswap.robots.hand_body import HandBody
-from embodiswap.storage.sources.synthetic_actions import ACTIONS, Action
-from embodiswap.storage.sources.synthetic_scene import (
+from embodiswap.robots.sim.actions import ACTIONS, Action
+from embodiswap.robots.sim.scene import (
     M_HAND,
     M_WORLD,
     Builder,

@@ -5,8 +5,8 @@ import pytest
 
 from embodiswap.robots._pybullet import pybullet
 from embodiswap.robots.hand import sample_hand_shape
-from embodiswap.storage.sources.synthetic_actions import ACTIONS
-from embodiswap.storage.sources.synthetic_scene import Builder
+from embodiswap.robots.sim.actions import ACTIONS
+from embodiswap.robots.sim.scene import Builder
 
 U = np.linspace(0.0, 1.0, 21)
 

@@ -1,4 +1,5 @@
-"""Tabletop scenes for the synthetic source: table, room, lights, props and pose helpers.
+"""Tabletop scenes shared by the synthetic source and the simulated robot tasks: table, room,
+lights, props and pose helpers.
 
 Everything is built for a right-handed actor; a left-handed clip is the mirror image in the
 world x = 0 plane (`mirror_pose`). Props that are not mirror-symmetric (a door's hinge side, a

@@ -6,7 +6,7 @@ tool object is already grasped and ends when the action's post-condition holds (
 for pour; the knife through the object for cut; the object on the target for place).
 
 An action is built once (`build`) and then asked for the state at a clip phase u in [0, 1]
-(`state`). Poses are in the right-handed layout of `synthetic_scene`; the caller mirrors them
+(`state`). Poses are in the right-handed layout of `embodiswap.robots.sim.scene`; the caller mirrors them
 for a left hand. Motion is kinematic: objects move with the hand, nothing is simulated.
 """
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from embodiswap.robots.hand import HandShape, blend_poses
-from embodiswap.storage.sources.synthetic_scene import (
+from embodiswap.robots.sim.scene import (
     TABLE_Z,
     Builder,
     add_distractors,
