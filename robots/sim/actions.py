@@ -277,6 +277,7 @@ class Pour(Action):
                 parts.append(("box", (0.1, 0.1, 0.1), (0.07, 0.012, 0.008), (-self.vessel_r - 0.06, 0, vh - 0.01)))
             b.body(parts, make_T(t=self.vessel_c))
         self.floor_z = TABLE_Z + 0.008
+        self.vessel_kind, self.vessel_h = vessel, vh
         self.target_point = self.vessel_c + np.array([0, 0, vh * 0.5])
         self.keep_out.append((self.vessel_c[0], self.vessel_c[1], self.vessel_r + 0.03))
         # pieces: small cubes resting in the cup, released one by one as it tilts
@@ -386,6 +387,7 @@ class Cut(Action):
         board_c = np.array([rng.uniform(-0.06, 0.06), rng.uniform(0.08, 0.16), TABLE_Z])
         bw, bd, bt = rng.uniform(0.16, 0.22), rng.uniform(0.12, 0.16), rng.uniform(0.012, 0.02)
         b.body([("box", jitter(rng, WOODS[:3]), (bw, bd, bt / 2), (0, 0, bt / 2))], make_T(t=board_c))
+        self.board_c, self.board_half = board_c, np.array([bw, bd, bt / 2])
         top = TABLE_Z + bt
         name, kind, colour = FOOD[rng.integers(len(FOOD))]
         colour = jitter(rng, np.array([colour]), 0.05)
@@ -402,6 +404,7 @@ class Cut(Action):
         slice_w = rng.uniform(0.015, 0.03)
         self.x_cut = x_right - slice_w
         fy = board_c[1] + rng.uniform(-0.02, 0.02)
+        self.food_x, self.food_y, self.food_half_depth = (x_left, x_right), fy, r
 
         def piece(a: float, c: float):
             L = c - a
@@ -432,6 +435,7 @@ class Cut(Action):
         )
         self.prop_names[self.knife] = "knife"
         self.edge_below_origin = blade_h - 0.006
+        self.blade = (self.blade_start, self.blade_start + blade_l, blade_h)
         # the handle runs diagonally across the palm, blade out past the index knuckle
         # the knife's spine leans towards the back of the hand, so the knuckles face up
         d_h = np.array([0.64, 0.77, 0.0])
@@ -521,6 +525,7 @@ class Place(Action):
         self.path_wobble = wobble(rng, 0.012)
         self.grip = rng.uniform(0.3, 0.6)
         self.props.update(object=kind, target_radius_m=disc_r)
+        self.kind, self.disc_r, self.disc_c = kind, disc_r, tgt
         self.keep_out += [(tgt[0], tgt[1], disc_r + 0.03), (start[0], start[1], 0.08)]
         self.half_w = half_w
         add_distractors(b, rng, self.keep_out)

@@ -17,6 +17,7 @@ import numpy as np
 import pybullet_data
 
 from embodiswap.robots._pybullet import load_urdf
+from embodiswap.robots.camera import PinholeCamera, look_at
 from embodiswap.robots.hand_body import loft_mesh, quat_from_matrix
 
 TABLE_Z = 0.625
@@ -79,6 +80,57 @@ def smoothstep(u: np.ndarray | float) -> np.ndarray | float:
 def phase(u: float, start: float, end: float) -> float:
     """Smooth progress 0 -> 1 of a sub-motion that runs from `start` to `end` of the clip."""
     return float(smoothstep((u - start) / max(end - start, 1e-9)))
+
+
+EPIC_K = np.array([[1050.0, 0.0, 960.0], [0.0, 1050.0, 540.0], [0.0, 0.0, 1.0]])
+"""EPIC-KITCHENS-like intrinsics at 1920x1080 (pixels)."""
+
+
+def egocentric_camera(width: int, height: int) -> PinholeCamera:
+    """EPIC-like intrinsics (fx 1050 px at 1920x1080) centre-cropped to W:H, then scaled.
+
+    Cropping first keeps the pixels square when the aspect is not 16:9.
+    """
+    K = EPIC_K.copy()
+    cw, ch = 1920.0, 1080.0
+    aspect = width / height
+    if aspect < cw / ch:
+        new_w = ch * aspect
+        K[0, 2] -= (cw - new_w) / 2
+        cw = new_w
+    else:
+        new_h = cw / aspect
+        K[1, 2] -= (ch - new_h) / 2
+        ch = new_h
+    return PinholeCamera(K, int(round(cw)), int(round(ch))).scaled(width, height)
+
+
+class HeadMotion:
+    """The head above and behind the hand, looking ahead of it, swaying a little."""
+
+    def __init__(self, rng: np.random.Generator, focus: np.ndarray) -> None:
+        # at arm's length from the middle of the hand's path, looking down 50-70 degrees
+        dist, elev = rng.uniform(0.42, 0.52), np.deg2rad(rng.uniform(50, 70))
+        side = rng.uniform(-0.35, -0.12)  # the head is left of the right hand
+        self.eye0 = np.asarray(focus, dtype=np.float64) + dist * np.array([side, -np.cos(elev), np.sin(elev)])
+        self.look_ahead = np.array([rng.uniform(-0.03, 0.0), rng.uniform(0.02, 0.08), rng.uniform(-0.06, -0.02)])
+        self.follow = rng.uniform(0.4, 0.6)
+        self.focus0 = np.asarray(focus, dtype=np.float64)
+        self.freq = rng.uniform(0.2, 0.8, 6)
+        self.ph = rng.uniform(0, 2 * np.pi, 6)
+        self.amp = np.concatenate([rng.uniform(0.004, 0.015, 3), rng.uniform(0.003, 0.012, 3)])
+        self.roll0, self.roll_amp = rng.uniform(-0.06, 0.06), rng.uniform(0.005, 0.03)
+
+    def pose(self, t_s: float, hand_pos: np.ndarray) -> np.ndarray:
+        """T_world_camera at time t_s (seconds) with the hand at hand_pos (right-handed layout)."""
+        sway = self.amp * np.sin(2 * np.pi * self.freq * t_s + self.ph)
+        eye = self.eye0 + sway[:3]
+        target = self.focus0 + self.follow * (hand_pos - self.focus0) + self.look_ahead + sway[3:]
+        T = look_at(eye, target)
+        roll = self.roll0 + self.roll_amp * np.sin(2 * np.pi * self.freq[0] * t_s + self.ph[3])
+        T[:3, :3] = T[:3, :3] @ rot_axis([0, 0, 1], roll)
+        return T
+
 
 
 class Builder:

@@ -25,15 +25,18 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator
 
 from embodiswap.robots._pybullet import pybullet, quiet_fds
-from embodiswap.robots.camera import PinholeCamera, look_at, render
+from embodiswap.robots.camera import PinholeCamera, render
 from embodiswap.robots.hand import NUM_KEYPOINTS, sample_hand_shape
 from embodiswap.robots.hand_body import HandBody
 from embodiswap.robots.sim.actions import ACTIONS, Action
 from embodiswap.robots.sim.scene import (
+    EPIC_K,  # noqa: F401  (re-exported: the synthetic camera's intrinsics)
+    HeadMotion,
     M_HAND,
     M_WORLD,
     Builder,
     build_room,
+    egocentric_camera,
     mirror_pose,
     rot_axis,
     sample_lighting,
@@ -42,8 +45,6 @@ from embodiswap.robots.sim.scene import (
 GENERATOR_VERSION = "synthetic-1"
 """Changes whenever the generator would draw a different clip from the same settings."""
 
-EPIC_K = np.array([[1050.0, 0.0, 960.0], [0.0, 1050.0, 540.0], [0.0, 0.0, 1.0]])
-"""EPIC-KITCHENS-like intrinsics at 1920x1080 (pixels)."""
 
 # A keypoint is visible when the rendered surface at its pixel is the hand, at most
 # VISIBLE_DEPTH_M in front of the keypoint (or its depth beneath the skin, for the joints
@@ -150,25 +151,6 @@ def clip_id(action: str, index: int, settings: SynthSettings) -> str:
     """Deterministic clip id, e.g. ``synth-open-s3-000`` (``-left`` for a left hand)."""
     hand = "" if settings.hand == "right" else "-left"
     return f"synth-{action}-s{settings.seed}-{index:03d}{hand}"
-
-
-def egocentric_camera(width: int, height: int) -> PinholeCamera:
-    """EPIC-like intrinsics (fx 1050 px at 1920x1080) centre-cropped to W:H, then scaled.
-
-    Cropping first keeps the pixels square when the aspect is not 16:9.
-    """
-    K = EPIC_K.copy()
-    cw, ch = 1920.0, 1080.0
-    aspect = width / height
-    if aspect < cw / ch:
-        new_w = ch * aspect
-        K[0, 2] -= (cw - new_w) / 2
-        cw = new_w
-    else:
-        new_h = cw / aspect
-        K[1, 2] -= (ch - new_h) / 2
-        ch = new_h
-    return PinholeCamera(K, int(round(cw)), int(round(ch))).scaled(width, height)
 
 
 @dataclass(frozen=True)
@@ -300,33 +282,6 @@ def _rng(settings: SynthSettings, action: str, index: int) -> np.random.Generato
     return np.random.default_rng([settings.seed, zlib.crc32(action.encode()), index])
 
 
-class _HeadMotion:
-    """The head above and behind the hand, looking ahead of it, swaying a little."""
-
-    def __init__(self, rng: np.random.Generator, focus: np.ndarray) -> None:
-        # at arm's length from the middle of the hand's path, looking down 50-70 degrees
-        dist, elev = rng.uniform(0.42, 0.52), np.deg2rad(rng.uniform(50, 70))
-        side = rng.uniform(-0.35, -0.12)  # the head is left of the right hand
-        self.eye0 = np.asarray(focus, dtype=np.float64) + dist * np.array([side, -np.cos(elev), np.sin(elev)])
-        self.look_ahead = np.array([rng.uniform(-0.03, 0.0), rng.uniform(0.02, 0.08), rng.uniform(-0.06, -0.02)])
-        self.follow = rng.uniform(0.4, 0.6)
-        self.focus0 = np.asarray(focus, dtype=np.float64)
-        self.freq = rng.uniform(0.2, 0.8, 6)
-        self.ph = rng.uniform(0, 2 * np.pi, 6)
-        self.amp = np.concatenate([rng.uniform(0.004, 0.015, 3), rng.uniform(0.003, 0.012, 3)])
-        self.roll0, self.roll_amp = rng.uniform(-0.06, 0.06), rng.uniform(0.005, 0.03)
-
-    def pose(self, t_s: float, hand_pos: np.ndarray) -> np.ndarray:
-        """T_world_camera at time t_s (seconds) with the hand at hand_pos (right-handed layout)."""
-        sway = self.amp * np.sin(2 * np.pi * self.freq * t_s + self.ph)
-        eye = self.eye0 + sway[:3]
-        target = self.focus0 + self.follow * (hand_pos - self.focus0) + self.look_ahead + sway[3:]
-        T = look_at(eye, target)
-        roll = self.roll0 + self.roll_amp * np.sin(2 * np.pi * self.freq[0] * t_s + self.ph[3])
-        T[:3, :3] = T[:3, :3] @ rot_axis([0, 0, 1], roll)
-        return T
-
-
 MAX_WRIST_BEND_RAD = np.deg2rad(55.0)
 """The forearm leaves the wrist within this angle of the hand's long axis."""
 
@@ -381,7 +336,7 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
         act: Action = ACTIONS[action](rng, shape)
         act.build(b)
         room = build_room(b, rng)
-        head = _HeadMotion(rng, act.focus())
+        head = HeadMotion(rng, act.focus())
         # where the elbow hangs: beside and below the head, about hand height
         shoulder_offset = np.array([rng.uniform(0.12, 0.2), rng.uniform(-0.1, 0.0), -rng.uniform(0.40, 0.50)])
         l_fore = 0.26 * shape.scale
