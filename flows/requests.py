@@ -15,10 +15,14 @@ from embodiswap.tasks.settings import ACTIONS, PipelineSettings
 
 # Embedded defaults per source: synthetic clips carry exact ground truth; real video does not.
 DEFAULT_BACKENDS: dict[str, dict[str, str]] = {
-    "synthetic": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations"},
-    "dataset": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations"},
-    "video": {"segment": "grabcut", "hands": "mediapipe", "depth": "none", "inpaint": "temporal"},
+    "synthetic": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations",
+                  "camera": "annotations"},
+    "dataset": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations",
+                "camera": "annotations"},
+    "video": {"segment": "grabcut", "hands": "mediapipe", "depth": "none", "inpaint": "temporal", "camera": "vo"},
 }
+
+DEFAULT_BACKENDS["epic"] = DEFAULT_BACKENDS["manifest"] = DEFAULT_BACKENDS["video"]  # real video, by another door
 
 
 def parse_size(text: str | None) -> tuple[int, int] | None:
@@ -40,7 +44,7 @@ class RunRequest(BaseModel):
     """Path of the Zarr dataset to create or continue (e.g. data/kitchen.zarr)."""
     robot: str = "ur10_2f85"
     """Built-in robot name (see `embodiswap robots list`) or a path to a URDF."""
-    source: Literal["synthetic", "video", "dataset"] = "synthetic"
+    source: Literal["synthetic", "video", "dataset", "epic", "manifest"] = "synthetic"
     """Where clips come from: procedural synthetic demonstrations, a video file or image folder, or the clips already in the dataset."""
     actions: list[str] = Field(default_factory=lambda: ["open", "close", "pour", "cut", "place"])
     """Synthetic: the actions to make clips of."""
@@ -62,6 +66,22 @@ class RunRequest(BaseModel):
     """Video: horizontal field of view, used when no intrinsics file is given."""
     action: str | None = None
     """Video: the action the clip shows (open, close, pour, cut, place)."""
+    epic_root: str | None = None
+    """EPIC: the EPIC-KITCHENS-100 folder holding P01/videos/P01_01.MP4 or P01/rgb_frames/P01_01/."""
+    annotations: str | None = None
+    """EPIC: an official annotation CSV (EPIC_100_train.csv or EPIC_100_validation.csv); EPIC_100_verb_classes.csv is read beside it."""
+    verb_classes: str | None = None
+    """EPIC: EPIC_100_verb_classes.csv (default: the file of that name beside --annotations)."""
+    video_info: str | None = None
+    """EPIC: EPIC_100_video_info.csv, the frame rate of each video (else read from the video)."""
+    videos: list[str] = Field(default_factory=list)
+    """EPIC: only these video ids, e.g. P01_01,P01_02 (default: all)."""
+    participants: list[str] = Field(default_factory=list)
+    """EPIC: only these participants, e.g. P01 (default: all)."""
+    limit: int | None = None
+    """EPIC: at most this many clips, in the annotation file's order."""
+    manifest: str | None = None
+    """Manifest: a CSV with columns video, start_frame, stop_frame, action, hand (one clip per row)."""
     backend: list[str] = Field(default_factory=list)
     """Backends as STEP=NAME, e.g. hands=mediapipe,inpaint=opencv (defaults depend on the source)."""
     runner: Literal["threads", "dask"] = "threads"
@@ -94,6 +114,10 @@ class RunRequest(BaseModel):
                 raise ValueError("--source video needs --video PATH (an mp4 or a folder of images)")
             if self.action is not None and self.action not in ACTIONS:
                 raise ValueError(f"unknown action {self.action!r}; known: {', '.join(ACTIONS)}")
+        if self.source == "epic" and not (self.epic_root and self.annotations):
+            raise ValueError("--source epic needs --epic-root DIR and --annotations CSV (e.g. EPIC_100_validation.csv)")
+        if self.source == "manifest" and not self.manifest:
+            raise ValueError("--source manifest needs --manifest CSV (columns video, start_frame, stop_frame, action, hand)")
         if self.clips < 1 or self.workers < 1:
             raise ValueError("--clips and --workers must be at least 1")
         self.backend_choices()
@@ -146,6 +170,29 @@ def video_clips(req: RunRequest) -> list[dict[str, Any]]:
                                     size=parse_size(req.size), action=req.action or "place", hand=req.hand)]
 
 
+def epic_clips(req: RunRequest) -> list[dict[str, Any]]:
+    """One clip per kept EPIC-KITCHENS-100 narration (`storage.sources.epic`)."""
+    from embodiswap.storage.sources import epic
+
+    scan = epic.scan(epic.EpicRequest(
+        root=Path(req.epic_root), annotations=Path(req.annotations), video_info=Path(req.video_info) if req.video_info else None,
+        verb_classes=Path(req.verb_classes) if req.verb_classes else None,
+        videos=tuple(req.videos), participants=tuple(req.participants), actions=tuple(req.actions), limit=req.limit,
+        size=parse_size(req.size), hand=req.hand if req.hand != "auto" else "right",
+        intrinsics=Path(req.intrinsics) if req.intrinsics else None))
+    if not scan.entries:
+        raise epic.EpicError(f"no clip in {req.annotations} has one of the actions {', '.join(req.actions)} "
+                             f"(with these --videos/--participants). Fix: check the filters")
+    return scan.entries
+
+
+def manifest_clips(req: RunRequest) -> list[dict[str, Any]]:
+    """One clip per row of a manifest CSV (`storage.sources.manifest`)."""
+    from embodiswap.storage.sources import manifest
+
+    return manifest.scan(req.manifest, size=parse_size(req.size))
+
+
 def dataset_clips(req: RunRequest) -> list[dict[str, Any]]:
     from embodiswap.storage.dataset import Dataset
 
@@ -155,7 +202,8 @@ def dataset_clips(req: RunRequest) -> list[dict[str, Any]]:
 
 def clip_entries(req: RunRequest) -> list[dict[str, Any]]:
     """The clips a request covers; a continued dataset keeps the clips it already has."""
-    new = {"synthetic": synthetic_clips, "video": video_clips, "dataset": dataset_clips}[req.source](req)
+    new = {"synthetic": synthetic_clips, "video": video_clips, "dataset": dataset_clips, "epic": epic_clips,
+           "manifest": manifest_clips}[req.source](req)
     if req.source != "dataset" and Path(req.out).exists():
         from embodiswap.storage.dataset import Dataset
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -184,6 +185,144 @@ def _decode_av(path: Path, frames: slice | None) -> tuple[list[np.ndarray], floa
             "re-download or re-encode the video, or select frames before the damage with --frames 0:N",
         )
     return out, rate / step
+
+
+# ----------------------------------------------------------------------------- frame ranges
+
+
+@dataclass(frozen=True)
+class FrameRange:
+    """Frames `start`..`stop` (0-based, stop exclusive) of a video or a frames folder.
+
+    Attributes:
+        rgb: (T, H, W, 3) uint8 RGB, T = stop - start, resized when a size was asked for.
+        fps: frame rate of the source, frames per second.
+        source_size: (W, H) of the frames before any resize, pixels.
+        decoded: how many frames were decoded to get them (a seek lands on the keyframe before
+            `start`, so this is about `stop - start` plus one group of pictures, not `stop`).
+    """
+
+    rgb: np.ndarray
+    fps: float
+    source_size: tuple[int, int]
+    decoded: int
+
+
+def read_frame_range(
+    path: str | Path,
+    start: int,
+    stop: int,
+    size: tuple[int, int] | None = None,
+    *,
+    frame_files: Sequence[str | Path] | None = None,
+    folder_fps: float | None = None,
+) -> FrameRange:
+    """Decode only the frames `start`..`stop` (0-based, stop exclusive) of a long video.
+
+    A video file is seeked to the keyframe at or before `start` and decoded forward until
+    `stop`, so a few seconds out of a 30-minute EPIC-KITCHENS video cost a few seconds of
+    decoding, never a pass over the whole file. A folder of frames reads only the files of the
+    range (`frame_files`, or the folder's images in name order).
+
+    Args:
+        path: a video file or a folder of frame images.
+        start: first frame, 0-based.
+        stop: one past the last frame.
+        size: (width, height) to resize every frame to as it is decoded; None keeps the source size.
+        frame_files: for a folder, the files of frames `start`..`stop` in order (e.g. EPIC's
+            `frame_0000000001.jpg` names); None lists the folder.
+        folder_fps: frame rate of a folder of frames (a folder does not know its own).
+
+    Returns:
+        The frames and what decoding them cost (`FrameRange`).
+
+    Raises:
+        SourceError: missing file, an empty or negative range, a range past the video's end
+            (the message gives the video's frame count), an unreadable video or frame.
+    """
+    path = Path(path)
+    if stop <= start or start < 0:
+        raise SourceError(path, f"frame range {start}..{stop} is empty or negative", "give a start frame before the stop frame, counted from 0")
+    if not path.exists():
+        raise SourceError(path, "video file or frames folder does not exist", "check the dataset root and the video id")
+    if path.is_dir():
+        return _read_folder_range(path, start, stop, size, frame_files, folder_fps)
+    return _decode_av_range(path, start, stop, size)
+
+
+def _read_folder_range(path: Path, start: int, stop: int, size, frame_files, folder_fps) -> FrameRange:
+    if folder_fps is None:
+        raise SourceError(path, "a folder of frames has no frame rate of its own", "give the frame rate (EPIC: --video-info EPIC_100_video_info.csv)")
+    if frame_files is None:
+        files = list_images(path)
+        if stop > len(files):
+            raise SourceError(path, f"frames {start}..{stop - 1} asked for, but the folder has only {len(files)} frames",
+                              "check the clip's frame range against the folder")
+        frame_files = files[start:stop]
+    out = []
+    for f in frame_files:
+        f = Path(f)
+        if not f.is_file():
+            raise SourceError(f, f"frame file is missing (frames {start}..{stop - 1} of {path.name} asked for; "
+                              "a row past the end of the video, or an incomplete extraction)",
+                              "check the clip's frame range, or extract the frames again")
+        frame = read_image(f)
+        if not out:
+            h0, w0 = frame.shape[:2]
+        out.append(_resize(frame, size))
+    if size is None and len({f.shape for f in out}) > 1:
+        raise SourceError(path, "the frames have different sizes", "give a frame size (--size WxH)")
+    return FrameRange(rgb=np.stack(out), fps=float(folder_fps), source_size=(int(w0), int(h0)), decoded=len(out))
+
+
+def _decode_av_range(path: Path, start: int, stop: int, size) -> FrameRange:
+    import av
+
+    try:
+        container = av.open(str(path))
+    except (av.error.FFmpegError, OSError) as exc:
+        raise SourceError(path, f"cannot be opened as a video ({exc}); damaged, truncated or not a video",
+                          "re-download or re-copy the file, or re-encode it with ffmpeg") from exc
+    with container:
+        if not container.streams.video:
+            raise SourceError(path, "has no video stream", "point at a file with a video track")
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        rate = stream.average_rate or stream.guessed_rate
+        if not rate:
+            raise SourceError(path, "the video does not say its frame rate", "re-encode it with a constant frame rate")
+        tb = stream.time_base
+        t0 = stream.start_time or 0
+        source_size = (stream.codec_context.width, stream.codec_context.height)
+        total = stream.frames or (int(round(float(stream.duration * tb) * float(rate))) if stream.duration else None)
+        if total and start >= total:
+            raise SourceError(path, f"frames {start}..{stop - 1} asked for, but the video has {total} frames "
+                              f"({total / float(rate):.2f} s at {float(rate):.3f} fps)", "check the row's frame range against the video")
+        # seek by time to the keyframe at or before `start` (backward), then decode forward
+        target = t0 + int(math.floor(start / rate / tb))
+        if start > 0:
+            container.seek(target, stream=stream, backward=True, any_frame=False)
+        out: list[np.ndarray] = []
+        decoded = 0
+        try:
+            for frame in container.decode(stream):
+                decoded += 1
+                if frame.pts is None:
+                    continue
+                index = int(round(float((frame.pts - t0) * tb * rate)))
+                if index < start:
+                    continue
+                if index >= stop:
+                    break
+                out.append(_resize(frame.to_ndarray(format="rgb24"), size))
+        except av.error.FFmpegError as exc:
+            raise SourceError(path, f"decoding failed near frame {start + len(out)} ({exc}); the file is damaged or truncated",
+                              "re-download or re-encode the video") from exc
+    if len(out) < stop - start:
+        have = start + len(out)
+        raise SourceError(path, f"frames {start}..{stop - 1} asked for, but the video ends at frame {have - 1 if have else 0} "
+                          f"({total or have} frames)", "check the row's frame range against the video (a row past its end)")
+    return FrameRange(rgb=np.stack(out), fps=float(rate), source_size=source_size, decoded=decoded)
 
 
 # ----------------------------------------------------------------------------- intrinsics

@@ -54,12 +54,16 @@ def source_hash(source: dict[str, Any], clip_attrs: dict | None = None) -> str:
         if source.get("intrinsics"):
             files["intrinsics"] = file_digest(source["intrinsics"])
         return canonical_hash({"spec": {k: v for k, v in source.items() if k not in ("path", "intrinsics")}, **files})
+    if kind == "range":  # frames start..stop of a long video (EPIC-KITCHENS, a manifest): never hashed whole
+        from embodiswap.storage.sources import video_source
+
+        return canonical_hash({"spec": {k: v for k, v in source.items() if k != "path"}, "content": video_source.range_digest(source)})
     if kind == "dataset":
         h = (clip_attrs or {}).get("content_hash")
         if not h:
             raise ValueError("a clip already in the dataset must carry a content_hash attribute")
         return h
-    raise ValueError(f"unknown source kind {kind!r}; known: synthetic, video, dataset")
+    raise ValueError(f"unknown source kind {kind!r}; known: synthetic, video, range, dataset")
 
 
 def compute(ctx: StepContext) -> dict:
@@ -84,6 +88,10 @@ def compute(ctx: StepContext) -> dict:
 
         video_source.write_clip_arrays(ctx.clip, src)
         return {}
+    if kind == "range":
+        from embodiswap.storage.sources import video_source
+
+        return video_source.write_range_arrays(ctx.clip, src)
     raise ValueError(f"unknown source kind {kind!r}")
 
 

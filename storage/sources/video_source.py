@@ -78,3 +78,123 @@ def write_clip_arrays(clip: Clip, source: dict[str, Any]) -> None:
     # The probe's frame count can differ from what decodes (a short last GOP): the frames decide.
     clip.update_attrs(K=np.asarray(K).tolist(), size=[W, H], num_frames=int(T), fps=float(fps))
     clip.write_array("source/rgb", rgb)
+
+
+# ----------------------------------------------------------------------------- frame ranges of long videos
+#
+# A "range" clip is frames start..stop of a long video (or of a folder of extracted frames), as
+# the EPIC-KITCHENS and manifest sources make them: many clips per video, each decoded by a seek.
+# Its source spec (JSON, the ingest step's input):
+#   {"kind": "range", "layout": "video" | "frames", "path": file or folder, "start": 0-based,
+#    "stop": exclusive, "frame_name": "frame_{:010d}.jpg" (frames layout), "frame_base": 1,
+#    "size": [W, H] | None, "fps": float | None, "K": 3x3 at "K_size" [W, H] (scaled to the frames),
+#    "error": None | {"problem": why this clip cannot be made, "fix": what to do}}
+
+SPARSE_DIGEST_BYTES = 1 << 20
+
+
+def sparse_digest(path: str | Path) -> str:
+    """sha256 of a big file's size, first and last MiB (a 30-minute video is never read whole)."""
+    import hashlib
+
+    p = Path(path)
+    n = p.stat().st_size
+    h = hashlib.sha256(f"{p.name}:{n};".encode())
+    with open(p, "rb") as fh:
+        h.update(fh.read(SPARSE_DIGEST_BYTES))
+        if n > SPARSE_DIGEST_BYTES:
+            fh.seek(max(SPARSE_DIGEST_BYTES, n - SPARSE_DIGEST_BYTES))
+            h.update(fh.read())
+    return h.hexdigest()[:24]
+
+
+def range_frame_files(source: dict[str, Any]) -> list[Path]:
+    """The frame files of a frames-layout range clip, in order (its own list, or from the name pattern)."""
+    if source.get("frame_files"):
+        return [Path(f) for f in source["frame_files"]]
+    base = int(source.get("frame_base", 1))
+    name = source.get("frame_name", "frame_{:010d}.jpg")
+    folder = Path(source["path"])
+    return [folder / name.format(i + base) for i in range(int(source["start"]), int(source["stop"]))]
+
+
+def range_digest(source: dict[str, Any]) -> str:
+    """The content part of a range clip's hash: the video's sparse digest, or the range's frame files."""
+    import hashlib
+
+    if source.get("error"):
+        return "error"
+    if source["layout"] == "video":
+        return sparse_digest(source["path"])
+    h = hashlib.sha256()
+    for f in range_frame_files(source):
+        h.update(f.name.encode())
+        h.update(f.read_bytes() if f.is_file() else b"<missing>")
+    return h.hexdigest()[:24]
+
+
+def probe_source(path: str | Path, *, folder_first: Path | None = None) -> tuple[int, int, int, float]:
+    """(width, height, frame count, fps) of a video, or of a frames folder from its first frame
+    (count: the folder's image count; fps 0: unknown)."""
+    path = Path(path)
+    if path.is_dir():
+        first = folder_first if folder_first is not None and folder_first.is_file() else None
+        files = None
+        if first is None:
+            files = vio.list_images(path)
+            if not files:
+                raise vio.SourceError(path, "frames folder has no images", "extract the video's frames into it, or use the videos/ layout")
+            first = files[0]
+        h, w = vio.read_image(first).shape[:2]
+        count = len(files) if files is not None else sum(1 for f in path.iterdir() if f.suffix.lower() in vio.IMAGE_SUFFIXES)
+        return w, h, count, 0.0
+    return _probe(path)
+
+
+def range_entry(clip_id: str, *, layout: str, path: str | Path, start: int, stop: int, action: str, hand: str,
+                source_name: str, fps: float | None, K: np.ndarray, K_size: tuple[int, int],
+                size: tuple[int, int] | None, source_size: tuple[int, int], extra: dict[str, Any],
+                frame_name: str = "frame_{:010d}.jpg", frame_base: int = 1) -> dict[str, Any]:
+    """The entry of a range clip: id, source spec and attributes (size and K follow `size`)."""
+    W, H = size or source_size
+    K_frames = vio.scale_intrinsics(np.asarray(K, dtype=np.float64), tuple(K_size), (W, H)) if tuple(K_size) != (W, H) else np.asarray(K, dtype=np.float64)
+    source = {"kind": "range", "layout": layout, "path": str(Path(path).resolve()), "start": int(start), "stop": int(stop),
+              "size": [W, H] if size else None, "fps": fps, "K": np.asarray(K).tolist(), "K_size": list(K_size),
+              "action": action, "hand": hand, "error": None}
+    if layout == "frames":
+        source |= {"frame_name": frame_name, "frame_base": frame_base}
+    attrs = ClipAttrs(source=source_name, action=action, hand=hand, fps=float(fps or 30.0), K=K_frames.tolist(), size=(W, H),
+                      num_frames=int(stop - start), extra={"hand_requested": hand, **extra})
+    return {"clip_id": clip_id, "source": source, "attrs": attrs.model_dump(mode="json")}
+
+
+def error_entry(clip_id: str, problem: str, fix: str, *, action: str, hand: str, source_name: str,
+                extra: dict[str, Any]) -> dict[str, Any]:
+    """A clip that cannot be made (missing video, bad row, ...): its ingest step fails with the
+    problem and its fix, recorded on the clip, and the other clips go on."""
+    message = f"{problem}. Fix: {fix}"
+    attrs = ClipAttrs(source=source_name, action=action if action else "place", hand=hand if hand in ("left", "right") else "right",
+                      fps=30.0, K=np.eye(3).tolist(), size=(1, 1), num_frames=1, extra={"source_error": message, **extra})
+    return {"clip_id": clip_id, "source": {"kind": "range", "error": {"problem": problem, "fix": fix}},
+            "attrs": attrs.model_dump(mode="json")}
+
+
+def write_range_arrays(clip: Clip, source: dict[str, Any]) -> dict[str, Any]:
+    """Decode only the clip's frames (a seek) and write `source/rgb`; returns what it cost.
+
+    Raises:
+        SourceError: the clip's recorded source error, or what decoding found (missing file,
+            a range past the video's end, an unreadable frame).
+    """
+    if source.get("error"):
+        raise vio.SourceError(None, source["error"]["problem"], source["error"]["fix"])
+    size = tuple(source["size"]) if source.get("size") else None
+    files = range_frame_files(source) if source["layout"] == "frames" else None
+    got = vio.read_frame_range(source["path"], int(source["start"]), int(source["stop"]), size, frame_files=files,
+                               folder_fps=source.get("fps"))
+    T, H, W = got.rgb.shape[:3]
+    K = vio.scale_intrinsics(np.asarray(source["K"], dtype=np.float64), tuple(source["K_size"]), (W, H))
+    fps = float(source.get("fps") or got.fps)
+    clip.update_attrs(K=K.tolist(), size=[W, H], num_frames=int(T), fps=fps)
+    clip.write_array("source/rgb", got.rgb)
+    return {"ingest_decoded_frames": got.decoded}
