@@ -13,15 +13,6 @@ from typing import Protocol
 
 import numpy as np
 
-# The MANO / OpenPose order of the 21 hand keypoints (PAPER.md section 2), defined once with
-# the hand model that makes them.
-from embodiswap.robots.hand import KEYPOINT_NAMES  # noqa: E402
-
-# Bones of the hand skeleton, as pairs of keypoint indices (for drawing).
-HAND_BONES: tuple[tuple[int, int], ...] = tuple(
-    (0 if j % 4 == 1 else j - 1, j) for j in range(1, 21)
-)
-
 
 @dataclass(frozen=True)
 class ClipFrames:
@@ -59,7 +50,7 @@ class HandTrack:
     """The dominant hand over a clip, and the camera motion.
 
     Attributes:
-        keypoints_2d: (T, 21, 2) float32, pixels.
+        keypoints_2d: (T, 21, 2) float32, pixels, in the order of `robots.geometry.KEYPOINT_NAMES`.
         keypoints_3d: (T, 21, 3) float32, metres, camera frame.
         valid: (T,) bool, a hand was found in the frame.
         camera_pose: (T, 4, 4) float64, T_world_camera (identity when unknown).

@@ -115,6 +115,15 @@ def rot_log(R: np.ndarray) -> np.ndarray:
     return out.reshape(shape + (3,))
 
 
+def slerp_rotation(R0: np.ndarray, R1: np.ndarray, t: float) -> np.ndarray:
+    """Rotation (3, 3) a fraction `t` of the geodesic way from R0 to R1 (3, 3): R0 exp(t log(R0^T R1))."""
+    w = rot_log(R0.T @ R1) * t
+    angle = np.linalg.norm(w)
+    if angle < 1e-12:
+        return np.array(R0, dtype=np.float64, copy=True)
+    return R0 @ rot_axis(w, angle)
+
+
 def frame_from_xz(x, z_hint) -> np.ndarray:
     """Rotation (3, 3) whose x column is `x` (3,) and whose z column is as close to `z_hint` as possible.
 

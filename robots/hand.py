@@ -1,8 +1,8 @@
 """A procedural human hand: shape, finger poses and forward kinematics (pure numpy).
 
-The hand has 21 keypoints in the MANO/OpenPose order of PAPER.md section 2:
-0 wrist; 1-4 thumb CMC, MCP, IP, tip; 5-8 index MCP, PIP, DIP, tip; 9-12 middle;
-13-16 ring; 17-20 pinky.
+The hand has 21 keypoints in the MANO/OpenPose order of PAPER.md section 2 (0 wrist; 1-4 thumb
+CMC, MCP, IP, tip; 5-8 index; 9-12 middle; 13-16 ring; 17-20 pinky), defined once with their
+names and bones in `embodiswap.robots.geometry`.
 
 Hand frame (`T_world_hand` is its pose; origin at the wrist keypoint):
 x points from the wrist to the middle knuckle (distal), z out of the back of the hand
@@ -23,20 +23,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-NUM_KEYPOINTS = 21
-KEYPOINT_NAMES = (
-    "wrist",
-    "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
-    "index_mcp", "index_pip", "index_dip", "index_tip",
-    "middle_mcp", "middle_pip", "middle_dip", "middle_tip",
-    "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
-    "pinky_mcp", "pinky_pip", "pinky_dip", "pinky_tip",
-)  # fmt: skip
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
-# Keypoint index of each finger's first joint; the next three follow it.
-FINGER_BASE = (1, 5, 9, 13, 17)
-# (parent, child) keypoint pairs of the 15 phalanges (thumb metacarpal counted as a phalanx).
-BONES = tuple((b + i, b + i + 1) for b in FINGER_BASE for i in range(3))
+from embodiswap.robots.geometry import (
+    FINGER_BASE,
+    FINGER_BONES,
+    NUM_KEYPOINTS,
+    frame_from_xz,
+    rot_y,
+    rot_z,
+    slerp_rotation,
+)
 
 # --- template of an adult right hand, scale 1 (metres), hand length about 0.185 m ---------
 # Knuckle (MCP, or thumb CMC) positions in the hand frame.
@@ -79,45 +74,10 @@ WRIST_HALF_THICKNESS = 0.0115
 THENAR_HALF_THICKNESS = 0.0125
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _frame(x: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
-    """Rotation with first column x and third column as close to z_hint as possible."""
-    x = _unit(np.asarray(x, float))
-    z = _unit(z_hint - np.dot(z_hint, x) * x)
-    return np.stack([x, np.cross(z, x), z], axis=1)
-
-
 # Thumb base frames: at rest the thumb points distal-radial; opposed it swings across the
 # palm (towards the middle finger) with its pad facing the finger pads.
-_THUMB_REST = _frame(np.array([0.68, 0.68, -0.28]), np.array([-0.10, 0.45, 0.89]))
-_THUMB_OPPOSED = _frame(np.array([0.70, 0.05, -0.72]), np.array([0.10, 0.95, 0.10]))
-
-
-def rot_y(a: float) -> np.ndarray:
-    """Rotation by `a` radians about y."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    """Rotation by `a` radians about z."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _slerp_rot(R0: np.ndarray, R1: np.ndarray, t: float) -> np.ndarray:
-    """Rotation a fraction t of the way from R0 to R1 (geodesic)."""
-    R = R0.T @ R1
-    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
-    if angle < 1e-9:
-        return R0.copy()
-    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2 * np.sin(angle))
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    a = t * angle
-    return R0 @ (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K)
+_THUMB_REST = frame_from_xz(np.array([0.68, 0.68, -0.28]), np.array([-0.10, 0.45, 0.89]))
+_THUMB_OPPOSED = frame_from_xz(np.array([0.70, 0.05, -0.72]), np.array([0.10, 0.95, 0.10]))
 
 
 @dataclass(frozen=True)
@@ -289,18 +249,18 @@ def hand_chain(shape: HandShape, angles: np.ndarray) -> tuple[np.ndarray, np.nda
         angles: (5, 4) finger angles (see the module docstring).
 
     Returns:
-        keypoints (21, 3) in the hand frame, metres; bone rotations (15, 3, 3) in `BONES`
+        keypoints (21, 3) in the hand frame, metres; bone rotations (15, 3, 3) in `FINGER_BONES`
         order, each with x along the bone and z on its back (nail side).
     """
     angles = np.asarray(angles, dtype=np.float64).reshape(5, 4)
     m = np.diag([1.0, shape.mirror, 1.0])
     lengths, base = shape.bone_lengths_m, shape.base_positions_m
     kp = np.zeros((NUM_KEYPOINTS, 3))
-    frames = np.zeros((len(BONES), 3, 3))
+    frames = np.zeros((len(FINGER_BONES), 3, 3))
     for f, b in enumerate(FINGER_BASE):
         a = angles[f]
         if f == 0:
-            R = _slerp_rot(_THUMB_REST, _THUMB_OPPOSED, float(np.clip(a[0], 0.0, 1.0))) @ rot_y(a[1])
+            R = slerp_rotation(_THUMB_REST, _THUMB_OPPOSED, float(np.clip(a[0], 0.0, 1.0))) @ rot_y(a[1])
         else:
             R = rot_z(_SPLAY[f] + a[0]) @ rot_y(a[1])
         # Mirror the right-hand chain into a left one: M R M keeps it a rotation, and

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from embodiswap.robots.geometry import FINGER_BONES, quat_from_matrix
 from embodiswap.robots.hand import (
-    BONES,
     THENAR_HALF_THICKNESS,
     TIP_TAPER,
     WRIST_HALF_THICKNESS,
@@ -21,25 +21,6 @@ from embodiswap.robots.hand import (
 
 # Where hidden bodies go: far below the floor, outside any camera's far plane.
 _HIDDEN = (0.0, 0.0, -100.0)
-
-
-def quat_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
-    """PyBullet quaternion (x, y, z, w) of a (3, 3) rotation."""
-    R = np.asarray(R, dtype=np.float64)
-    t = np.trace(R)
-    if t > 0:
-        s = 2.0 * np.sqrt(t + 1.0)
-        q = (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-    q = np.asarray(q, dtype=np.float64)
-    return tuple(float(v) for v in q / np.linalg.norm(q))
 
 
 def loft_mesh(
@@ -255,11 +236,11 @@ class HandBody:
         q = quat_from_matrix(Tf[:3, :3])
         for body in (self.forearm_id, self.sleeve_id):
             pb.resetBasePositionAndOrientation(body, Tf[:3, 3].tolist(), q, physicsClientId=c)
-        for body, (a, b), R in zip(self.bone_ids, BONES, frames):
+        for body, (a, b), R in zip(self.bone_ids, FINGER_BONES, frames):
             pb.resetBasePositionAndOrientation(body, kp[a].tolist(), quat_from_matrix(T[:3, :3] @ R), physicsClientId=c)
         for f, body in enumerate(self.nail_ids):
             bone = 3 * f + 2
-            a = BONES[bone][0]
+            a = FINGER_BONES[bone][0]
             pb.resetBasePositionAndOrientation(
                 body, kp[a].tolist(), quat_from_matrix(T[:3, :3] @ frames[bone]), physicsClientId=c
             )

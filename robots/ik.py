@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from embodiswap.robots._geometry import quat_xyzw, rot_log
+from embodiswap.robots.geometry import quat_from_matrix, rot_log
 from embodiswap.robots.robot import Robot
 from embodiswap.robots.spec import IKSettings
 
@@ -116,7 +116,7 @@ class _Solver:
         """PyBullet IK seeded from q_seed; returns arm joints (J,) inside the limits."""
         pb = self.pb
         T_root = self.T_root_base @ T_target
-        quat = quat_xyzw(T_root[:3, :3])
+        quat = quat_from_matrix(T_root[:3, :3])
         self.set_q(q_seed)
         rest = np.zeros(len(self.movable))
         rest[self.arm_slot] = q_seed

@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from embodiswap.robots._geometry import quat_xyzw
+from embodiswap.robots.geometry import quat_from_matrix
 from embodiswap.robots._pybullet import load_urdf, pybullet, quiet_fds
 from embodiswap.robots.camera import PinholeCamera, render
 from embodiswap.robots.robot import Robot
@@ -137,7 +137,7 @@ class RobotRenderer:
         """Put the robot at base pose T_world_base (4, 4) with arm joints (J,) and gripper aperture (m)."""
         pb, c = self.pb, self.client
         T_world_com = np.asarray(T_world_base, dtype=np.float64) @ self._T_base_root @ self._T_root_com
-        pb.resetBasePositionAndOrientation(self.body, T_world_com[:3, 3].tolist(), quat_xyzw(T_world_com[:3, :3]).tolist(), physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.body, T_world_com[:3, 3].tolist(), quat_from_matrix(T_world_com[:3, :3]).tolist(), physicsClientId=c)
         joints = np.asarray(joints, dtype=np.float64).reshape(-1)
         if len(joints) != len(self.arm):
             raise ValueError(f"{len(joints)} joint values for {len(self.arm)} arm joints {self.robot.joint_names}")

@@ -12,6 +12,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from embodiswap.robots.geometry import slerp_rotation
+
 
 @dataclass(frozen=True)
 class RetargetResult:
@@ -112,24 +114,12 @@ class SmoothingSettings(BaseModel):
     """one_euro: cutoff of the speed estimate."""
 
 
-def _slerp_R(R0: np.ndarray, R1: np.ndarray, t: float) -> np.ndarray:
-    from embodiswap.robots._geometry import rot_log
-
-    w = rot_log((R0.T @ R1)[None])[0] * t
-    ang = np.linalg.norm(w)
-    if ang < 1e-12:
-        return R0.copy()
-    k = w / ang
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return R0 @ (np.eye(3) + np.sin(ang) * Kx + (1 - np.cos(ang)) * Kx @ Kx)
-
-
 def _ema(T: np.ndarray, alphas: np.ndarray) -> np.ndarray:
     out = T.copy()
     for t in range(1, len(T)):
         a = alphas[t]
         out[t, :3, 3] = out[t - 1, :3, 3] + a * (T[t, :3, 3] - out[t - 1, :3, 3])
-        out[t, :3, :3] = _slerp_R(out[t - 1, :3, :3], T[t, :3, :3], a)
+        out[t, :3, :3] = slerp_rotation(out[t - 1, :3, :3], T[t, :3, :3], a)
     return out
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from embodiswap.models.protocols import HAND_BONES
+from embodiswap.robots.geometry import HAND_BONES
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "inspect"

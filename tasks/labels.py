@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from embodiswap.models.policy.geometry import relative_pose_label
+from embodiswap.robots.geometry import relative_pose_label
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "labels"

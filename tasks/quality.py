@@ -30,7 +30,7 @@ def settings_of(settings) -> dict:
 
 def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Translation (m) and rotation (deg) differences between pose arrays (N, 4, 4)."""
-    from embodiswap.models.policy.geometry import geodesic_deg
+    from embodiswap.robots.geometry import geodesic_deg
 
     dt = np.linalg.norm(T_a[:, :3, 3] - T_b[:, :3, 3], axis=-1)
     return dt, geodesic_deg(T_a[:, :3, :3], T_b[:, :3, :3])
@@ -84,7 +84,7 @@ def compute(ctx: StepContext) -> dict:
     lab_est, v_est = ctx.read("labels/relative_pose"), ctx.read("labels/valid")
     lv = v_true & v_est
     if lv.any():
-        from embodiswap.models.policy.geometry import label_to_pose
+        from embodiswap.robots.geometry import label_to_pose
 
         lt, lr = pose_errors(label_to_pose(lab_est[lv].astype(np.float64)), label_to_pose(lab_true[lv].astype(np.float64)))
         out["label_trans_err_mm"], out["label_rot_err_deg"] = _stat(lt * 1000), _stat(lr)

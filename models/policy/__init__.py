@@ -9,7 +9,8 @@ Modules, all pure torch / numpy (no Prefect, no paths but those passed in):
 - `convnets`: plain-torch ResNet-50, R3D-18 and ViT for the adapter backbones.
 - `probe`: the attention probe and the per-action input modes (proprio, location).
 - `policy`: `Policy`, `PolicySpec`, `TrainSettings` (the paper's recipe) and the training step.
-- `geometry`: 6D rotations, relative-pose labels, geodesic error, horizontal-flip mirroring.
+- `mirror`: horizontal-flip mirroring of labels, poses, points and intrinsics (the pose maths
+  itself is `embodiswap.robots.geometry`).
 - `augment`: random resized crop + flip with the intrinsics they imply.
 - `data`: the torch Dataset over labelled clips and the split by clip.
 - `metrics`: translation / rotation errors and the no-motion and train-mean baselines.

@@ -6,7 +6,7 @@ frame (the gripper poses, their relative transform, the action location), is unc
 changes, and `Augmented.K` carries the new one for anything that projects.
 
 A horizontal flip is different: it shows the mirror image of the scene, so the label, the
-proprioception and the location are mirrored too (`geometry.flip_*`, which keep rotations proper).
+proprioception and the location are mirrored too (`mirror.flip_*`, which keep rotations proper).
 Colour augmentation is left out on purpose: the paper reports it hurts.
 
 The crop follows torchvision's RandomResizedCrop (the likeliest code behind the paper): area
@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 
-from embodiswap.models.policy.geometry import flip_intrinsics, flip_label, flip_point, flip_pose
+from embodiswap.models.policy.mirror import flip_intrinsics, flip_label, flip_point, flip_pose
 
 
 class AugmentSettings(BaseModel):

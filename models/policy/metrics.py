@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from embodiswap.models.policy.geometry import IDENTITY_6D, geodesic_deg, sixd_to_matrix
+from embodiswap.robots.geometry import IDENTITY_6D, geodesic_deg, sixd_to_matrix
 
 
 @dataclass(frozen=True)

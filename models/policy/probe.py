@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
-from embodiswap.models.policy.geometry import IDENTITY_6D
+from embodiswap.robots.geometry import IDENTITY_6D
 from embodiswap.models.policy.vjepa import Block
 
 

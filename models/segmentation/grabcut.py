@@ -16,9 +16,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from embodiswap.models.protocols import HAND_BONES, ClipFrames, HandTrack
-
-WRIST, INDEX_MCP, MIDDLE_MCP, PINKY_MCP = 0, 5, 9, 17
+from embodiswap.models.protocols import ClipFrames, HandTrack
+from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 
 class GrabCutMask:

@@ -29,6 +29,7 @@ import numpy as np
 from embodiswap.models.optional import require
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.models.weights import require_weights
+from embodiswap.robots.geometry import MIDDLE_MCP, WRIST
 
 WHAT = "the SAM2 segmentation backend"
 SOURCE = (
@@ -37,7 +38,6 @@ SOURCE = (
 )
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
-WRIST, MIDDLE_MCP = 0, 9
 PROMPTS = ("points", "points+box", "box")
 MODES = ("video", "image")
 

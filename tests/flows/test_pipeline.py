@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from embodiswap.models.policy.geometry import apply_label
+from embodiswap.robots.geometry import apply_label
 from embodiswap.storage.dataset import Dataset
 from embodiswap.tasks.dag import STEP_NAMES
 from embodiswap.tasks.inspect import recording_path

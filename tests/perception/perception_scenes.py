@@ -87,7 +87,7 @@ def drawn_hand(
     Returns:
         rgb (H, W, 3) uint8 and the true mask (H, W) bool.
     """
-    from embodiswap.models.protocols import HAND_BONES
+    from embodiswap.robots.geometry import HAND_BONES
 
     H, W = background.shape[:2]
     img = background.copy()

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from embodiswap.models.policy.augment import AugmentSettings, augment
-from embodiswap.models.policy.geometry import flip_label, flip_point, flip_pose
+from embodiswap.models.policy.mirror import flip_label, flip_point, flip_pose
 
 H, W = 240, 320
 K = np.array([[300.0, 0, 161.0], [0, 300.0, 118.0], [0, 0, 1]])

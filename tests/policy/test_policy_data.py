@@ -11,7 +11,7 @@ from torch.utils.data import DataLoader
 
 from embodiswap.models.policy.augment import AugmentSettings
 from embodiswap.models.policy.data import PolicyFrames, split_by_clip
-from embodiswap.models.policy.geometry import flip_label, flip_point, flip_pose
+from embodiswap.models.policy.mirror import flip_label, flip_point, flip_pose
 
 
 @dataclass(frozen=True)

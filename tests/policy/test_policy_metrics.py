@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from embodiswap.models.policy.geometry import matrix_to_6d, rotation_about
+from embodiswap.robots.geometry import matrix_to_6d, rot_axis
 from embodiswap.models.policy.metrics import (
     errors_with_baselines,
     no_motion_prediction,
@@ -17,7 +17,7 @@ from embodiswap.models.policy.metrics import (
 )
 
 ID6 = [1.0, 0, 0, 0, 1.0, 0]
-RZ90 = list(matrix_to_6d(rotation_about([0, 0, 1], math.pi / 2)))  # columns (0,1,0), (-1,0,0)
+RZ90 = list(matrix_to_6d(rot_axis([0, 0, 1], math.pi / 2)))  # columns (0,1,0), (-1,0,0)
 
 
 @pytest.fixture

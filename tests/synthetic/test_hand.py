@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
+from embodiswap.robots.geometry import FINGER_BONES as BONES
+from embodiswap.robots.geometry import KEYPOINT_NAMES, NUM_KEYPOINTS
 from embodiswap.robots.hand import (
-    BONES,
-    KEYPOINT_NAMES,
-    NUM_KEYPOINTS,
     POSES,
     HandShape,
     blend_poses,

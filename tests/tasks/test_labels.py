@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from embodiswap.models.policy.geometry import apply_label, rotation_about
+from embodiswap.robots.geometry import apply_label, rot_axis
 from embodiswap.tasks.labels import REASONS, compute_labels, lookahead_frames
 
 
@@ -15,7 +15,7 @@ def _pose(R, t):
 def test_label_is_the_future_pose_in_the_current_frame():
     rng = np.random.default_rng(0)
     T = 8
-    poses = np.stack([_pose(rotation_about(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
+    poses = np.stack([_pose(rot_axis(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
     rel, valid, reason = compute_labels(poses, np.ones(T, bool), np.ones(T, bool), k=3)
     assert valid.tolist() == [True] * 5 + [False] * 3
     assert all(REASONS[r] == "future beyond the clip" for r in reason[5:])

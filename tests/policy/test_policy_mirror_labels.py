@@ -8,17 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from embodiswap.models.policy.geometry import (
+from embodiswap.models.policy.mirror import flip_intrinsics, flip_label, flip_point, flip_pose
+from embodiswap.robots.geometry import (
     apply_label,
-    flip_intrinsics,
-    flip_label,
-    flip_point,
-    flip_pose,
     geodesic_deg,
     label_to_pose,
     matrix_to_6d,
     relative_pose_label,
-    rotation_about,
+    rot_axis,
     sixd_to_matrix,
 )
 
@@ -53,8 +50,8 @@ def test_6d_round_trip_numpy_and_torch():
 
 
 def test_label_of_known_motion_and_applying_it():
-    T_cur = make_pose(rotation_about([0, 0, 1], math.pi / 2), [0.1, 0.0, 0.5])
-    T_fut = T_cur @ make_pose(rotation_about([1, 0, 0], math.radians(30)), [0.02, -0.01, 0.03])
+    T_cur = make_pose(rot_axis([0, 0, 1], math.pi / 2), [0.1, 0.0, 0.5])
+    T_fut = T_cur @ make_pose(rot_axis([1, 0, 0], math.radians(30)), [0.02, -0.01, 0.03])
     label = relative_pose_label(T_cur, T_fut)
     np.testing.assert_allclose(label[:3], [0.02, -0.01, 0.03], atol=1e-12)
     c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
@@ -66,7 +63,7 @@ def test_label_of_known_motion_and_applying_it():
 
 
 def test_geodesic_degrees_batched_torch():
-    R = torch.as_tensor(np.stack([rotation_about([0, 1, 0], math.radians(a)) for a in (0, 45, 90, 180)]))
+    R = torch.as_tensor(np.stack([rot_axis([0, 1, 0], math.radians(a)) for a in (0, 45, 90, 180)]))
     torch.testing.assert_close(geodesic_deg(R, torch.eye(3, dtype=R.dtype).expand(4, 3, 3)), torch.tensor([0.0, 45.0, 90.0, 180.0], dtype=R.dtype), atol=1e-4, rtol=0)
 
 
