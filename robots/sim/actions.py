@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from embodiswap.robots.geometry import frame_from_xz, make_T, rot_axis, rot_z
 from embodiswap.robots.hand import HandShape, blend_poses
 from embodiswap.robots.sim.scene import (
     TABLE_Z,
@@ -23,12 +24,8 @@ from embodiswap.robots.sim.scene import (
     add_distractors,
     bowl_mesh,
     cup_mesh,
-    frame_from_xz,
     jitter,
-    make_T,
     phase,
-    rot_axis,
-    rot_z,
     smoothstep,
 )
 

@@ -18,7 +18,8 @@ import pybullet_data
 
 from embodiswap.robots._pybullet import load_urdf
 from embodiswap.robots.camera import PinholeCamera, look_at
-from embodiswap.robots.hand_body import loft_mesh, quat_from_matrix
+from embodiswap.robots.geometry import make_T, quat_from_matrix, rot_axis, rot_z
+from embodiswap.robots.hand_body import loft_mesh
 
 TABLE_Z = 0.625
 """Height of the table top (pybullet_data's table.urdf), metres."""
@@ -29,38 +30,6 @@ HIDDEN = (0.0, 0.0, -100.0)
 # World mirror x -> -x (left-handed clips), and the hand's own mirror y -> -y.
 M_WORLD = np.diag([-1.0, 1.0, 1.0])
 M_HAND = np.diag([1.0, -1.0, 1.0])
-
-
-def make_T(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
-    """A (4, 4) transform from a rotation and a translation."""
-    T = np.eye(4)
-    if R is not None:
-        T[:3, :3] = R
-    if t is not None:
-        T[:3, 3] = t
-    return T
-
-
-def rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by `angle` radians about `axis` (Rodrigues)."""
-    a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-
-
-def rot_z(angle: float) -> np.ndarray:
-    """Rotation about world z."""
-    return rot_axis([0.0, 0.0, 1.0], angle)
-
-
-def frame_from_xz(x: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
-    """Rotation whose x column is `x` and whose z column is as close to `z_hint` as possible."""
-    x = np.asarray(x, dtype=np.float64)
-    x = x / np.linalg.norm(x)
-    z = np.asarray(z_hint, dtype=np.float64) - np.dot(z_hint, x) * x
-    z /= np.linalg.norm(z)
-    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 def mirror_pose(T: np.ndarray, local_mirror: np.ndarray = M_WORLD) -> np.ndarray:

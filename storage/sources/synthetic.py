@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, field_validator
 
 from embodiswap.robots._pybullet import pybullet, quiet_fds
 from embodiswap.robots.camera import PinholeCamera, render
+from embodiswap.robots.geometry import rot_axis
 from embodiswap.robots.hand import NUM_KEYPOINTS, sample_hand_shape
 from embodiswap.robots.hand_body import HandBody
 from embodiswap.robots.sim.actions import ACTIONS, Action
@@ -38,7 +39,6 @@ from embodiswap.robots.sim.scene import (
     build_room,
     egocentric_camera,
     mirror_pose,
-    rot_axis,
     sample_lighting,
 )
 
