@@ -15,6 +15,7 @@ from typing import Any
 
 from prefect import flow
 
+from embodiswap.storage import boundaries
 from embodiswap.storage.dataset import ClipAttrs, Dataset
 from embodiswap.tasks.base import StepJob
 from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
@@ -43,7 +44,9 @@ def process_clip(ds: Dataset, clip_id: str, source: dict[str, Any], settings: Pi
     step's marker already held its key when it was submitted.
     """
     clip = ds.clip(clip_id)
-    keys = clip_keys(clip.attrs["content_hash"], settings)
+    b = boundaries.clip_boundary(ds.path, clip_id)
+    boundary = b.key_part() if b is not None else None
+    keys = clip_keys(clip.attrs["content_hash"], settings, boundary)
     markers = clip.steps()
     dump = settings.model_dump(mode="json")
     futures: dict[str, Any] = {}
@@ -53,7 +56,7 @@ def process_clip(ds: Dataset, clip_id: str, source: dict[str, Any], settings: Pi
         done = marker is not None and marker.status == "done" and marker.key == keys[step]
         task = mod.task if done else mod.task.with_options(refresh_cache=True)
         job = StepJob(dataset=str(ds.path), clip_id=clip_id, step=step, key=keys[step], settings=dump,
-                      source=source if step == "ingest" else {})
+                      source=source if step == "ingest" else ({"boundary": boundary} if step == "labels" and boundary else {}))
         ups = [futures[u][0] for u in mod.UPSTREAM if u in futures]
         futures[step] = (task.submit(job, *ups), done)
     return futures

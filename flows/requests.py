@@ -210,4 +210,12 @@ def clip_entries(req: RunRequest) -> list[dict[str, Any]]:
         have = {e["clip_id"] for e in new}
         new += [{"clip_id": c, "source": {"kind": "dataset"}, "attrs": None}
                 for c in Dataset.open(req.out).clip_ids() if c not in have]
+    if Path(req.out).exists():  # a Therblig boundary's dominant hand is the clip's hand (storage/boundaries.py)
+        from embodiswap.storage import boundaries
+
+        marked = boundaries.load(req.out).clips
+        for e in new:
+            b = marked.get(e["clip_id"])
+            if b is not None and b.hand and e.get("attrs") and e["attrs"]["hand"] != b.hand:
+                e["attrs"] = {**e["attrs"], "hand": b.hand, "extra": {**e["attrs"].get("extra", {}), "hand_requested": b.hand}}
     return new

@@ -46,10 +46,18 @@ def downstream(step: str) -> set[str]:
     return out
 
 
-def clip_keys(clip_hash: str, settings: PipelineSettings) -> dict[str, str]:
-    """The cache key of every step of a clip, all known before anything runs."""
+def clip_keys(clip_hash: str, settings: PipelineSettings, boundary: dict | None = None) -> dict[str, str]:
+    """The cache key of every step of a clip, all known before anything runs.
+
+    `boundary` (the clip's Therblig span from `boundaries.json`, `ClipBoundary.key_part()`) is
+    part of the key of the steps that use it (`USES_BOUNDARY`: labels), so a changed boundary
+    reruns labels and what follows, nothing upstream.
+    """
     keys: dict[str, str] = {}
     for s in STEP_NAMES:
         mod = step_module(s)
-        keys[s] = step_key(s, mod.VERSION, clip_hash, {u: keys[u] for u in mod.UPSTREAM}, mod.settings_of(settings))
+        own = mod.settings_of(settings)
+        if boundary is not None and getattr(mod, "USES_BOUNDARY", False):
+            own = {"settings": own, "boundary": boundary}
+        keys[s] = step_key(s, mod.VERSION, clip_hash, {u: keys[u] for u in mod.UPSTREAM}, own)
     return keys

@@ -25,8 +25,10 @@ STEP = "labels"
 VERSION = "1"
 UPSTREAM = ("retarget", "ik")
 OUTPUTS = "labels"
+USES_BOUNDARY = True  # the clip's Therblig span (boundaries.json) is part of this step's key (tasks/dag.py)
 
-REASONS = ("ok", "future beyond the clip", "no hand now", "no hand in the future", "IK invalid now", "IK invalid in the future")
+REASONS = ("ok", "future beyond the clip", "no hand now", "no hand in the future", "IK invalid now", "IK invalid in the future",
+           "before the action starts", "after the action ends", "future beyond the action's end")
 TARGET_ACTIONS = ("place", "pour")
 
 
@@ -41,7 +43,8 @@ def lookahead_frames(action: str, fps: float, lookahead_s: dict[str, float]) -> 
     return max(1, int(round(lookahead_s[action] * fps)))
 
 
-def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid: np.ndarray, k: int):
+def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid: np.ndarray, k: int,
+                   span: tuple[int, int] | None = None):
     """Relative-pose labels with their validity and reason codes (pure).
 
     Args:
@@ -49,6 +52,9 @@ def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid
         hand_valid: (T,) a hand was found.
         ik_valid: (T,) the robot reached the pose.
         k: look-ahead in frames.
+        span: the action's Therblig boundary (start, end), frames, both included; frames outside
+            it, and frames whose future lies after its end, get no label (reasons 6-8, which
+            take precedence). None: the whole clip.
 
     Returns:
         relative_pose (T, 9) float32, valid (T,) bool, reason (T,) uint8 (index into REASONS).
@@ -64,6 +70,11 @@ def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid
     checks = [(~inside, 1), (~hand_valid[n], 2), (~hand_valid[mm], 3), (~ik_valid[n], 4), (~ik_valid[mm], 5)]
     for bad, code in reversed(checks):  # the first failing reason in REASONS order wins
         reason[bad] = code
+    if span is not None:
+        start, end = span
+        reason[(m > end) & (n >= start) & (n <= end)] = 8
+        reason[n > end] = 7
+        reason[n < start] = 6
     valid = reason == 0
     if valid.any():
         rel[valid] = relative_pose_label(T_world_gripper[n[valid]], T_world_gripper[m[valid]]).astype(np.float32)
@@ -77,7 +88,14 @@ def compute(ctx: StepContext) -> dict:
     T_world_camera = ctx.read("hands/camera_pose")
     T_world_gripper = T_world_camera @ T_camera_gripper
     k = lookahead_frames(info.action, info.fps, s.lookahead_s)
-    rel, valid, reason = compute_labels(T_world_gripper, ctx.read("retarget/valid"), ctx.read("ik/valid"), k)
+    boundary = ctx.job.source.get("boundary")  # {"start", "end"} from boundaries.json, or None (whole clip)
+    span = None
+    if boundary is not None:
+        span = (int(boundary["start"]), int(boundary["end"]))
+        if span[1] >= info.num_frames:
+            raise ValueError(f"boundaries.json: clip {ctx.clip.id} ends at frame {span[1]} but has frames 0..{info.num_frames - 1}; "
+                             f"set its end to at most {info.num_frames - 1} (embodiswap boundaries, or the dashboard's clip page)")
+    rel, valid, reason = compute_labels(T_world_gripper, ctx.read("retarget/valid"), ctx.read("ik/valid"), k, span)
 
     T = rel.shape[0]
     location = np.zeros((T, 3), dtype=np.float32)
@@ -99,6 +117,7 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("labels/valid", valid)
     ctx.write("labels/reason", reason)
     return {"labels_lookahead_frames": k, "labels_location": kind, "labels_reasons": list(REASONS),
+            "labels_boundary": list(span) if span is not None else None,
             "labels_valid_fraction": float(valid.mean()) if T else 0.0}
 
 
