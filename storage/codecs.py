@@ -23,7 +23,7 @@ import imagecodecs
 import numpy as np
 import zarr.registry
 from zarr.abc.codec import ArrayBytesCodec
-from zarr.codecs import BloscCodec, BytesCodec, ZstdCodec
+from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ZstdCodec
 from zarr.core.common import parse_named_configuration
 
 if TYPE_CHECKING:
@@ -130,21 +130,25 @@ class CodecSpec:
             return self.name if not _FORMATS[self.name].lossy else f"{self.name}:{LOSSLESS}"
         return f"{self.name}:{self.level}"
 
-    def zarr_codecs(self, dtype: np.dtype | str = "uint8") -> dict[str, Any]:
+    def zarr_codecs(self, dtype: np.dtype | str = "uint8", *, checksum: bool = True) -> dict[str, Any]:
         """Keyword arguments for `zarr.create_array`: ``serializer`` and ``compressors``.
 
         Args:
             dtype: the array's dtype. zstd of a multi-byte dtype runs through Blosc with a byte
                 shuffle first (same zstd level): lossless, and float32 depth came out 2.3x smaller
                 than raw instead of 1.3x with plain zstd.
+            checksum: end the chain with Zarr v3's standard ``crc32c`` codec (4 bytes a chunk), so
+                a flipped or truncated chunk fails its checksum on read instead of decoding to
+                wrong values (plain zarr reads it; arrays written before it keep their chain).
         """
+        crc = [Crc32cCodec()] if checksum else []
         if self.name == "zstd":
             itemsize = np.dtype(dtype).itemsize
             if itemsize > 1:
                 blosc = BloscCodec(cname="zstd", clevel=self.level, shuffle="shuffle", typesize=itemsize)
-                return {"serializer": BytesCodec(), "compressors": [blosc]}
-            return {"serializer": BytesCodec(), "compressors": [ZstdCodec(level=self.level)]}
-        return {"serializer": ImageFramesCodec(format=self.name, level=self.level), "compressors": None}
+                return {"serializer": BytesCodec(), "compressors": [blosc, *crc]}
+            return {"serializer": BytesCodec(), "compressors": [ZstdCodec(level=self.level), *crc]}
+        return {"serializer": ImageFramesCodec(format=self.name, level=self.level), "compressors": crc or None}
 
     def check_array(self, shape: tuple[int, ...], dtype: np.dtype) -> str | None:
         """Why an array of this shape and dtype cannot use this codec, or None if it can."""

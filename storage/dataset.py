@@ -34,6 +34,9 @@ import math
 import os
 import re
 import shutil
+import socket
+import sys
+import time
 import traceback
 import uuid
 from collections.abc import Iterable, Iterator, Mapping
@@ -75,6 +78,30 @@ _NAME_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 
 class DatasetError(RuntimeError):
     """A dataset or clip cannot be opened, read or written; the message says why and the fix."""
+
+
+class DamagedArrayError(DatasetError):
+    """A stored chunk is missing, fails its checksum or cannot be decoded.
+
+    Attributes:
+        dataset: the dataset folder.
+        clip: the clip id.
+        array: the array name, e.g. ``"composite/rgb"``.
+        chunk: the chunk's key (file name), e.g. ``"c.3.0.0.0"``, or "" for the array's metadata.
+        problem: what is wrong with it, one line.
+    """
+
+    def __init__(self, dataset: Path, clip: str, array: str, chunk: str, problem: str) -> None:
+        self.dataset, self.clip, self.array, self.chunk, self.problem = dataset, clip, array, chunk, problem
+        where = f"chunk {chunk}" if chunk else "its metadata (zarr.json)"
+        super().__init__(
+            f"clip {clip!r}: array {array!r} is damaged: {where} {problem}; fix: "
+            f"`embodiswap run --out {dataset} --repair` recomputes the step that writes it"
+        )
+
+
+class DatasetLocked(DatasetError):
+    """Another process holds the dataset's run lock; the message names it (PID, host, since)."""
 
 
 class StepMarker(BaseModel):
@@ -238,8 +265,11 @@ def _read_node(folder: Path) -> dict[str, Any] | None:
         return json.loads((folder / "zarr.json").read_text())
     except (FileNotFoundError, NotADirectoryError):
         return None
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{folder / 'zarr.json'} is not valid JSON ({exc}); the store is damaged") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(
+            f"{folder / 'zarr.json'} is not valid JSON ({exc}): the store is damaged there; restore the file "
+            "from a copy, or delete that folder and rerun the step (or the clip) that wrote it"
+        ) from None
 
 
 @contextmanager
@@ -251,6 +281,78 @@ def _locked(folder: Path) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
+
+
+LOCK_FILE = ".embodiswap-run.lock"
+"""The run lock inside a dataset folder: an flock held by the writing process, and a JSON record
+of who holds it (pid, host, since, command) for the message the next writer gets."""
+
+
+def lock_holder(path: str | os.PathLike) -> dict[str, Any] | None:
+    """The record of the process that holds (or last held) a dataset's run lock, or None."""
+    try:
+        text = (Path(path) / LOCK_FILE).read_text()
+        return json.loads(text) if text.strip() else None
+    except (OSError, ValueError):
+        return None
+
+
+def _describe_holder(h: dict[str, Any] | None) -> str:
+    if not h:
+        return "another process (no record)"
+    return f"PID {h.get('pid')} on {h.get('host')} since {h.get('since')} ({h.get('command', '')})".replace(" ()", "")
+
+
+@contextmanager
+def dataset_lock(path: str | os.PathLike, *, wait_s: float = 0.0, poll_s: float = 0.5,
+                 note=None) -> Iterator[dict[str, Any]]:
+    """Hold a dataset's run lock: one writing run per dataset at a time.
+
+    The lock is an exclusive ``flock`` on ``<dataset>/.embodiswap-run.lock``, so the kernel
+    frees it when its process dies (SIGKILL included); the file's JSON record says who holds it.
+    A record left by a dead process (the flock free, or the PID gone on this host) is stale:
+    it is cleared and ``note`` (default: stderr) is told.
+
+    Args:
+        path: the dataset folder (created if missing: a first run locks it before writing).
+        wait_s: how long to wait for a holder to finish; 0 refuses at once.
+        poll_s: how often to retry while waiting.
+        note: called with a line when a stale lock is cleared.
+
+    Raises:
+        DatasetLocked: another live process holds it (PID, host, since when).
+    """
+    folder = Path(path).expanduser().absolute()
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / LOCK_FILE
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    deadline = time.monotonic() + max(0.0, wait_s)
+    try:
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    raise DatasetLocked(
+                        f"dataset {folder} is being written by {_describe_holder(lock_holder(folder))}: wait for it "
+                        f"to finish (or pass --wait-lock SECONDS); if that process is gone, remove {lock}"
+                    ) from None
+                time.sleep(poll_s)
+        old = lock_holder(folder)
+        if old and old.get("pid") != os.getpid():
+            (note or (lambda m: print(m, file=sys.stderr)))(
+                f"cleared a stale lock on {folder} left by {_describe_holder(old)} (that process is gone)")
+        record = {"pid": os.getpid(), "host": socket.gethostname(), "since": _now(),
+                  "command": " ".join(os.path.basename(a) if i == 0 else a for i, a in enumerate(sys.argv))[:300]}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(record).encode(), 0)
+        try:
+            yield record
+        finally:
+            os.ftruncate(fd, 0)
+    finally:
+        os.close(fd)  # releases the flock
 
 
 @dataclass(frozen=True)
@@ -319,7 +421,7 @@ class Dataset:
         # zarr writes zarr.json as "zarr.<uuid>.partial" and renames it: another process may be
         # creating this very dataset
         if path.exists() and _read_node(path) is None and any(
-            not fnmatch.fnmatch(p.name, "zarr.*.partial") for p in path.iterdir()
+            not fnmatch.fnmatch(p.name, "zarr.*.partial") and p.name != LOCK_FILE for p in path.iterdir()
         ):
             raise DatasetError(
                 f"{path} exists and is not a dataset (no zarr.json): choose a new path or remove it"
@@ -486,6 +588,23 @@ class Dataset:
             trash = folder.with_name(f".{clip_id}.deleted-{uuid.uuid4().hex}")
             os.rename(folder, trash)
             shutil.rmtree(trash)
+
+    def verify(self, *, decode: bool = True) -> dict[str, list[DatasetError]]:
+        """Check every clip (`Clip.verify`): clip id -> problems (an unreadable clip ``zarr.json``
+        is one problem of that clip). Clips with no problem are left out."""
+        out: dict[str, list[DatasetError]] = {}
+        folder = self.path / "clips"
+        ids = sorted(p.name for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")) if folder.is_dir() else []
+        for cid in ids:
+            try:
+                if _read_node(folder / cid) is None:
+                    continue
+                problems = Clip(self, cid).verify(decode=decode)
+            except DatasetError as exc:
+                problems = [exc]
+            if problems:
+                out[cid] = list(problems)
+        return out
 
     def _require_writable(self) -> None:
         if self.mode != "r+":
@@ -691,7 +810,75 @@ class Clip:
             DatasetError: no such array; the message lists the clip's arrays.
         """
         array = self._open_array(name)
-        return array[...] if frames is None else array[frames]
+        sel = slice(None) if frames is None else frames
+        index = range(array.shape[0])[sel] if array.ndim else range(0)
+        if isinstance(index, int):
+            index = range(index, index + 1)
+        if len(index):
+            lo, hi = min(index[0], index[-1]), max(index[0], index[-1])
+            self._check_chunks(name, array, lo // array.chunks[0], hi // array.chunks[0] + 1)
+        try:
+            return array[...] if frames is None else array[frames]
+        except (DatasetError, MemoryError):
+            raise
+        except Exception as exc:  # a checksum mismatch, a truncated image, a garbled blob: find the chunk
+            self._raise_bad_chunk(name, array, exc)
+            raise
+
+    def _chunk_files(self, name: str, array: zarr.Array, first: int = 0, stop: int | None = None) -> list[tuple[int, str, Path]]:
+        """(chunk index along time, chunk key, file) for chunks ``first``..``stop`` of a time-chunked array."""
+        n = -(-array.shape[0] // array.chunks[0]) if array.ndim and array.shape[0] else 0
+        stop = n if stop is None else min(stop, n)
+        folder = self._dir.joinpath(*name.split("/"))
+        rest = (0,) * (array.ndim - 1)
+        out = []
+        for i in range(first, stop):
+            key = array.metadata.encode_chunk_key((i, *rest))
+            out.append((i, key, folder.joinpath(*key.split("/"))))
+        return out
+
+    def _check_chunks(self, name: str, array: zarr.Array, first: int = 0, stop: int | None = None) -> None:
+        """Every chunk file of the range exists (zarr reads a missing chunk as zeros, silently)."""
+        for i, key, path in self._chunk_files(name, array, first, stop):
+            if not path.is_file():
+                c = array.chunks[0]
+                raise DamagedArrayError(self.dataset.path, self.id, name, key,
+                                        f"(frames {i * c}-{min((i + 1) * c, array.shape[0]) - 1}) is missing")
+
+    def _raise_bad_chunk(self, name: str, array: zarr.Array, exc: BaseException) -> None:
+        """Find the first chunk that does not decode and raise `DamagedArrayError` naming it."""
+        c = array.chunks[0]
+        for i, key, _ in self._chunk_files(name, array):
+            try:
+                array[i * c : (i + 1) * c]
+            except Exception as bad:  # noqa: BLE001 - any decoder's error means this chunk is damaged
+                raise DamagedArrayError(self.dataset.path, self.id, name, key,
+                                        f"(frames {i * c}-{min((i + 1) * c, array.shape[0]) - 1}) cannot be decoded "
+                                        f"({type(bad).__name__}: {str(bad)[:160]})") from exc
+        raise DamagedArrayError(self.dataset.path, self.id, name, "", f"cannot be read ({type(exc).__name__}: {str(exc)[:160]})") from exc
+
+    def verify(self, *, decode: bool = True) -> list[DamagedArrayError]:
+        """Check every array of the clip: metadata, every chunk present, and (``decode``) every
+        chunk decodes (checksum, image codec). Returns the problems found, one per array."""
+        problems: list[DamagedArrayError] = []
+        for name in self.array_names():
+            try:
+                array = self._open_array(name)
+                self._check_chunks(name, array)
+                if decode:
+                    c = array.chunks[0] if array.ndim else 1
+                    for i, key, _ in self._chunk_files(name, array):
+                        try:
+                            array[i * c : (i + 1) * c]
+                        except Exception as bad:  # noqa: BLE001
+                            raise DamagedArrayError(self.dataset.path, self.id, name, key,
+                                                    f"(frames {i * c}-{min((i + 1) * c, array.shape[0]) - 1}) cannot be "
+                                                    f"decoded ({type(bad).__name__}: {str(bad)[:160]})") from None
+            except DamagedArrayError as exc:
+                problems.append(exc)
+            except DatasetError as exc:
+                problems.append(DamagedArrayError(self.dataset.path, self.id, name, "", f"cannot be opened ({exc})"))
+        return problems
 
     def array_info(self, name: str) -> dict[str, Any]:
         """Shape, dtype, chunk shape and codec of a stored array, without reading it."""
@@ -715,7 +902,10 @@ class Clip:
             raise DatasetError(
                 f"clip {self.id!r} in {self.dataset.path} has no array {name!r}; it has: {', '.join(self.array_names()) or 'none'}"
             )
-        array = zarr.open_array(self.dataset._store, path=f"{self._zpath}/{'/'.join(parts)}", mode="r")
+        try:
+            array = zarr.open_array(self.dataset._store, path=f"{self._zpath}/{'/'.join(parts)}", mode="r")
+        except Exception as exc:  # noqa: BLE001 - garbled or unreadable metadata
+            raise DamagedArrayError(self.dataset.path, self.id, name, "", f"cannot be read ({type(exc).__name__}: {str(exc)[:160]})") from None
         self._arrays[name] = (version, array)
         return array
 

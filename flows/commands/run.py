@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -17,6 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
     parser.add_argument("--contact-sheet", metavar="PNG", help="also write a contact sheet of source frames beside composites")
+    parser.add_argument("--wait-lock", type=float, default=0.0, metavar="SECONDS",
+                        help="another run holds the dataset: wait up to this long for it (default: refuse at once)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a pipeline setting by its dotted name, e.g. render.feather_px=2 (value as JSON)")
 
@@ -47,22 +52,115 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = False) -> dict:
-    """Run the dataset flow for a request and return its summary."""
+MAX_CLIP_RAW_BYTES = 8 * 2**30
+"""A clip's source frames are decoded whole into memory: more than 8 GiB of raw RGB is refused."""
+
+
+class RunInputError(ValueError):
+    """A run's input is wrong; found before any clip or attribute was written."""
+
+
+def check_out(out: Path) -> None:
+    """`--out` must be a new path in a writable folder, or an existing, writable dataset.
+
+    Raises:
+        RunInputError: a file, a folder that is not a dataset, an unwritable place (the
+            message names the path and the fix). Nothing is written except missing parents.
+    """
+    from embodiswap.storage.dataset import Dataset, DatasetError
+
+    if out.exists() and not out.is_dir():
+        raise RunInputError(f"--out {out} is a file, not a dataset folder: give a new path ending in .zarr")
+    if out.exists():
+        try:
+            Dataset.open(out, "r")
+        except DatasetError as exc:
+            raise RunInputError(f"--out {out}: {exc}") from None
+    folder = out if out.exists() else out.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".embodiswap-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise RunInputError(f"--out {out}: cannot write in {folder} ({exc.strerror or exc}): "
+                            "choose a folder you can write to, or fix its permissions") from None
+
+
+def _check_finite(value, where: str = "") -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise RunInputError(f"setting {where or 'value'} = {value} is not a finite number: give a finite value")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{where}.{k}" if where else str(k))
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{where}[{i}]")
+
+
+def check_robot(name_or_urdf: str) -> None:
+    """Load the robot once here (URDF, meshes, joints, tool link), so a bad one is refused
+    before any clip is touched; the per-process cache keeps it for the threads runner."""
+    from embodiswap.tasks.robot_io import robot_for
+
+    try:
+        robot_for(name_or_urdf)
+    except Exception as exc:  # URDFError names the file and the fix; others come from the URDF's parser
+        raise RunInputError(f"--robot {name_or_urdf}: {exc}" if str(name_or_urdf) in str(exc)
+                            else f"--robot {name_or_urdf}: {type(exc).__name__}: {exc}") from None
+
+
+def prepare(req: RunRequest, overrides: dict | None = None):
+    """Every check of a run, before anything is written: `--out`, settings (finite numbers,
+    known keys), the robot, the clips (video, frames, size, intrinsics).
+
+    Returns:
+        (PipelineSettings, clip entries).
+
+    Raises:
+        RunInputError (a ValueError): what is wrong and the fix.
+    """
+    from embodiswap.flows.requests import clip_entries
+    from embodiswap.tasks.settings import PipelineSettings
+
+    out = Path(req.out)
+    check_out(out)
+    if req.fov_deg is not None and not (math.isfinite(req.fov_deg) and 1.0 <= req.fov_deg <= 179.0):
+        raise RunInputError(f"--fov-deg {req.fov_deg}: the horizontal field of view must be between 1 and 179 degrees")
+    _check_finite(overrides or {}, "")
+    settings = req.pipeline_settings()
+    if overrides:
+        try:
+            settings = PipelineSettings.model_validate(_merge(settings.model_dump(), overrides))
+        except ValueError as exc:
+            raise RunInputError(f"--set: {exc}".rstrip() + "\n(setting names: embodiswap run --help, README 'The pipeline')") from None
+    _check_finite(settings.model_dump(mode="python"), "")
+    check_robot(settings.robot)
+    entries = clip_entries(req)
+    for e in entries:
+        a = e.get("attrs")
+        if a:
+            raw = int(a["num_frames"]) * int(a["size"][0]) * int(a["size"][1]) * 3
+            if raw > MAX_CLIP_RAW_BYTES:
+                raise RunInputError(f"clip {e['clip_id']}: {a['num_frames']} frames of {a['size'][0]}x{a['size'][1]} "
+                                    f"are {raw / 2**30:.1f} GiB raw (the limit is {MAX_CLIP_RAW_BYTES / 2**30:.0f} GiB): "
+                                    "choose fewer frames (--frames) or a smaller --size")
+    return settings, entries
+
+
+def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = False, lock_wait_s: float = 0.0) -> dict:
+    """Check the request (`prepare`), take the dataset's lock, run the dataset flow, return its summary."""
+    settings, entries = prepare(req, overrides)
     from embodiswap.flows.prefect_env import quiet_prefect, task_runner
 
     out = Path(req.out)
     quiet_prefect(out.parent / f"{out.name.removesuffix('.zarr')}.logs" / "prefect.log", verbose)
     from embodiswap.flows.pipeline import dataset_flow
-    from embodiswap.flows.requests import clip_entries
-    from embodiswap.tasks.settings import PipelineSettings
+    from embodiswap.storage.dataset import dataset_lock
 
-    settings = req.pipeline_settings()
-    if overrides:
-        settings = PipelineSettings.model_validate(_merge(settings.model_dump(), overrides))
-    entries = clip_entries(req)
     flow = dataset_flow.with_options(task_runner=task_runner(req.runner, req.workers, req.dask_address))
-    return flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed)
+    with dataset_lock(out, wait_s=lock_wait_s):
+        return flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed)
 
 
 def print_summary(summary: dict) -> None:
@@ -95,9 +193,11 @@ def print_summary(summary: dict) -> None:
                   f"steps {summary['steps_ran']} ran, {summary['steps_cached']} from the cache; {summary.get('seconds', 0):.1f} s")
     quality = [(cid, c["quality"]) for cid, c in summary["clips"].items() if c.get("quality")]
     if quality:
-        q = Table(title="errors against the ground truth (synthetic clips)", title_justify="left")
+        q = Table(title="quality: errors against the ground truth (where a clip has it), robot over actor", title_justify="left")
         cols = [("gripper_pos_err_mm", "gripper mm"), ("gripper_rot_err_deg", "gripper deg"), ("robot_mask_iou", "robot IoU"),
-                ("inpaint_psnr_db", "inpaint PSNR dB"), ("label_trans_err_mm", "label mm"), ("label_rot_err_deg", "label deg")]
+                ("inpaint_psnr_db", "inpaint PSNR dB"), ("label_trans_err_mm", "label mm"), ("label_rot_err_deg", "label deg"),
+                ("camera_rot_err_deg", "camera deg"), ("robot_actor_coverage", "robot/actor cover"),
+                ("robot_actor_area_ratio", "robot/actor area")]
         q.add_column("clip")
         for _, name in cols:
             q.add_column(name, justify="right")
@@ -113,11 +213,23 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # pydantic's message names the field and the problem
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2
+    from embodiswap.storage.dataset import DatasetError, DatasetLocked
+
     try:
-        summary = execute(req, overrides, verbose=args.verbose)
-    except ValueError as exc:  # bad input found before any clip ran (a SourceError too): nothing was written
+        summary = execute(req, overrides, verbose=args.verbose, lock_wait_s=args.wait_lock)
+    except (ValueError, DatasetLocked) as exc:  # bad input found before any clip ran (a SourceError too): nothing was written
+        if args.verbose:
+            raise
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2
+    except (DatasetError, OSError) as exc:  # the store itself (damaged, disk full, permissions) during the run
+        if args.verbose:
+            raise
+        fix = ("free space, then run the same command again: finished steps are kept"
+               if getattr(exc, "errno", None) in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+               else "fix it, then run the same command again: finished steps are kept (--verbose shows the traceback)")
+        print(f"embodiswap run: {exc}\n  {fix}", file=sys.stderr)
+        return 1
     if args.contact_sheet:
         from embodiswap.flows.report import contact_sheet
 

@@ -11,7 +11,7 @@ import pytest
 import zarr
 
 from embodiswap.storage.codecs import IMAGE_CODEC_NAME, ImageFramesCodec, codec_names, parse_codec
-from embodiswap.storage.dataset import Dataset, DatasetError
+from embodiswap.storage.dataset import DamagedArrayError, Dataset, DatasetError
 
 SPECS = [f"{name}:lossless" if name == "jpegxl" else name for name in codec_names()] + ["jpeg:75", "jpegxl:90"]
 
@@ -86,7 +86,7 @@ def test_codec_is_recorded_in_the_array_metadata_and_read_by_a_fresh_process(tmp
     frames = make_rgb(3)
     clip.write_array("source/rgb", frames)
     meta = json.loads((tmp_path / "d.zarr/clips/c0/source/rgb/zarr.json").read_text())
-    assert meta["codecs"] == [{"name": IMAGE_CODEC_NAME, "configuration": {"format": "jpeg", "level": 90}}]
+    assert meta["codecs"] == [{"name": IMAGE_CODEC_NAME, "configuration": {"format": "jpeg", "level": 90}}, {"name": "crc32c"}]
     assert meta["dimension_names"] == ["T", "H", "W", None]
     code = (
         "import sys, numpy as np; from embodiswap.storage.dataset import Dataset; "
@@ -103,7 +103,7 @@ def test_damaged_chunk_gives_a_clear_error(tmp_path, make_attrs, make_rgb):
     clip.write_array("source/rgb", make_rgb(2), chunk_frames=2)
     (chunk,) = (tmp_path / "d.zarr/clips/c0/source/rgb").glob("c.*")
     chunk.write_bytes(b"garbage" + chunk.read_bytes())
-    with pytest.raises(ValueError, match="damaged"):
+    with pytest.raises(DamagedArrayError, match=r"clip 'c0': array 'source/rgb' is damaged: chunk c\.0\.0\.0\.0 .*--repair"):
         clip.read_array("source/rgb")
 
 
@@ -115,10 +115,11 @@ def test_zstd_shuffles_multi_byte_arrays_and_stays_lossless(tmp_path, make_attrs
     clip.write_array("annotations/depth", depth)
     clip.write_array("annotations/mask", depth > 1.5)
     np.testing.assert_array_equal(clip.read_array("annotations/depth"), depth)
-    (blosc,) = clip.array_info("annotations/depth")["codecs"][1:]
+    blosc, crc = clip.array_info("annotations/depth")["codecs"][1:]
+    assert crc["name"] == "crc32c"
     assert blosc["name"] == "blosc" and blosc["configuration"]["cname"] == "zstd"
     assert blosc["configuration"]["shuffle"] == "shuffle"
-    assert [c["name"] for c in clip.array_info("annotations/mask")["codecs"]] == ["bytes", "zstd"]
+    assert [c["name"] for c in clip.array_info("annotations/mask")["codecs"]] == ["bytes", "zstd", "crc32c"]
     stored = sum(p.stat().st_size for p in (tmp_path / "d.zarr/clips/c0/annotations/depth").glob("c.*"))
     import numcodecs
 

@@ -233,7 +233,7 @@ def test_arrays_are_chunked_along_time_only(tmp_path, make_attrs, make_arrays):
         assert info["chunks"][1:] == list(data.shape[1:]), name
     rgb = clip.write_array("source/rgb", arrays["source/rgb"], chunk_frames=3)
     assert rgb["codec"] == DEFAULT_IMAGE_CODEC and clip.array_info("source/rgb")["chunks"] == [3, H, W, 3]
-    assert clip.array_info("annotations/depth")["codecs"][-1]["name"] == "blosc"  # zstd, byte-shuffled
+    assert clip.array_info("annotations/depth")["codecs"][-2]["name"] == "blosc"  # zstd, byte-shuffled
     # 40 frames in chunks of 3: the last chunk is partial and must read back right
     assert clip.read_array("source/rgb", slice(38, 40)).shape == (2, H, W, 3)
     with pytest.raises(DatasetError, match="chunk_frames"):
