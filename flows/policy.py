@@ -87,6 +87,8 @@ class TrainRequest(BaseModel):
     """Where to train: auto (cuda when there is one, else cpu), cpu, cuda, cuda:1, ..."""
     restart: bool = False
     """Discard the model folder's checkpoint and start again instead of resuming."""
+    images: Literal["composite", "source"] = "composite"
+    """Learn from the robot composites, or from the raw human frames (source/rgb: the zero-shot ablation)."""
 
 
 class TrainingError(RuntimeError):
@@ -223,10 +225,10 @@ def load_trained(run: PolicyRunDir) -> tuple[Policy, dict, dict]:
 # --------------------------------------------------------------------------- training
 
 
-def read_clips(data: str, ids: list[str], frames: bool = True) -> list[LabelledClip]:
-    """Read the given clips of a dataset."""
+def read_clips(data: str, ids: list[str], frames: bool = True, images: str = "composite") -> list[LabelledClip]:
+    """Read the given clips of a dataset (`images`: "composite" frames, or the raw "source" ones)."""
     ds = open_dataset(data)
-    return [read_labelled_clip(ds, c, frames=frames) for c in ids]
+    return [read_labelled_clip(ds, c, frames=frames, images=images) for c in ids]
 
 
 def make_frames(policy: Policy, clips: list[LabelledClip], train: bool, seed: int) -> PolicyFrames:
@@ -369,8 +371,8 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     synthetic = all(s == "synthetic" for s in split["sources"].values())
     config.update(policy=info, synthetic=synthetic, honesty=honesty(info["pretrained"], synthetic, split["sources"]))
 
-    train_clips = read_clips(req.data, split["train"])
-    held_clips = read_clips(req.data, split["held_out"])
+    train_clips = read_clips(req.data, split["train"], images=req.images)
+    held_clips = read_clips(req.data, split["held_out"], images=req.images)
     train_ds = make_frames(policy, train_clips, train=True, seed=settings.seed)
     held_ds = make_frames(policy, held_clips, train=False, seed=settings.seed)
     if len(train_ds) == 0:
@@ -523,7 +525,7 @@ def evaluate_run(data: str, model_dir: str, batch_size: int = 32, device: str = 
     if gone:
         raise TrainingError(f"dataset {data} lacks usable clips the model's split names ({', '.join(gone)}); "
                             f"evaluate on the dataset it was trained on ({req.data})")
-    held = read_clips(data, split["held_out"])
+    held = read_clips(data, split["held_out"], images=config["request"].get("images", "composite"))
     train_labels = np.concatenate([c.label for c in read_clips(data, split["train"], frames=False)])
     ds = make_frames(policy, held, train=False, seed=int(config["settings"]["seed"]))
     if len(ds) == 0:

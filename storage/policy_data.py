@@ -122,23 +122,32 @@ def usable_clips(dataset: Dataset, actions: list[str] | None = None) -> ClipList
     return out
 
 
-def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True) -> LabelledClip:
-    """Read one clip's composite frames and the labels of its valid frames.
+IMAGE_ARRAYS = {"composite": "composite/rgb", "source": "source/rgb"}
+"""The frames a policy can learn from: the robot composites, or the raw human frames (the ablation)."""
+
+
+def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True, images: str = "composite") -> LabelledClip:
+    """Read one clip's frames and the labels of its valid frames.
 
     Args:
         dataset: an open dataset.
         clip_id: the clip.
-        frames: read the composite frames; False leaves `frames` empty (0, H, W, 3) when only
-            the labels are needed (the training-mean baseline).
+        frames: read the frames; False leaves `frames` empty (0, H, W, 3) when only the labels
+            are needed (the training-mean baseline).
+        images: "composite" (the robot composites) or "source" (the raw human frames, for the
+            ablation that trains the same recipe without the robot swapped in).
     """
+    if images not in IMAGE_ARRAYS:
+        raise ValueError(f"images {images!r}: use one of {', '.join(IMAGE_ARRAYS)}")
     clip = dataset.clip(clip_id)
     info = clip.info
     valid = np.asarray(clip.read_array("labels/valid"), dtype=bool)
     index = np.flatnonzero(valid).astype(np.int64)
     W, H = info.size
-    rgb = clip.read_array("composite/rgb") if frames else np.zeros((0, H, W, 3), np.uint8)
+    name = IMAGE_ARRAYS[images]
+    rgb = clip.read_array(name) if frames else np.zeros((0, H, W, 3), np.uint8)
     if frames and rgb.shape[0] != valid.shape[0]:
-        raise DatasetError(f"clip {clip_id!r}: composite/rgb has {rgb.shape[0]} frames but labels/valid {valid.shape[0]}; rerun the labels step")
+        raise DatasetError(f"clip {clip_id!r}: {name} has {rgb.shape[0]} frames but labels/valid {valid.shape[0]}; rerun the labels step")
     attrs = clip.attrs
     return LabelledClip(
         clip_id=clip_id,
