@@ -31,7 +31,7 @@ from prefect.cache_policies import NO_CACHE
 from pydantic import BaseModel, ConfigDict
 
 from embodiswap.models.policy.augment import AugmentSettings
-from embodiswap.models.policy.backbones import BACKBONES, TABLE_I, MissingWeightsError, UnknownBackboneError
+from embodiswap.models.policy.backbones import BACKBONES, TABLE_I
 from embodiswap.models.policy.data import PolicyFrames, split_by_clip
 from embodiswap.models.policy.metrics import errors_with_baselines, table_markdown
 from embodiswap.models.policy.policy import (
@@ -46,6 +46,8 @@ from embodiswap.models.policy.policy import (
     training_step,
 )
 from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ActionInputs, ProbeSettings, action_inputs, l1_loss
+from embodiswap.models.registry import UnknownBackendError
+from embodiswap.models.weights import MissingWeightsError
 from embodiswap.storage.policy_data import LabelledClip, PolicyRunDir, open_dataset, read_labelled_clip, usable_clips
 
 # Our CPU size has no released weights to load: it runs with random weights without being asked
@@ -354,7 +356,7 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     run.create()
     console = _console()
     if req.backbone not in BACKBONES:
-        raise UnknownBackboneError(f"unknown backbone {req.backbone!r}; known: {', '.join(sorted(BACKBONES))}")
+        raise UnknownBackendError(f"unknown backbone {req.backbone!r}; known: {', '.join(sorted(BACKBONES))}")
     probe = ProbeSettings(dim=req.probe_dim, num_heads=8 if req.probe_dim % 8 == 0 else 4)
     spec = PolicySpec(backbone=req.backbone, action=req.action, inputs=probe_inputs(req), probe=probe, train=settings.train,
                       backbone_settings={"encoder_key": req.encoder_key} if req.backbone.startswith("vjepa") else {},

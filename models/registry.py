@@ -1,13 +1,17 @@
-"""Backends by name: one table of "module:Class" strings per stage, imported only when used.
+"""Classes by name, imported only when used: one `Registry` for every kind of backend.
 
+A registry maps names to "module:Class" strings, or to ("module:Class", fixed settings) pairs,
+so listing the names imports nothing heavy. `BACKENDS` holds one table per pipeline stage:
 `load_backend("hands", "mediapipe", model_path=...)` imports the module, builds the class with
-the given settings and returns it. An unknown name lists the known ones. Optional heavy
+the given settings and returns it. The policy's backbones are a `Registry` too
+(`models.policy.backbones.BACKBONES`). An unknown name lists the known ones. Optional heavy
 packages are checked in `embodiswap.models.optional`, whose error names the extra to install.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 BACKENDS: dict[str, dict[str, str]] = {
@@ -39,28 +43,76 @@ BACKENDS: dict[str, dict[str, str]] = {
 
 
 class UnknownBackendError(KeyError):
-    """A backend name that is not in the table."""
+    """A name that is not in its registry (a stage, a stage's backend, a backbone)."""
 
     def __str__(self) -> str:
         return str(self.args[0])
 
 
-def backend_names(stage: str) -> list[str]:
-    """The registered backend names of a stage."""
+Entry = str | tuple[str, Mapping[str, Any]]
+
+
+class Registry(Mapping[str, tuple[str, dict[str, Any]]]):
+    """Names -> ("module:Class", fixed settings), the class imported only by `resolve`/`build`.
+
+    A read-only view of its table: `registry[name]` is the (target, fixed settings) pair and
+    `name in registry`, `sorted(registry)` list the names without importing anything.
+    """
+
+    def __init__(self, what: str, table: Mapping[str, Entry]):
+        """
+        Args:
+            what: what a name names, for messages ("hands backend", "backbone").
+            table: name -> "module:Class" or ("module:Class", {setting: value}); kept, not copied.
+        """
+        self.what = what
+        self._table = table
+
+    def __getitem__(self, name: str) -> tuple[str, dict[str, Any]]:
+        entry = self._table[name]
+        return (entry, {}) if isinstance(entry, str) else (entry[0], dict(entry[1]))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._table)
+
+    def __len__(self) -> int:
+        return len(self._table)
+
+    def names(self) -> list[str]:
+        """The registered names, sorted."""
+        return sorted(self._table)
+
+    def resolve(self, name: str, /) -> tuple[type, dict[str, Any]]:
+        """The class registered as `name` (imported now) and its fixed settings."""
+        if name not in self._table:
+            raise UnknownBackendError(f"unknown {self.what} {name!r}; known: {', '.join(self.names())}")
+        target, fixed = self[name]
+        module_name, _, attr = target.partition(":")
+        return getattr(importlib.import_module(module_name), attr), fixed
+
+    def build(self, name: str, /, **settings: Any) -> Any:
+        """An instance of `name`'s class: its fixed settings, overridden by `settings`."""
+        cls, fixed = self.resolve(name)
+        return cls(**{**fixed, **settings})
+
+
+def registry(stage: str) -> Registry:
+    """The backends of one pipeline stage."""
     if stage not in BACKENDS:
         raise UnknownBackendError(f"unknown stage {stage!r}; stages with backends: {', '.join(BACKENDS)}")
-    return sorted(BACKENDS[stage])
+    return Registry(f"{stage} backend", BACKENDS[stage])
+
+
+def backend_names(stage: str) -> list[str]:
+    """The registered backend names of a stage."""
+    return registry(stage).names()
 
 
 def backend_class(stage: str, name: str) -> type:
     """The class registered for `stage`/`name`, imported now."""
-    names = backend_names(stage)
-    if name not in BACKENDS[stage]:
-        raise UnknownBackendError(f"unknown {stage} backend {name!r}; known: {', '.join(names)}")
-    module_name, _, attr = BACKENDS[stage][name].partition(":")
-    return getattr(importlib.import_module(module_name), attr)
+    return registry(stage).resolve(name)[0]
 
 
 def load_backend(stage: str, name: str, **settings: Any) -> Any:
     """Build the backend `name` of `stage` with its settings."""
-    return backend_class(stage, name)(**settings)
+    return registry(stage).build(name, **settings)

@@ -69,7 +69,8 @@ def print_summary(summary: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from embodiswap.flows.policy import TrainingError, TrainRequest
-    from embodiswap.models.policy.backbones import MissingWeightsError, UnknownBackboneError
+    from embodiswap.models.registry import UnknownBackendError
+    from embodiswap.models.weights import MissingWeightsError
     from embodiswap.models.policy.policy import TrainSettings
     from embodiswap.storage.dataset import DatasetError
 
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         summary = execute(req, settings, verbose=args.verbose)
-    except (TrainingError, MissingWeightsError, UnknownBackboneError, DatasetError, FileNotFoundError, KeyError) as exc:
+    except (TrainingError, MissingWeightsError, UnknownBackendError, DatasetError, FileNotFoundError, KeyError) as exc:
         hint = " (or --random-weights to run it with random weights)" if isinstance(exc, MissingWeightsError) else ""
         print(f"embodiswap train: {exc}{hint}", file=sys.stderr)
         return 2

@@ -1,8 +1,8 @@
 """Backbones behind one interface: pixels (or precomputed features) in, tokens (B, N, D) out.
 
 Every Table I backbone plugs into the same probe (`probe.AttentionProbe` projects width D to its
-own). Backbones are found by name in `BACKBONES`, a table of "module:Class" strings plus fixed
-settings, imported only when built; an unknown name lists the known ones.
+own). Backbones are found by name in `BACKBONES`, a `models.registry.Registry` of "module:Class"
+strings plus fixed settings, imported only when built; an unknown name lists the known ones.
 
 Inputs: float RGB in [0, 1]; each backbone applies its own normalisation.
   - "frame": (B, 3, S, S) with S = `info.img_size`.
@@ -10,12 +10,12 @@ Inputs: float RGB in [0, 1]; each backbone applies its own normalisation.
   - "features": (B, N, D) tokens from a `features.FeatureBank` (Octo, pi0, RoboFlamingo).
 
 Weights are always local files. With none, a backbone is built only when `allow_random=True`,
-and its `info.pretrained` is False so every report can say so. Nothing downloads.
+and its `info.pretrained` is False so every report can say so; without it the build fails with
+`models.weights.MissingWeightsError`, the error of every adapter's missing weights. Nothing downloads.
 """
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -35,6 +35,8 @@ from embodiswap.models.policy.vjepa import (
     single_frame_indices,
     vjepa_config,
 )
+from embodiswap.models.registry import Registry
+from embodiswap.models.weights import MissingWeightsError
 
 InputKind = Literal["frame", "clip", "features"]
 
@@ -60,10 +62,6 @@ class BackboneInfo:
     pretrained: bool
     weights: str | None
     clip_frames: int = 0
-
-
-class MissingWeightsError(FileNotFoundError):
-    """A backbone was asked for without local weights and without allow_random."""
 
 
 class Backbone(nn.Module):
@@ -368,7 +366,7 @@ class PrecomputedBackbone(Backbone):
 # --------------------------------------------------------------------------- the registry
 
 _HERE = "embodiswap.models.policy.backbones"
-BACKBONES: dict[str, tuple[str, dict[str, Any]]] = {
+BACKBONES = Registry("backbone", {
     "vjepa-tiny": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-tiny"}),
     "vjepa-l": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-l"}),
     "vjepa-h": (f"{_HERE}:VJEPAFrameBackbone", {"size": "vjepa-h"}),
@@ -389,7 +387,7 @@ BACKBONES: dict[str, tuple[str, dict[str, Any]]] = {
     "octo": (f"{_HERE}:PrecomputedBackbone", {"model": "Octo"}),
     "pi0": (f"{_HERE}:PrecomputedBackbone", {"model": "pi0"}),
     "roboflamingo": (f"{_HERE}:PrecomputedBackbone", {"model": "RoboFlamingo"}),
-}
+})
 # The Table I rows, in the paper's order (what compare-backbones runs by default).
 TABLE_I = (
     "resnet50", "mae-vit-b16", "dinov2", "r3m", "vip", "vc1", "octo", "roboflamingo", "pi0",
@@ -397,16 +395,9 @@ TABLE_I = (
 )  # fmt: skip
 
 
-class UnknownBackboneError(KeyError):
-    """A backbone name that is not in `BACKBONES`."""
-
-    def __str__(self) -> str:
-        return str(self.args[0])
-
-
 def backbone_names() -> list[str]:
     """All registered backbone names."""
-    return sorted(BACKBONES)
+    return BACKBONES.names()
 
 
 def build_backbone(name: str, weights: str | Path | None = None, allow_random: bool = False, **settings: Any) -> Backbone:
@@ -418,10 +409,5 @@ def build_backbone(name: str, weights: str | Path | None = None, allow_random: b
         allow_random: with no weights, build with random weights (info.pretrained is then False).
         **settings: the class's own settings (e.g. `encoder_key`, `num_future_tubelets`).
     """
-    if name not in BACKBONES:
-        raise UnknownBackboneError(f"unknown backbone {name!r}; known: {', '.join(backbone_names())}")
-    target, fixed = BACKBONES[name]
-    module_name, _, attr = target.partition(":")
-    cls = getattr(importlib.import_module(module_name), attr)
-    return cls(name=name, weights=weights, allow_random=allow_random, **{**fixed, **settings})
+    return BACKBONES.build(name, name=name, weights=weights, allow_random=allow_random, **settings)
 

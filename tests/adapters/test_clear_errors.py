@@ -43,10 +43,19 @@ def test_unidepth_without_its_package_names_the_repository(tmp_path):
     assert "github.com/lpiccinelli-eth/UniDepth" in str(e.value) and "pip install" in str(e.value)
 
 
-def test_unidepth_message_names_the_weights():
-    from embodiswap.models.depth.unidepth import SOURCE
+def test_unidepth_message_names_the_weights(tmp_path, monkeypatch):
+    # The weights are checked after the package: a stand-in `unidepth` package gets past that
+    # check (nothing of it runs), so the error is the weights message itself.
+    import sys
+    import types
 
-    assert "lpiccinelli/unidepth-v2-vitl14" in SOURCE
+    monkeypatch.setitem(sys.modules, "unidepth", types.ModuleType("unidepth"))
+    for model_dir, why in ((None, "none given"), (str(tmp_path / "unidepth-v2-vitl14"), "does not exist")):
+        with pytest.raises(MissingWeightsError) as e:
+            load_backend("depth", "unidepth", model_dir=model_dir)
+        msg = str(e.value)
+        assert why in msg and "'model_dir'" in msg, msg
+        assert "huggingface.co/lpiccinelli/unidepth-v2-vitl14" in msg and "github.com/lpiccinelli-eth/UniDepth" in msg, msg
 
 
 def test_hawor_checkout_without_weights_lists_each_missing_file(tmp_path):

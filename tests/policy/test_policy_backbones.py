@@ -10,18 +10,13 @@ import pytest
 import torch
 
 from embodiswap.models.optional import MissingDependencyError
-from embodiswap.models.policy.backbones import (
-    BACKBONES,
-    TABLE_I,
-    MissingWeightsError,
-    UnknownBackboneError,
-    backbone_names,
-    build_backbone,
-)
+from embodiswap.models.policy.backbones import BACKBONES, TABLE_I, backbone_names, build_backbone
 from embodiswap.models.policy.convnets import ResNet50
 from embodiswap.models.policy.features import FeatureBank, read_clip_features, write_clip_features
 from embodiswap.models.policy.policy import Policy
 from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ProbeSettings
+from embodiswap.models.registry import UnknownBackendError
+from embodiswap.models.weights import MissingWeightsError
 
 HAVE_TIMM = importlib.util.find_spec("timm") is not None
 BIG = {"vjepa-l", "vjepa-h", "vjepa-h-384", "vjepa-l+T", "vjepa-h+T"}  # built on the meta device: names, not numbers
@@ -77,7 +72,7 @@ def test_every_registered_backbone(name, tmp_path):
 
 
 def test_unknown_name_lists_the_known_ones():
-    with pytest.raises(UnknownBackboneError, match="known: .*vjepa-l"):
+    with pytest.raises(UnknownBackendError, match="known: .*vjepa-l"):
         build_backbone("vjepa-xl")
     assert set(TABLE_I) <= set(BACKBONES)
 
@@ -120,3 +115,21 @@ def test_features_format_round_trip_and_lookup(tmp_path):
         bank.lookup(["c9"], [0])
     with pytest.raises(ValueError, match="ascending"):
         write_clip_features(d / "x.npz", np.zeros((2, 1, 1)), [3, 1], "m", False)
+
+
+def test_backbones_and_stage_backends_share_one_registry_and_one_missing_weights_error():
+    from embodiswap.models.registry import Registry, load_backend
+
+    assert isinstance(BACKBONES, Registry)
+    with pytest.raises(UnknownBackendError, match="unknown hands backend 'nope'; known: annotations"):
+        load_backend("hands", "nope")
+    with pytest.raises(UnknownBackendError, match="unknown backbone 'nope'; known: "):
+        build_backbone("nope")
+    # one except clause catches a backbone's and a pipeline adapter's missing weights
+    caught = []
+    for build in (lambda: build_backbone("vjepa-l"), lambda: load_backend("inpaint", "lama")):
+        try:
+            build()
+        except MissingWeightsError as exc:
+            caught.append(str(exc))
+    assert len(caught) == 2 and "vjepa-l" in caught[0] and "big-lama.pt" in caught[1]

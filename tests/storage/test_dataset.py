@@ -467,7 +467,16 @@ def test_schema_table_covers_the_design_layout():
         assert name in names, name
     for fam in schema.FAMILIES.values():
         assert all(isinstance(d, int) or d in schema.SYMBOLS for d in fam.shape), fam.name
-        assert all(np.dtype(d) for d in fam.dtypes)
+        # each accepted dtype is a numpy dtype spelled by its canonical name (the check compares names)
+        assert fam.dtypes and all(np.dtype(d).name == d for d in fam.dtypes), fam.name
+    # the layout's dtypes: images uint8, masks and valid flags bool, depth, keypoints and labels float32
+    for dtype, names in {
+        "uint8": ("source/rgb", "inpaint/rgb", "render/rgb", "composite/rgb"),
+        "bool": ("segment/mask", "render/mask", "hands/valid", "ik/valid", "labels/valid"),
+        "float32": ("depth/metric", "render/depth", "hands/keypoints_2d", "hands/keypoints_3d", "labels/relative_pose"),
+    }.items():
+        for name in names:
+            assert schema.FAMILIES[name].dtypes[0] == dtype, (name, schema.FAMILIES[name].dtypes)
     assert schema.FAMILIES["hands/keypoints_2d"].shape_text == "(T,21,2)"
     assert schema.FAMILIES["annotations/target_point"].shape_text == "(3,)"
 
