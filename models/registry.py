@@ -39,6 +39,12 @@ BACKENDS: dict[str, dict[str, str]] = {
         "lama": "embodiswap.models.inpainting.lama:LamaInpaint",
         "omnieraser": "embodiswap.models.inpainting.omnieraser:OmniEraserInpaint",
     },
+    "camera": {
+        "annotations": "embodiswap.models.camera.simple:AnnotationCamera",
+        "static": "embodiswap.models.camera.simple:StaticCamera",
+        "hands": "embodiswap.models.camera.simple:HandsCamera",
+        "vo": "embodiswap.models.camera.vo:VisualOdometry",
+    },
 }
 
 

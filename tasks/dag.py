@@ -3,9 +3,13 @@
 ```
 ingest --+--> hands --+--> segment ---> inpaint ------------------+
          |            +--> depth -----------------------------------+--> blend --> labels --> inspect
-         |            +--> retarget ---> ik ---> render ------------+        |
+         |            |  (segment, depth) --> camera --+             |        |
+         |            +--> retarget ------------------+--> ik ---> render ---+
          +--------------------------------------------------------> (quality: errors against ground truth)
 ```
+`camera` (T_world_camera per frame) follows `segment` and `depth`: visual odometry tracks the
+background outside the actor mask, with metric scale where there is depth. `ik`, `render` and
+`labels` take their camera poses from it.
 `segment` and `depth` take the hands because the embedded defaults grow the mask from the
 keypoints and anchor depth on the hand (the paper's SAM2 is prompted from them too).
 """
@@ -20,7 +24,7 @@ from embodiswap.tasks.base import step_key
 from embodiswap.tasks.settings import PipelineSettings
 
 STEP_NAMES: tuple[str, ...] = (
-    "ingest", "hands", "segment", "depth", "inpaint", "retarget", "ik", "render", "blend", "labels", "quality", "inspect",
+    "ingest", "hands", "segment", "depth", "camera", "inpaint", "retarget", "ik", "render", "blend", "labels", "quality", "inspect",
 )  # fmt: skip
 
 

@@ -1,15 +1,17 @@
-"""hands: the dominant hand's 21 keypoints in 2D and metric 3D, and the camera poses."""
+"""hands: the dominant hand's 21 keypoints in 2D and metric 3D (and the other hand's in 2D, for the
+whole-actor mask), and the hands backend's camera poses (the `camera` step decides the poses used)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from embodiswap.models.hands.lifting import ActorHandTrack
 from embodiswap.models.protocols import HandTrack
 from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "hands"
-VERSION = "1"
+VERSION = "2"
 UPSTREAM = ("ingest",)
 OUTPUTS = "hands"
 
@@ -19,9 +21,14 @@ def settings_of(settings) -> dict:
 
 
 def read_track(ctx: StepContext) -> HandTrack:
-    """The hands step's outputs as a HandTrack (for the steps downstream)."""
+    """The hands step's outputs as a HandTrack (an `ActorHandTrack` with the other hand's
+    keypoints where the backend found them), for the steps downstream."""
     valid = ctx.read("hands/valid")
-    return HandTrack(
+    other = {}
+    if ctx.clip.has_array("hands/other_keypoints_2d"):
+        other = {"other_keypoints_2d": ctx.read("hands/other_keypoints_2d"), "other_valid": ctx.read("hands/other_valid")}
+    return ActorHandTrack(
+        **other,
         keypoints_2d=ctx.read("hands/keypoints_2d"),
         keypoints_3d=ctx.read("hands/keypoints_3d"),
         valid=valid,
@@ -42,7 +49,14 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("hands/valid", np.asarray(track.valid, bool))
     ctx.write("hands/camera_pose", np.asarray(track.camera_pose, np.float64))
     ctx.write("hands/confidence", np.asarray(track.confidence, np.float32))
-    return {"hands_dominant": track.hand, "hands_detection_rate": float(np.mean(track.valid)) if T else 0.0}
+    other_valid = getattr(track, "other_valid", None)
+    if other_valid is not None:
+        ctx.write("hands/other_keypoints_2d", np.asarray(track.other_keypoints_2d, np.float32))
+        ctx.write("hands/other_valid", np.asarray(other_valid, bool))
+    rate = float(np.mean(track.valid)) if T else 0.0
+    # a clip where no hand was found is marked here (and its frames invalid downstream), never failed
+    return {"hands_dominant": track.hand, "hands_detection_rate": rate, "hands_none_found": not bool(np.any(track.valid)),
+            "hands_other_detection_rate": None if other_valid is None else (float(np.mean(other_valid)) if T else 0.0)}
 
 
 task = make_task(STEP, compute, OUTPUTS)

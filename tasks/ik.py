@@ -11,8 +11,8 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "ik"
-VERSION = "2"
-UPSTREAM = ("retarget",)
+VERSION = "3"
+UPSTREAM = ("retarget", "camera")
 OUTPUTS = "ik"
 
 
@@ -28,7 +28,7 @@ def compute(ctx: StepContext) -> dict:
     s = ctx.settings.ik
     T_camera_gripper = ctx.read("retarget/gripper_pose")
     valid = ctx.read("retarget/valid")
-    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_camera = ctx.read("camera/pose")
     T_world_tool = robot.tool_from_hand(T_world_camera @ T_camera_gripper)
     ik_settings = robot.spec.ik.model_copy(update={k: v for k, v in {
         "max_position_error_m": s.max_position_error_m, "max_orientation_error_deg": s.max_orientation_error_deg,
@@ -51,9 +51,12 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("ik/error", np.nan_to_num(result.error, nan=np.inf).astype(np.float64))
     ctx.write("ik/valid", np.asarray(result.valid, dtype=bool))
     ctx.write("ik/reason", codes)
+    margin = float(placement.margin_m)
     return {
         "ik_base_pose": np.asarray(placement.T_world_base).tolist(),
-        "ik_reach_margin_m": float(placement.margin_m),
+        # None when no frame has a target (no hand found): NaN is not JSON, the clip is marked instead
+        "ik_reach_margin_m": margin if np.isfinite(margin) else None,
+        "ik_no_target": not bool(np.any(valid)),
         "ik_reasons": ["ok", *reasons],
         "ik_valid_fraction": result.success_rate,
     }

@@ -23,7 +23,7 @@ from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "labels"
 VERSION = "1"
-UPSTREAM = ("retarget", "ik")
+UPSTREAM = ("retarget", "ik", "camera")
 OUTPUTS = "labels"
 USES_BOUNDARY = True  # the clip's Therblig span (boundaries.json) is part of this step's key (tasks/dag.py)
 
@@ -85,7 +85,7 @@ def compute(ctx: StepContext) -> dict:
     info = ctx.clip.info
     s = ctx.settings.labels
     T_camera_gripper = ctx.read("retarget/gripper_pose")
-    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_camera = ctx.read("camera/pose")
     T_world_gripper = T_world_camera @ T_camera_gripper
     k = lookahead_frames(info.action, info.fps, s.lookahead_s)
     boundary = ctx.job.source.get("boundary")  # {"start", "end"} from boundaries.json, or None (whole clip)

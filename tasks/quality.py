@@ -4,9 +4,12 @@ Measured per clip and stored in its `quality` attribute:
 - gripper pose from the estimated keypoints against the pose from the true keypoints (mm, deg);
 - the robot mask of the composite against a render at the true pose (IoU), on a few frames;
 - inpainting inside the true body mask against the true background (PSNR, dB);
-- labels against labels made from the true poses (translation mm, rotation deg).
+- labels against labels made from the true poses (translation mm, rotation deg);
+- the camera poses (relative to the first frame) against the true ones (deg, mm).
 With the `annotations` backends these are (near) exact; with real backends they measure them.
-Clips without ground truth skip it.
+Every clip, with ground truth or not, gets how well the robot takes the human arm's place:
+`robot_actor_coverage` (share of the dominant arm's mask the robot covers) and
+`robot_actor_area_ratio` (robot area over that mask's), medians over the IK-valid frames.
 """
 
 from __future__ import annotations
@@ -17,8 +20,8 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "quality"
-VERSION = "1"
-UPSTREAM = ("blend", "labels")
+VERSION = "2"
+UPSTREAM = ("blend", "labels", "camera", "segment")
 OUTPUTS = ""
 IOU_FRAMES = 6  # render-at-true-pose costs an IK solve and a render per frame: a sample is enough
 
@@ -47,13 +50,52 @@ def _stat(x: np.ndarray) -> float | None:
     return round(float(np.median(x)), 4) if x.size else None
 
 
+def coverage_stats(robot_mask: np.ndarray, actor_mask: np.ndarray, frames: np.ndarray) -> dict:
+    """How well the robot takes the actor's place: medians over `frames` with an actor.
+
+    Args:
+        robot_mask: (T, H, W) bool rendered robot.
+        actor_mask: (T, H, W) bool the actor's pixels the robot replaces (the dominant arm).
+        frames: (T,) bool frames to count (IK valid).
+
+    Returns:
+        robot_actor_coverage: median |robot & actor| / |actor| (1: the robot hides the whole arm);
+        robot_actor_area_ratio: median |robot| / |actor|; coverage_frames: frames counted.
+    """
+    act = actor_mask.reshape(len(actor_mask), -1).sum(axis=1)
+    use = np.asarray(frames, bool) & (act > 0)
+    if not use.any():
+        return {"robot_actor_coverage": None, "robot_actor_area_ratio": None, "coverage_frames": 0}
+    idx = np.flatnonzero(use)
+    inter = np.array([np.logical_and(robot_mask[t], actor_mask[t]).sum() for t in idx], dtype=np.float64)
+    area = np.array([robot_mask[t].sum() for t in idx], dtype=np.float64)
+    return {"robot_actor_coverage": round(float(np.median(inter / act[idx])), 4),
+            "robot_actor_area_ratio": round(float(np.median(area / act[idx])), 4), "coverage_frames": int(use.sum())}
+
+
+def camera_errors(T_world_camera_est: np.ndarray, T_world_camera_true: np.ndarray) -> dict:
+    """Camera motion error: each frame's pose relative to the first, estimated against true.
+
+    The estimate's world is its own (VO's is the first camera), so poses are compared relative
+    to frame 0: rotation geodesic (deg, median and max) and translation (mm, median).
+    """
+    rel_e = np.linalg.inv(T_world_camera_est[0]) @ T_world_camera_est
+    rel_t = np.linalg.inv(T_world_camera_true[0]) @ T_world_camera_true
+    dt, dr = pose_errors(rel_e, rel_t)
+    motion = pose_errors(rel_t, np.tile(np.eye(4), (len(rel_t), 1, 1)))[1]
+    return {"camera_rot_err_deg": _stat(dr), "camera_rot_err_max_deg": round(float(dr.max()), 4) if len(dr) else None,
+            "camera_trans_err_mm": _stat(dt * 1000), "camera_true_rotation_max_deg": round(float(motion.max()), 4) if len(motion) else None}
+
+
 def compute(ctx: StepContext) -> dict:
     from embodiswap.robots import retarget as rt
     from embodiswap.tasks.labels import compute_labels, lookahead_frames
 
     clip = ctx.clip
+    actor = ctx.read("segment/dominant_mask") if clip.has_array("segment/dominant_mask") else ctx.read("segment/mask")
+    cover = coverage_stats(ctx.read("render/mask"), actor, ctx.read("ik/valid"))
     if not clip.has_array("annotations/keypoints_3d"):
-        return {"quality": None}
+        return {"quality": cover}
     info = clip.info
     robot = robot_for(ctx.settings.robot)
     s = ctx.settings
@@ -91,6 +133,8 @@ def compute(ctx: StepContext) -> dict:
     out["label_valid_true"], out["label_valid_est"] = int(v_true.sum()), int(v_est.sum())
 
     out["robot_mask_iou"] = _mask_iou_at_true_pose(ctx, robot, T_true, ap_true, true_valid & ik_valid)
+    out.update(camera_errors(ctx.read("camera/pose"), T_world_camera_true))
+    out.update(cover)
     return {"quality": out}
 
 
@@ -105,7 +149,7 @@ def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.nd
         return None
     idx = idx[np.linspace(0, idx.size - 1, min(IOU_FRAMES, idx.size)).round().astype(int)]
     info = ctx.clip.info
-    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_camera = ctx.read("camera/pose")
     T_world_camera_true = ctx.read("annotations/camera_pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"])
     q = _joints_at_true_pose(ctx, robot, T_camera_gripper_true, T_world_camera_true, T_world_base)[idx]
@@ -133,7 +177,7 @@ def _joints_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true, T_world
     from embodiswap.robots.ik import solve_trajectory
 
     T_est, v_est = ctx.read("retarget/gripper_pose"), ctx.read("retarget/valid")
-    T_wc_est = ctx.read("hands/camera_pose")
+    T_wc_est = ctx.read("camera/pose")
     v_true = np.all(np.isfinite(T_camera_gripper_true.reshape(len(T_camera_gripper_true), -1)), axis=1)
     same = np.array_equal(v_est, v_true) and np.array_equal(T_est[v_est], T_camera_gripper_true[v_true]) \
         and np.array_equal(T_wc_est, T_world_camera_true)

@@ -9,7 +9,7 @@ from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "render"
 VERSION = "1"
-UPSTREAM = ("ik",)
+UPSTREAM = ("ik", "camera")
 OUTPUTS = "render"
 
 
@@ -37,7 +37,7 @@ def compute(ctx: StepContext) -> dict:
     robot = robot_for(ctx.settings.robot)
     joints = ctx.read("ik/joints")
     aperture = hold_nearest(ctx.read("retarget/aperture"), default=robot.gripper.aperture_range_m[1])
-    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_camera = ctx.read("camera/pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"], dtype=np.float64)
     T = joints.shape[0]
     rgb = np.zeros((T, H, W, 3), np.uint8)

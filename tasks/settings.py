@@ -15,6 +15,7 @@ from embodiswap.models.registry import backend_names
 from embodiswap.robots.retarget import SmoothingSettings
 
 ACTIONS: tuple[str, ...] = ("open", "close", "pour", "cut", "place")
+BACKEND_STEPS: tuple[str, ...] = ("segment", "hands", "depth", "inpaint", "camera")
 
 
 class _Settings(BaseModel):
@@ -77,6 +78,8 @@ class PipelineSettings(_Settings):
     """Metric depth backend."""
     inpaint: BackendChoice = BackendChoice(name="annotations")
     """Inpainting backend that removes the actor."""
+    camera: BackendChoice = BackendChoice(name="annotations")
+    """Camera motion backend (T_world_camera per frame): annotations, static, hands, vo (visual odometry)."""
     retarget: SmoothingSettings = SmoothingSettings()
     """Temporal smoothing of the hand poses before IK (off by default, as in the paper)."""
     ik: IKSettings = IKSettings()
@@ -84,7 +87,7 @@ class PipelineSettings(_Settings):
     labels: LabelSettings = LabelSettings()
     inspect: InspectSettings = InspectSettings()
 
-    @field_validator("segment", "hands", "depth", "inpaint")
+    @field_validator("segment", "hands", "depth", "inpaint", "camera")
     @classmethod
     def _known_backend(cls, v: BackendChoice, info) -> BackendChoice:
         known = backend_names(info.field_name)
@@ -96,7 +99,7 @@ class PipelineSettings(_Settings):
         """A copy with some backends replaced by name, e.g. {"hands": "mediapipe"}."""
         upd = {}
         for step, name in choices.items():
-            if step not in ("segment", "hands", "depth", "inpaint"):
-                raise ValueError(f"--backend {step}={name}: {step!r} has no backends; steps with backends: segment, hands, depth, inpaint")
+            if step not in BACKEND_STEPS:
+                raise ValueError(f"--backend {step}={name}: {step!r} has no backends; steps with backends: {', '.join(BACKEND_STEPS)}")
             upd[step] = BackendChoice(name=name)
         return self.model_validate({**self.model_dump(), **{k: v.model_dump() for k, v in upd.items()}})

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from embodiswap.models.protocols import HandTrack
 from embodiswap.robots.geometry import INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 # joints beyond the knuckles of the four fingers: they curl towards the palm side
@@ -170,6 +171,20 @@ def dorsal_cue(uv: np.ndarray) -> float:
 
 
 # ----------------------------------------------------------------------------- tracking
+
+
+@dataclass(frozen=True)
+class ActorHandTrack(HandTrack):
+    """A `HandTrack` that also carries the other hand's image keypoints, so the whole actor
+    (both hands and forearms) can be masked while the robot replaces only the dominant hand.
+
+    Attributes:
+        other_keypoints_2d: (T, 21, 2) float32 pixels of the non-dominant hand (0 where absent).
+        other_valid: (T,) bool, the non-dominant hand was found.
+    """
+
+    other_keypoints_2d: np.ndarray | None = None
+    other_valid: np.ndarray | None = None
 
 
 @dataclass

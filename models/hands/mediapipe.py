@@ -23,6 +23,7 @@ import numpy as np
 from embodiswap.models.hands.build_mediapipe_model import DEFAULT_OUT as DEFAULT_MODEL_PATH
 from embodiswap.models.hands.lifting import (
     MIDDLE_MCP,
+    ActorHandTrack,
     WRIST,
     Detection,
     Track,
@@ -226,28 +227,34 @@ def track_hands(
 
     if hand == "auto":
         hand = dominant_hand(per_hand, fps)
-    dets = per_hand[hand]
 
-    uv = np.zeros((T, 21, 2))
-    z = np.ones((T, 21))
-    conf = np.zeros(T)
-    valid = np.zeros(T, dtype=bool)
-    for t, d in enumerate(dets):
-        if d is not None:
-            uv[t], z[t], conf[t], valid[t] = d.uv, d.xyz[:, 2], d.score, True
-    uv, z, conf, valid = fill_gaps(uv, z, conf, valid, fill_gap_frames)
-    if smooth_sigma_frames > 0:
-        uv = smooth_valid(uv, valid, smooth_sigma_frames)
-        z = smooth_valid(z, valid, smooth_sigma_frames)
-    xyz = backproject(uv, np.maximum(z, 1e-3), K)
-    uv[~valid], xyz[~valid] = 0.0, 0.0
-    return HandTrack(
+    def arrays(dets: list[Detection | None]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        uv = np.zeros((T, 21, 2))
+        z = np.ones((T, 21))
+        conf = np.zeros(T)
+        valid = np.zeros(T, dtype=bool)
+        for t, d in enumerate(dets):
+            if d is not None:
+                uv[t], z[t], conf[t], valid[t] = d.uv, d.xyz[:, 2], d.score, True
+        uv, z, conf, valid = fill_gaps(uv, z, conf, valid, fill_gap_frames)
+        if smooth_sigma_frames > 0:
+            uv = smooth_valid(uv, valid, smooth_sigma_frames)
+            z = smooth_valid(z, valid, smooth_sigma_frames)
+        xyz = backproject(uv, np.maximum(z, 1e-3), K)
+        uv[~valid], xyz[~valid] = 0.0, 0.0
+        return uv, xyz, conf, valid
+
+    uv, xyz, conf, valid = arrays(per_hand[hand])
+    other_uv, _, _, other_valid = arrays(per_hand[HANDS[1 - HANDS.index(hand)]])
+    return ActorHandTrack(
         keypoints_2d=uv.astype(np.float32),
         keypoints_3d=xyz.astype(np.float32),
         valid=valid,
         camera_pose=np.tile(np.eye(4), (T, 1, 1)),
         hand=hand,
         confidence=np.clip(conf, 0, 1).astype(np.float32),
+        other_keypoints_2d=other_uv.astype(np.float32),
+        other_valid=other_valid,
     )
 
 

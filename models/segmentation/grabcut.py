@@ -1,5 +1,9 @@
 """The embedded CPU body mask: GrabCut seeded by the hand keypoints, kept consistent over time.
 
+The whole actor is masked: the dominant hand and, where the hands backend found it, the other
+hand, each with its forearm (`split_masks` also returns the dominant arm's part alone, which
+the robot replaces).
+
 Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
 - sure foreground: the skeleton's bones drawn thick, and the first part of the forearm axis;
 - probable foreground: the keypoints' convex hull dilated, and a forearm band running from the
@@ -205,16 +209,34 @@ class GrabCutMask:
         out[y0:y1, x0:x1] = crop_mask > 0
         return out
 
-    def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:
+    def hand_masks(self, clip: ClipFrames, uv: np.ndarray, valid: np.ndarray, hand: str | None) -> np.ndarray:
+        """(T, H, W) bool masks of one hand and its forearm from its keypoints (T, 21, 2)."""
         T, (W, H) = clip.num_frames, clip.size
-        valid = np.asarray(hands.valid, dtype=bool)
-        uv = np.asarray(hands.keypoints_2d, dtype=np.float64)
+        valid = np.asarray(valid, dtype=bool)
+        uv = np.asarray(uv, dtype=np.float64)
         masks = np.zeros((T, H, W), bool)
         for t in np.flatnonzero(valid):
-            masks[t] = self.frame_mask(clip.rgb[t], uv[t], hands.hand)
+            masks[t] = self.frame_mask(clip.rgb[t], uv[t], hand)
         if self.temporal and T > 1:
             masks = temporal_vote(masks, uv, valid)
         return masks
+
+    def split_masks(self, clip: ClipFrames, hands: HandTrack) -> tuple[np.ndarray, np.ndarray]:
+        """The whole actor's mask (both hands and forearms) and the dominant arm's part of it.
+
+        The other hand comes from `hands.other_keypoints_2d` where the hands backend found it
+        (`ActorHandTrack`); it is masked the same way, with the opposite side's forearm prior.
+        """
+        dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand)
+        other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
+        if other_uv is None or other_valid is None or not np.any(other_valid):
+            return dominant, dominant
+        other_hand = {"left": "right", "right": "left"}.get(hands.hand)
+        other = self.hand_masks(clip, other_uv, other_valid, other_hand)
+        return dominant | other, dominant
+
+    def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:
+        return self.split_masks(clip, hands)[0]
 
 
 def keep_seeded(mask: np.ndarray, sure: np.ndarray) -> np.ndarray:

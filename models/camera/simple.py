@@ -1,0 +1,36 @@
+"""Camera backends that measure nothing: the source's truth, a still camera, the hands backend's poses."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.models.camera.base import CameraInputs, CameraTrack
+from embodiswap.models.hands.annotations import require_annotations
+from embodiswap.models.protocols import ClipFrames
+
+
+class AnnotationCamera:
+    """The source's true camera poses (`annotations/camera_pose`)."""
+
+    def __call__(self, clip: ClipFrames, inputs: CameraInputs) -> CameraTrack:
+        require_annotations(clip, ("camera_pose",), "camera")
+        T = np.asarray(clip.annotations["camera_pose"], dtype=np.float64)
+        return CameraTrack(T, np.ones(len(T), bool), {"method": "annotations"})
+
+
+class StaticCamera:
+    """A camera that does not move: identity poses (the world is the camera's frame)."""
+
+    def __call__(self, clip: ClipFrames, inputs: CameraInputs) -> CameraTrack:
+        T = clip.num_frames
+        return CameraTrack(np.tile(np.eye(4), (T, 1, 1)), np.zeros(T, bool), {"method": "static"})
+
+
+class HandsCamera:
+    """The camera poses the hands backend estimated with the hands (HaWoR's SLAM poses)."""
+
+    def __call__(self, clip: ClipFrames, inputs: CameraInputs) -> CameraTrack:
+        if inputs.hands_camera_pose is None:
+            raise ValueError(f"clip {clip.clip_id}: the 'hands' camera backend needs hands/camera_pose from the hands step")
+        T = np.asarray(inputs.hands_camera_pose, dtype=np.float64)
+        return CameraTrack(T, np.ones(len(T), bool), {"method": "hands backend"})

@@ -1,0 +1,205 @@
+"""Visual odometry on the CPU: the camera's motion from the background outside the actor mask.
+
+Frame to frame, corners of the background (outside the dilated actor mask, where the scene
+does not move with the hand) are tracked by pyramidal Lucas-Kanade with a forward-backward
+check. Their bearings K^-1 [u, v, 1] give the rotation (an egocentric camera mostly turns:
+the head rotates about the neck, a few millimetres of translation per frame): a RANSAC over
+two-point Kabsch fits, then Kabsch on the inliers. Where the depth backend gives metric scene
+depth, the translation comes with metric scale from PnP (RANSAC, seeded with that rotation) on
+the previous frame's back-projected corners, kept only if it agrees with the rotation;
+otherwise the translation is zero (rotation only: recorded as `method`).
+
+Poses chain: T_world_camera[0] = identity (the world is the first camera's frame),
+T_world_camera[t] = T_world_camera[t-1] @ inv(T_camera[t]_camera[t-1]). A frame with too few
+inliers holds the previous pose and is marked untracked.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from embodiswap.models.camera.base import CameraInputs, CameraTrack
+from embodiswap.models.protocols import ClipFrames
+
+
+def kabsch(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """The rotation R (3, 3) minimising sum w_i |R a_i - b_i|^2 for vectors a, b (N, 3)."""
+    w = np.ones(len(a)) if w is None else w
+    H = (a * w[:, None]).T @ b
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+
+
+def _kabsch_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Kabsch for batches: a, b (M, n, 3) -> R (M, 3, 3)."""
+    H = np.einsum("mni,mnj->mij", a, b)
+    U, _, Vt = np.linalg.svd(H)
+    V, Ut = np.swapaxes(Vt, 1, 2), np.swapaxes(U, 1, 2)
+    d = np.sign(np.linalg.det(V @ Ut))
+    D = np.tile(np.eye(3), (len(a), 1, 1))
+    D[:, 2, 2] = d
+    return V @ D @ Ut
+
+
+def rotation_ransac(b0: np.ndarray, b1: np.ndarray, threshold_rad: float, hypotheses: int = 256,
+                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The rotation taking unit bearings b0 (N, 3) to b1 (N, 3), robust to outliers.
+
+    Returns:
+        R (3, 3) with b1 ~ R b0, and the inlier mask (N,).
+    """
+    rng = rng or np.random.default_rng(0)
+    n = len(b0)
+    if n < 3:
+        return np.eye(3), np.zeros(n, bool)
+    idx = np.stack([rng.choice(n, 2, replace=False) for _ in range(hypotheses)])
+    a, b = b0[idx], b1[idx]  # (M, 2, 3)
+    a = np.concatenate([a, np.cross(a[:, 0], a[:, 1])[:, None]], axis=1)
+    b = np.concatenate([b, np.cross(b[:, 0], b[:, 1])[:, None]], axis=1)
+    Rs = _kabsch_batch(a, b)
+    res = np.linalg.norm(np.einsum("mij,nj->mni", Rs, b0) - b1[None], axis=-1)  # chord ~ angle
+    counts = (res < threshold_rad).sum(axis=1)
+    inl = res[int(np.argmax(counts))] < threshold_rad
+    R = np.eye(3)
+    for _ in range(3):
+        if inl.sum() < 3:
+            break
+        R = kabsch(b0[inl], b1[inl])
+        inl = np.linalg.norm(b0 @ R.T - b1, axis=1) < threshold_rad
+    return R, inl
+
+
+def geodesic_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+
+class VisualOdometry:
+    """Frame-to-frame visual odometry of the background (see the module docstring).
+
+    Args:
+        max_side_px: frames are shrunk so their longer side is at most this (K follows).
+        corners: most corners tracked per frame.
+        min_distance_px: least distance between corners (working resolution).
+        mask_dilate_frac: the actor mask grows by this fraction of the image diagonal before
+            its complement is taken as background (the mask's edge is uncertain).
+        ransac_px: inlier threshold, pixels at the working resolution.
+        min_inliers: fewer inliers than this: the frame is not tracked (its pose is held).
+        use_depth: take metric translation from the depth backend's depth where it is finite.
+        max_depth_m: depths beyond this are not used for PnP.
+        max_rotation_disagreement_deg: a PnP solution whose rotation differs this much from the
+            rotation-only fit is rejected (translation 0 for that frame).
+    """
+
+    def __init__(self, max_side_px: int = 640, corners: int = 600, min_distance_px: int = 7,
+                 mask_dilate_frac: float = 0.02, ransac_px: float = 2.0, min_inliers: int = 15,
+                 use_depth: bool = True, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0) -> None:
+        self.max_side_px = max_side_px
+        self.corners = corners
+        self.min_distance_px = min_distance_px
+        self.mask_dilate_frac = mask_dilate_frac
+        self.ransac_px = ransac_px
+        self.min_inliers = min_inliers
+        self.use_depth = use_depth
+        self.max_depth_m = max_depth_m
+        self.max_rotation_disagreement_deg = max_rotation_disagreement_deg
+
+    def __call__(self, clip: ClipFrames, inputs: CameraInputs) -> CameraTrack:
+        T = clip.num_frames
+        W, H = clip.size
+        s = min(1.0, self.max_side_px / max(W, H))
+        w, h = max(1, round(W * s)), max(1, round(H * s))
+        K = np.asarray(clip.K, dtype=np.float64).copy()
+        if s < 1.0:  # pixel centres at integers: x' = (x + 0.5) s - 0.5
+            K[0, 0], K[1, 1] = K[0, 0] * s, K[1, 1] * s
+            K[0, 2], K[1, 2] = (K[0, 2] + 0.5) * s - 0.5, (K[1, 2] + 0.5) * s - 0.5
+        Kinv = np.linalg.inv(K)
+        f = 0.5 * (K[0, 0] + K[1, 1])
+        grow = max(1, int(round(self.mask_dilate_frac * np.hypot(w, h))))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1,) * 2)
+
+        def gray(t: int) -> np.ndarray:
+            g = cv2.cvtColor(np.ascontiguousarray(clip.rgb[t]), cv2.COLOR_RGB2GRAY)
+            return cv2.resize(g, (w, h), interpolation=cv2.INTER_AREA) if s < 1.0 else g
+
+        def background(t: int) -> np.ndarray:
+            bg = np.full((h, w), 255, np.uint8)
+            if inputs.actor_mask is not None:
+                m = inputs.actor_mask[t].astype(np.uint8)
+                if s < 1.0:
+                    m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
+                bg[cv2.dilate(m, kernel) > 0] = 0
+            return bg
+
+        def depth_at(t: int, uv: np.ndarray) -> np.ndarray:
+            if inputs.depth_m is None or not self.use_depth:
+                return np.full(len(uv), np.nan)
+            d = inputs.depth_m[t]
+            x = np.clip(np.round((uv[:, 0] + 0.5) / s - 0.5).astype(int), 0, W - 1)
+            y = np.clip(np.round((uv[:, 1] + 0.5) / s - 0.5).astype(int), 0, H - 1)
+            z = np.asarray(d[y, x], dtype=np.float64)
+            return np.where(np.isfinite(z) & (z > 0.05) & (z < self.max_depth_m), z, np.nan)
+
+        poses = np.tile(np.eye(4), (T, 1, 1))
+        tracked = np.zeros(T, bool)
+        tracked[:1] = T > 0
+        inliers = np.zeros(T, np.int32)
+        with_depth = 0
+        rng = np.random.default_rng(0)
+        g_prev = gray(0) if T else None
+        bg_prev = background(0) if T else None
+        for t in range(1, T):
+            g, bg = gray(t), background(t)
+            T_rel = np.eye(4)  # T_camera[t]_camera[t-1]
+            p0 = cv2.goodFeaturesToTrack(g_prev, self.corners, 0.01, self.min_distance_px, mask=bg_prev, blockSize=5)
+            if p0 is not None and len(p0) >= self.min_inliers:
+                p1, st, _ = cv2.calcOpticalFlowPyrLK(g_prev, g, p0, None, winSize=(21, 21), maxLevel=3)
+                pb, stb, _ = cv2.calcOpticalFlowPyrLK(g, g_prev, p1, None, winSize=(21, 21), maxLevel=3)
+                p0, p1, pb = p0.reshape(-1, 2), p1.reshape(-1, 2), pb.reshape(-1, 2)
+                ok = (st.ravel() == 1) & (stb.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
+                ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
+                xi, yi = np.clip(np.round(p1[:, 0]).astype(int), 0, w - 1), np.clip(np.round(p1[:, 1]).astype(int), 0, h - 1)
+                ok &= bg[yi, xi] > 0
+                p0, p1 = p0[ok].astype(np.float64), p1[ok].astype(np.float64)
+                b0 = np.c_[p0, np.ones(len(p0))] @ Kinv.T
+                b1 = np.c_[p1, np.ones(len(p1))] @ Kinv.T
+                b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
+                b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+                R, inl = rotation_ransac(b0, b1, self.ransac_px / f, rng=rng)
+                if inl.sum() >= self.min_inliers:
+                    T_rel[:3, :3] = R
+                    tracked[t] = True
+                    inliers[t] = int(inl.sum())
+                    pnp = self._pnp(p0, p1, depth_at(t - 1, p0), Kinv, K, R)
+                    if pnp is not None:
+                        T_rel = pnp
+                        with_depth += 1
+            poses[t] = poses[t - 1] @ np.linalg.inv(T_rel)
+            g_prev, bg_prev = g, bg
+        info = {"method": "rotation + depth translation" if with_depth else "rotation only",
+                "tracked_fraction": round(float(tracked.mean()), 4) if T else 0.0,
+                "median_inliers": int(np.median(inliers[1:])) if T > 1 else 0,
+                "frames_with_depth_translation": int(with_depth)}
+        return CameraTrack(poses, tracked, info)
+
+    def _pnp(self, p0: np.ndarray, p1: np.ndarray, z0: np.ndarray, Kinv: np.ndarray, K: np.ndarray,
+             R: np.ndarray) -> np.ndarray | None:
+        """T_camera[t]_camera[t-1] from PnP on the previous frame's depth, or None."""
+        good = np.isfinite(z0)
+        if good.sum() < max(self.min_inliers, 6):
+            return None
+        X = (np.c_[p0[good], np.ones(good.sum())] @ Kinv.T) * z0[good, None]
+        rvec0 = cv2.Rodrigues(R)[0]
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            X, p1[good], K, None, rvec=rvec0.copy(), tvec=np.zeros((3, 1)), useExtrinsicGuess=True,
+            iterationsCount=100, reprojectionError=self.ransac_px, confidence=0.99, flags=cv2.SOLVEPNP_ITERATIVE,
+        )
+        if not ok or inl is None or len(inl) < self.min_inliers:
+            return None
+        R2 = cv2.Rodrigues(rvec)[0]
+        if geodesic_deg(R2.T @ R) > self.max_rotation_disagreement_deg:
+            return None
+        T_rel = np.eye(4)
+        T_rel[:3, :3], T_rel[:3, 3] = R2, tvec.ravel()
+        return T_rel

@@ -1,0 +1,62 @@
+"""camera: the camera pose of every frame, `camera/pose` (T, 4, 4) T_world_camera.
+
+Backends (`--backend camera=NAME`): `annotations` (the source's truth), `static` (identity:
+the world is the camera's frame), `hands` (the poses the hands backend estimated, e.g.
+HaWoR's), and `vo`, the CPU default for video: visual odometry of the background outside the
+actor mask (rotation from tracked corners; metric translation where the depth backend has
+depth). It runs after `segment` (the actor must be left out: it moves with the hand, not with
+the head) and `depth`. `ik`, `render`, `labels` and `quality` take the poses from here, so the
+robot base stays fixed in the world while the head turns.
+
+Writes `camera/pose` (T, 4, 4) float64 and `camera/tracked` (T,) bool (False: the frame's
+motion could not be measured and its pose is held).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embodiswap.models.camera.base import CameraInputs
+from embodiswap.models.registry import load_backend
+from embodiswap.tasks.base import StepContext, make_task
+
+STEP = "camera"
+VERSION = "1"
+UPSTREAM = ("ingest", "hands", "segment", "depth")
+OUTPUTS = "camera"
+
+
+def settings_of(settings) -> dict:
+    return settings.camera.model_dump()
+
+
+def read_camera_pose(ctx: StepContext) -> np.ndarray:
+    """(T, 4, 4) T_world_camera from the camera step (the steps downstream read it here)."""
+    return ctx.read("camera/pose")
+
+
+def compute(ctx: StepContext) -> dict:
+    name = ctx.settings.camera.name
+    backend = load_backend("camera", name, **ctx.settings.camera.options)
+    clip = ctx.clip
+    depth = None
+    if name == "vo" and clip.has_array("depth/metric"):
+        d = ctx.read("depth/metric")
+        depth = d if np.isfinite(d).any() else None
+    inputs = CameraInputs(
+        actor_mask=ctx.read("segment/mask") if clip.has_array("segment/mask") else None,
+        depth_m=depth,
+        hands_camera_pose=ctx.read("hands/camera_pose") if clip.has_array("hands/camera_pose") else None,
+    )
+    track = backend(ctx.frames, inputs)
+    T = ctx.frames.num_frames
+    pose = np.asarray(track.T_world_camera, dtype=np.float64)
+    if pose.shape != (T, 4, 4) or not np.isfinite(pose).all():
+        raise ValueError(f"camera backend {name!r} returned poses of shape {pose.shape} (finite: {bool(np.isfinite(pose).all())}), "
+                         f"expected ({T}, 4, 4) finite")
+    ctx.write("camera/pose", pose)
+    ctx.write("camera/tracked", np.asarray(track.tracked, dtype=bool))
+    return {"camera": {"backend": name, **track.info}}
+
+
+task = make_task(STEP, compute, OUTPUTS)
