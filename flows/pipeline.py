@@ -16,7 +16,7 @@ from typing import Any
 from prefect import flow
 
 from embodiswap.storage import boundaries
-from embodiswap.storage.dataset import ClipAttrs, Dataset
+from embodiswap.storage.dataset import ClipAttrs, Dataset, DatasetError
 from embodiswap.tasks.base import StepJob
 from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
 from embodiswap.tasks.ingest import source_hash
@@ -90,7 +90,16 @@ def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
     states = {"done": 0, "failed": 0, "partial": 0}
     for cid in clip_ids or ds.clip_ids():
         clip = ds.clip(cid)
-        markers = clip.steps()
+        try:
+            markers = clip.steps()
+        except DatasetError as exc:  # its zarr.json cannot be read: the clip is reported, the others go on
+            per_step["ingest"]["failed"] += 1
+            states["failed"] += 1
+            clips[cid] = {"state": "failed", "action": None, "failed_step": "ingest", "reason": str(exc)[:300],
+                          "steps": {s: {"status": "failed" if s == "ingest" else "pending", "seconds": 0.0, "reason": ""}
+                                    for s in STEP_NAMES},
+                          "hand_detection_rate": None, "quality": None}
+            continue
         steps = {}
         failed = None
         for s in STEP_NAMES:
@@ -141,10 +150,13 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
     for entry in clips:
         cid = entry["clip_id"]
         attrs = ClipAttrs.model_validate(entry["attrs"]) if entry.get("attrs") else None
-        prepare_clip(ds, cid, entry["source"], attrs)
-        if only_failed and not any(m.status == "failed" for m in ds.clip(cid).steps().values()):
+        try:
+            prepare_clip(ds, cid, entry["source"], attrs)
+            if only_failed and not any(m.status == "failed" for m in ds.clip(cid).steps().values()):
+                continue
+            submitted[cid] = process_clip(ds, cid, entry["source"], s)
+        except DatasetError:  # a damaged clip (unreadable zarr.json): summarize reports it, the others run
             continue
-        submitted[cid] = process_clip(ds, cid, entry["source"], s)
     progress = _Progress(sum(len(f) for f in submitted.values()))
     counts = _collect(ds, submitted, progress.advance)
     progress.close()

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from embodiswap.models.protocols import ClipFrames
-from embodiswap.storage.dataset import Clip, Dataset, describe_error
+from embodiswap.storage.dataset import Clip, DamagedArrayError, Dataset, DatasetError, StepMarker, describe_error
 from embodiswap.tasks.settings import PipelineSettings
 
 # Bump a step's version when its code changes what it writes: its key, and its dependents', change.
@@ -136,6 +136,52 @@ def one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg}"[:300]
 
 
+def writer_step(array: str) -> str:
+    """The step that writes an array of a clip: ``source/`` and ``annotations/`` come from
+    ingest, every other group from the step whose OUTPUTS it is (``composite`` -> blend)."""
+    from embodiswap.tasks.dag import STEP_NAMES, step_module
+
+    group = array.split("/", 1)[0]
+    if group in ("source", "annotations"):
+        return "ingest"
+    for step in STEP_NAMES:
+        if getattr(step_module(step), "OUTPUTS", "") == group:
+            return step
+    return group
+
+
+def failure_reason(exc: BaseException, clip: Clip, step: str, previous: StepMarker | None, key: str) -> tuple[str, dict | None]:
+    """The one-line reason to record for a failed step, and the earlier error to keep (or None).
+
+    - A damaged input chunk names the array, the chunk and the repair (the step that rewrites it).
+    - An input array that is missing because an upstream step failed says so, with that reason.
+    - A step that failed before with the same key (same inputs, settings and code) keeps its
+      first reason: a rerun that fails again, often for a derived cause, does not overwrite it.
+    """
+    if previous is not None and previous.status == "failed" and previous.key == key and previous.reason:
+        return previous.reason, previous.error
+    if isinstance(exc, DamagedArrayError):
+        writer = writer_step(exc.array)
+        where = f"chunk {exc.chunk} " if exc.chunk else ""
+        return (f"input {exc.array} is damaged ({where}{exc.problem}); fix: embodiswap run --out {exc.dataset} --repair "
+                f"(recomputes step {writer})")[:300], None
+    if isinstance(exc, DatasetError) and "has no array" in str(exc):
+        from embodiswap.tasks.dag import upstream
+
+        markers = clip.steps()
+        todo, seen = list(upstream(step)), set()
+        while todo:
+            u = todo.pop(0)
+            if u in seen:
+                continue
+            seen.add(u)
+            m = markers.get(u)
+            if m is not None and m.status == "failed":
+                return f"upstream step {u} failed: {m.reason}"[:300], None
+            todo += list(upstream(u))
+    return one_line(exc), None
+
+
 def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], outputs: str) -> StepRef:
     """Run `compute` for one clip unless its marker already holds `job.key`.
 
@@ -160,9 +206,12 @@ def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], output
             clip.update_attrs(**extra)
     except Exception as exc:
         seconds = time.perf_counter() - t0
-        reason = one_line(exc)
+        reason, first_error = failure_reason(exc, clip, job.step, marker, job.key)
         error = {**describe_error(exc), "traceback_tail": traceback.format_exc()[-2000:]}
         error["message"] = error["message"][:2000]
+        if first_error is not None:  # the first failure's record stays; this one is noted beside it
+            error = {**first_error, "latest": {k: error[k] for k in ("type", "message", "where")},
+                     "repeats": int(first_error.get("repeats", 1)) + 1}
         clip.mark_step(job.step, key=job.key, status="failed", reason=reason, seconds=seconds, error=error)
         raise StepFailed(f"clip {job.clip_id}: step {job.step} failed: {reason}") from exc
     seconds = time.perf_counter() - t0

@@ -18,6 +18,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the command's arguments."""
     parser.add_argument("path", help="the dataset folder (<name>.zarr)")
     parser.add_argument("--json", action="store_true", help="print one machine-readable JSON object instead of tables")
+    parser.add_argument("--verify", action="store_true",
+                        help="also read every chunk of every array (present, checksum, decodes); exit 1 when one is damaged")
+
+
+def verify(dataset: Dataset) -> list[dict[str, Any]]:
+    """Every damaged array of the dataset: ``[{"clip", "array", "chunk", "problem", "step", "fix"}]``."""
+    from embodiswap.storage.dataset import DamagedArrayError
+
+    try:
+        from embodiswap.tasks.base import writer_step
+    except ImportError:  # the pipeline is optional for reading a dataset
+        writer_step = None
+    out = []
+    for cid, problems in dataset.verify().items():
+        for p in problems:
+            if isinstance(p, DamagedArrayError):
+                step = writer_step(p.array) if writer_step else ""
+                out.append({"clip": cid, "array": p.array, "chunk": p.chunk, "problem": p.problem, "step": step,
+                            "fix": f"embodiswap run --out {dataset.path} --repair (recomputes step {step})"})
+            else:
+                out.append({"clip": cid, "array": "", "chunk": "zarr.json", "problem": str(p), "step": "",
+                            "fix": "restore the clip's zarr.json from a copy, or delete the clip folder and rerun its source"})
+    return out
 
 
 def describe(dataset: Dataset) -> dict[str, Any]:
@@ -133,7 +156,10 @@ def _print_tables(report: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the report; exit status 2 when the path is not a readable dataset."""
     try:
-        report = describe(Dataset.open(args.path, mode="r"))
+        ds = Dataset.open(args.path, mode="r")
+        report = describe(ds)
+        if getattr(args, "verify", False):
+            report["verify"] = verify(ds)
     except DatasetError as exc:
         print(f"embodiswap info: {exc}", file=sys.stderr)
         return 2
@@ -141,4 +167,23 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         _print_tables(report)
-    return 0
+        if "verify" in report:
+            _print_verify(report)
+    return 1 if report.get("verify") else 0
+
+
+def _print_verify(report: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=None if sys.stdout.isatty() else 200)
+    if not report["verify"]:
+        console.print("verify: every chunk of every array is present and decodes")
+        return
+    t = Table(title="damaged arrays")
+    for column in ("clip", "array", "chunk", "problem", "fix"):
+        t.add_column(column)
+    for p in report["verify"]:
+        t.add_row(p["clip"], p["array"], p["chunk"], p["problem"], p["fix"])
+    console.print(t)
+    console.print(f"verify: {len(report['verify'])} damaged; fix: embodiswap run --out {report['path']} --repair")

@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
     parser.add_argument("--contact-sheet", metavar="PNG", help="also write a contact sheet of source frames beside composites")
+    parser.add_argument("--repair", action="store_true",
+                        help="verify every array (chunks present, checksums, images decode) and recompute exactly the steps "
+                             "whose outputs are damaged; with only --out, replays the request the dataset was made with")
     parser.add_argument("--wait-lock", type=float, default=0.0, metavar="SECONDS",
                         help="another run holds the dataset: wait up to this long for it (default: refuse at once)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -71,7 +74,10 @@ def check_out(out: Path) -> None:
 
     if out.exists() and not out.is_dir():
         raise RunInputError(f"--out {out} is a file, not a dataset folder: give a new path ending in .zarr")
-    if out.exists():
+    from embodiswap.storage.dataset import LOCK_FILE
+
+    unborn = out.is_dir() and all(p.name == LOCK_FILE or p.name.endswith(".partial") for p in out.iterdir())
+    if out.exists() and not unborn:  # (a first run killed before it wrote anything leaves only its lock)
         try:
             Dataset.open(out, "r")
         except DatasetError as exc:
@@ -148,8 +154,10 @@ def prepare(req: RunRequest, overrides: dict | None = None):
     return settings, entries
 
 
-def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = False, lock_wait_s: float = 0.0) -> dict:
-    """Check the request (`prepare`), take the dataset's lock, run the dataset flow, return its summary."""
+def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = False, lock_wait_s: float = 0.0,
+            repair: bool = False) -> dict:
+    """Check the request (`prepare`), take the dataset's lock, (``repair``: clear the markers of
+    the steps whose arrays are damaged), run the dataset flow, return its summary."""
     settings, entries = prepare(req, overrides)
     from embodiswap.flows.prefect_env import quiet_prefect, task_runner
 
@@ -160,7 +168,71 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
 
     flow = dataset_flow.with_options(task_runner=task_runner(req.runner, req.workers, req.dask_address))
     with dataset_lock(out, wait_s=lock_wait_s):
-        return flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed)
+        repaired = repair_damaged(out, entries) if repair else None
+        if req.source not in ("dataset", "existing"):
+            from embodiswap.storage.dataset import Dataset
+
+            # kept so that `--repair` (and the dashboard's resume) can replay the request
+            Dataset.create(out, attrs={"request": req.model_dump(mode="json")})
+        summary = flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed)
+    if repaired is not None:
+        summary["repaired"] = repaired
+    return summary
+
+
+def repair_damaged(out: Path, entries: list[dict], *, say=None) -> dict[str, list[str]]:
+    """Find every damaged array (`Dataset.verify`: missing chunks, failed checksums, undecodable
+    images) and clear the marker of exactly the step that writes it, so the run recomputes that
+    step alone (its key is unchanged, so what depends on it stays done).
+
+    Returns:
+        clip id -> the steps to recompute.
+    """
+    from embodiswap.storage.dataset import DamagedArrayError, Dataset
+    from embodiswap.tasks.base import writer_step
+
+    say = say or (lambda m: print(m, file=sys.stderr))
+    if not (out / "zarr.json").is_file():
+        return {}
+    ds = Dataset.open(out)
+    kinds = {e["clip_id"]: (e.get("source") or {}).get("kind") for e in entries}
+    plan: dict[str, list[str]] = {}
+    for cid, problems in ds.verify().items():
+        steps = set()
+        for p in problems:
+            if not isinstance(p, DamagedArrayError):
+                say(f"repair: clip {cid}: {p} (not repairable by a rerun)")
+                continue
+            step = writer_step(p.array)
+            if step == "ingest" and kinds.get(cid) in (None, "dataset", "existing"):
+                say(f"repair: clip {cid}: {p.array} comes from the clip's source, which this run does not have: "
+                    "rerun with the clip's original --source arguments and --repair")
+                continue
+            steps.add(step)
+        for step in sorted(steps):
+            ds.clip(cid).clear_step(step)
+        if steps:
+            plan[cid] = sorted(steps)
+            say(f"repair: clip {cid}: recomputing {', '.join(sorted(steps))} "
+                f"({', '.join(sorted({p.array for p in problems if isinstance(p, DamagedArrayError)}))} damaged)")
+    if not plan:
+        say(f"repair: no damaged array in {out}")
+    return plan
+
+
+REPLAYABLE = {"out", "runner", "workers", "dask_address"}
+"""Options that may come with a bare `--repair`; anything else means the user gave the request."""
+
+
+def stored_request(out: str, given: dict) -> dict | None:
+    """The request a dataset was made with (its ``request`` attribute), with ``given`` on top, or None."""
+    from embodiswap.storage.dataset import Dataset, DatasetError
+
+    try:
+        stored = Dataset.open(out, "r").attrs.get("request")
+    except DatasetError:
+        return None
+    return {**stored, **given} if isinstance(stored, dict) else None
 
 
 def print_summary(summary: dict) -> None:
@@ -208,7 +280,13 @@ def print_summary(summary: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        req = model_from_args(RunRequest, args)
+        given = {k: v for k, v in vars(args).items() if k in RunRequest.model_fields}
+        replay = stored_request(given["out"], given) if args.repair and set(given) <= REPLAYABLE else None
+        if args.repair and set(given) <= REPLAYABLE:
+            replay = replay or {**given, "source": "dataset"}
+            print(f"embodiswap run --repair: replaying the request {args.out} was made with "
+                  f"(source {replay.get('source')})", file=sys.stderr)
+        req = RunRequest.model_validate(replay) if replay else model_from_args(RunRequest, args)
         overrides = parse_overrides(args.set)
     except Exception as exc:  # pydantic's message names the field and the problem
         print(f"embodiswap run: {exc}", file=sys.stderr)
@@ -216,7 +294,7 @@ def run(args: argparse.Namespace) -> int:
     from embodiswap.storage.dataset import DatasetError, DatasetLocked
 
     try:
-        summary = execute(req, overrides, verbose=args.verbose, lock_wait_s=args.wait_lock)
+        summary = execute(req, overrides, verbose=args.verbose, lock_wait_s=args.wait_lock, repair=args.repair)
     except (ValueError, DatasetLocked) as exc:  # bad input found before any clip ran (a SourceError too): nothing was written
         if args.verbose:
             raise
