@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("embodiswap.flows.commands.evaluate", "evaluate a trained policy against baselines"),
     "compare-backbones": ("embodiswap.flows.commands.compare", "the frozen-backbone comparison of the paper"),
     "dashboard": ("embodiswap.flows.commands.dashboard", "serve the web dashboard with a Prefect server"),
+    "export": ("embodiswap.flows.commands.export", "export a dataset to LeRobot (v3.0, v2.1), MCAP or diffusion_policy"),
+    "boundaries": ("embodiswap.flows.commands.boundaries", "propose, show or set a dataset's Therblig action boundaries"),
     "sim": ("embodiswap.flows.commands.sim", "simulated robot tasks: list them, run a policy closed loop"),
     "zero-shot": ("embodiswap.flows.commands.zero_shot", "the paper's zero-shot experiment in simulation, end to end"),
 }
