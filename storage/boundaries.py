@@ -31,6 +31,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 FILE_NAME = "boundaries.json"
@@ -206,3 +207,100 @@ def update(dataset: str | os.PathLike, changes: dict[str, ClipBoundary | None], 
         new = Boundaries(version=FILE_VERSION, clips=clips)
         _write(dataset, new)
     return new
+
+
+# ----------------------------------------------------------------------------- proposals from the hand track
+
+THUMB_TIP, INDEX_TIP, WRIST, MIDDLE_MCP = 4, 8, 0, 9
+
+
+def _smooth(x: np.ndarray, w: int) -> np.ndarray:
+    if w <= 1 or len(x) < 3:
+        return x.astype(np.float64)
+    k = np.ones(w) / w
+    pad = np.pad(x.astype(np.float64), (w // 2, w - 1 - w // 2), mode="edge")
+    return np.convolve(pad, k, mode="valid")
+
+
+def _fill(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Linear interpolation over frames without a hand (edges held)."""
+    t = np.arange(len(x))
+    if valid.sum() == 0:
+        return np.zeros_like(x, dtype=np.float64)
+    return np.interp(t, t[valid], x[valid])
+
+
+def propose(keypoints_3d: np.ndarray, valid: np.ndarray, fps: float, *, T_world_camera: np.ndarray | None = None,
+            aperture: np.ndarray | None = None) -> tuple[ClipBoundary, dict[str, Any]]:
+    """A Therblig boundary proposed from a hand track (PAPER.md section 5).
+
+    Grasp (the start): the earliest minimum of the hand's speed, in the first two thirds of the
+    clip, where the aperture is closing. End of use: the release (the aperture opening again by a
+    quarter of its range) or, without one, the last speed minimum after the grasp.
+
+    Args:
+        keypoints_3d: (T, 21, 3) hand keypoints, metres, camera frame.
+        valid: (T,) a hand was found.
+        fps: frames per second.
+        T_world_camera: (T, 4, 4) camera poses, so that head motion is not hand motion; None: camera frame.
+        aperture: (T,) grip opening (metres); None: the thumb-index tip distance.
+
+    Returns:
+        The proposed boundary (origin "proposed", grasp/use/release sub-actions) and the
+        signals behind it: {"speed_m_s": (T,), "aperture_m": (T,), "why": str}.
+    """
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    T = kp.shape[0]
+    if T == 0:
+        raise BoundaryError("the clip has no frames. Fix: run the dataset first")
+    if valid.sum() < 3:
+        b = ClipBoundary(start=0, end=T - 1, origin="proposed", note=f"only {int(valid.sum())} frames with a hand: the whole clip")
+        return b, {"speed_m_s": np.zeros(T), "aperture_m": np.zeros(T), "why": b.note}
+    p = 0.5 * (kp[:, WRIST] + kp[:, MIDDLE_MCP])  # palm centre
+    if T_world_camera is not None:
+        p = np.einsum("tij,tj->ti", np.asarray(T_world_camera, dtype=np.float64), np.c_[p, np.ones(T)])[:, :3]
+    p = np.stack([_fill(p[:, i], valid) for i in range(3)], axis=1)
+    ap = np.asarray(aperture, dtype=np.float64) if aperture is not None else np.linalg.norm(kp[:, THUMB_TIP] - kp[:, INDEX_TIP], axis=1)
+    ap = _fill(ap, valid)
+    w = max(1, int(round(0.1 * fps)))
+    p = np.stack([_smooth(p[:, i], w) for i in range(3)], axis=1)
+    speed = np.r_[0.0, np.linalg.norm(np.diff(p, axis=0), axis=1) * fps]
+    speed[0] = speed[1] if T > 1 else 0.0
+    speed = _smooth(speed, w)
+    ap = _smooth(ap, w)
+    d_ap = np.r_[0.0, np.diff(ap)]
+    closing = _smooth(d_ap, max(w, 2)) < 0
+    interior = np.arange(1, T - 1)
+    minima = interior[(speed[interior] <= speed[interior - 1]) & (speed[interior] <= speed[interior + 1])]
+    first, last = int(np.flatnonzero(valid)[0]), int(np.flatnonzero(valid)[-1])
+    grasp_cands = [int(t) for t in minima if first <= t <= first + 2 * (last - first) // 3 and closing[max(t - w, 0):t + w + 1].any()]
+    why = []
+    if grasp_cands:
+        start = grasp_cands[0]
+        why.append(f"grasp at the speed minimum {start} with the aperture closing")
+    else:
+        start = first
+        why.append(f"no closing speed minimum: start at the first hand frame {start}")
+    span = max(ap.max() - ap.min(), 1e-6)
+    release = None
+    low = start + int(np.argmin(ap[start:last + 1])) if last > start else start
+    for t in range(low + 1, last + 1):
+        if ap[t] - ap[low] > 0.25 * span:
+            release = t
+            break
+    if release is not None:
+        end = max(start, release - 1)
+        why.append(f"release at {release} (aperture opening)")
+    else:
+        later = [int(t) for t in minima if start + w < t <= last]
+        end = later[-1] if later else last
+        why.append(f"end of use at the speed minimum {end}" if later else f"end at the last hand frame {end}")
+    g_end = min(end, start + w)
+    subs = [SubAction(name="grasp", start=start, end=g_end)]
+    if end > g_end:
+        subs.append(SubAction(name="use", start=g_end + 1, end=end))
+    if release is not None:
+        subs.append(SubAction(name="release", start=release, end=min(last, release + w)))
+    b = ClipBoundary(start=start, end=end, origin="proposed", sub_actions=subs, note="; ".join(why))
+    return b, {"speed_m_s": speed, "aperture_m": ap, "why": b.note}
