@@ -37,6 +37,14 @@ def run(args: argparse.Namespace) -> int:
     except (TrainingError, DatasetError, FileNotFoundError) as exc:
         print(f"embodiswap evaluate: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a damaged model folder (garbage model.pt, truncated config.json, ...): no traceback
+        if args.verbose:
+            raise
+        print(f"embodiswap evaluate: cannot evaluate the model in {args.model} ({type(exc).__name__}: "
+              f"{str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ''}); its files (config.json, model.pt) "
+              f"may be damaged: train it again with embodiswap train --out {args.model} --restart "
+              "(--verbose shows the traceback)", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps({k: v for k, v in result.items() if k != "markdown"}, indent=2, default=str))
     else:

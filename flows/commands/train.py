@@ -86,6 +86,13 @@ def run(args: argparse.Namespace) -> int:
         hint = " (or --random-weights to run it with random weights)" if isinstance(exc, MissingWeightsError) else ""
         print(f"embodiswap train: {exc}{hint}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a damaged model folder or dataset chunk: the message, not a traceback
+        if args.verbose:
+            raise
+        print(f"embodiswap train: {type(exc).__name__}: {str(exc).strip()[:500]}\n  the model folder {req.out} or the "
+              "dataset may be damaged: `embodiswap info DATA --verify`, or --restart to start the model over "
+              "(--verbose shows the traceback)", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -48,10 +49,28 @@ def clip_entry(video: str, *, intrinsics: str | None, fov_deg: float | None, fra
     if not path.exists():
         raise vio.SourceError(path, "video file does not exist", "check the path (--video PATH)")
     w0, h0, n0, fps0 = _probe(path)
+    if path.is_dir() and size is None:  # image folders: every frame must have the first one's size
+        from PIL import Image
+
+        sizes = {}
+        for f in vio.list_images(path):
+            try:
+                with Image.open(f) as im:
+                    sizes.setdefault(im.size, f.name)
+            except OSError as exc:
+                raise vio.SourceError(f, f"image cannot be read ({exc})", "re-export the image as JPEG or PNG") from None
+        if len(sizes) > 1:
+            raise vio.SourceError(path, f"frames have different sizes ({', '.join(f'{w}x{h} ({n})' for (w, h), n in sizes.items())})",
+                                  "pass --size WxH to resize them to one size")
     if frames is not None and re.fullmatch(r"\d+", str(frames)):
         frames = f"0:{frames}"
     sl = vio.parse_frames(frames)
     n = len(range(n0)[sl]) if sl is not None else n0
+    if n == 0:
+        raise vio.SourceError(path, f"frames {frames!r} select no frame of its {n0}",
+                              f"choose START:STOP with START < STOP <= {n0}, e.g. --frames 0:{min(n0, 30)}")
+    if fov_deg is not None and not (math.isfinite(fov_deg) and 1.0 <= fov_deg <= 179.0):
+        raise vio.SourceError(None, f"field of view {fov_deg} degrees is out of range", "give --fov-deg between 1 and 179")
     step = (sl.step or 1) if sl is not None else 1
     W, H = size or (w0, h0)
     # An intrinsics file without its own image size is taken to be for the video's native size.

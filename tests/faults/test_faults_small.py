@@ -1,0 +1,131 @@
+"""The small version of each fault of `make faults` (tests/faults/campaign.py), seconds each:
+bad inputs leave the dataset as it was, the run lock, damaged chunks found and repaired, a
+failed step keeps its first reason."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from embodiswap.flows.cli import main
+from embodiswap.storage.dataset import DamagedArrayError, Dataset, DatasetLocked, dataset_lock, lock_holder
+
+sys.path.insert(0, str(Path(__file__).parent))
+from faultlib import tree_hash  # noqa: E402
+
+
+@pytest.fixture()
+def small_ds(tmp_path) -> Path:
+    """A 2-clip synthetic dataset (4 frames at 64x48) with a done marker on ingest and on a fake step."""
+    from embodiswap.storage.sources.synthetic import SynthSettings, write_clips
+
+    path = tmp_path / "small.zarr"
+    ds = Dataset.create(path, attrs={"robot": "ur10_2f85"})
+    for cid in write_clips(ds, SynthSettings(actions=["open", "cut"], frames=4, size="64x48"), progress=False):
+        ds.clip(cid).mark_step("ingest", key="ingest-k", status="done")
+        ds.clip(cid).write_array("labels/valid", np.ones(4, bool))
+        ds.clip(cid).mark_step("labels", key="labels-k", status="done")
+    return path
+
+
+BAD = [
+    (["--fov-deg", "0", "--source", "video", "--video", "{tmp}"], "between 1 and 179"),
+    (["--size", "100000x3"], "8192"),
+    (["--actions", "juggle"], "juggle"),
+    (["--set", "labels.lookahead_s.open=1e309"], "finite"),
+    (["--set", "labels.lookahead_s.open=NaN"], "finite"),
+    (["--set", "render.no_such_setting=1"], "no_such_setting"),
+    (["--robot", "ur11_fancy"], "ur11_fancy"),
+    (["--frames", "100000000"], "GiB"),
+]
+
+
+@pytest.mark.parametrize("extra,words", BAD, ids=[" ".join(b[0])[:40] for b in BAD])
+def test_bad_input_leaves_every_file_of_the_dataset_as_it_was(small_ds, tmp_path, capsys, extra, words):
+    before = tree_hash(small_ds)
+    extra = [e.replace("{tmp}", str(tmp_path)) for e in extra]
+    rc = main(["run", "--out", str(small_ds), "--frames", "4", "--size", "64x48", *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and words in err and "Traceback" not in err, err
+    assert tree_hash(small_ds) == before
+
+
+def test_out_that_is_a_file_or_unwritable_is_refused_before_anything(tmp_path, capsys):
+    f = tmp_path / "x.zarr"
+    f.write_text("hello")
+    assert main(["run", "--out", str(f)]) == 2
+    assert "is a file" in capsys.readouterr().err and f.read_text() == "hello"
+    assert main(["run", "--out", "/proc/embodiswap-nowhere/x.zarr"]) == 2
+    assert "cannot write" in capsys.readouterr().err
+
+
+def test_lock_names_its_holder_and_a_killed_holders_lock_is_cleared(small_ds):
+    code = ("import sys, time; from embodiswap.storage.dataset import dataset_lock\n"
+            "with dataset_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)\n")
+    child = subprocess.Popen([sys.executable, "-c", code, str(small_ds)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "held"
+        with pytest.raises(DatasetLocked, match=rf"PID {child.pid} on .* since 20"):
+            with dataset_lock(small_ds, wait_s=0.6, poll_s=0.2):
+                pass
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+    assert lock_holder(small_ds)["pid"] == child.pid  # the record is left behind: stale
+    notes = []
+    with dataset_lock(small_ds, note=notes.append) as mine:
+        assert mine["pid"] == os.getpid() and lock_holder(small_ds)["pid"] == os.getpid()
+    assert len(notes) == 1 and f"PID {child.pid}" in notes[0] and "stale" in notes[0]
+    assert lock_holder(small_ds) is None
+
+
+def test_damaged_and_missing_chunks_are_found_named_and_repaired(small_ds, capsys):
+    from embodiswap.flows.commands.run import repair_damaged
+
+    ds = Dataset.open(small_ds)
+    bad, good = ds.clip_ids()
+    rgb = small_ds / "clips" / bad / "source" / "rgb"
+    chunk = sorted(rgb.glob("c.*"))[0]
+    blob = bytearray(chunk.read_bytes())
+    blob[len(blob) // 2] ^= 0x40
+    chunk.write_bytes(bytes(blob))
+    (small_ds / "clips" / good / "labels" / "valid" / "c.0").unlink()
+    with pytest.raises(DamagedArrayError, match=rf"clip '{bad}': array 'source/rgb' is damaged: chunk c\.0\.0\.0\.0 .*checksum"):
+        ds.clip(bad).read_array("source/rgb")
+    with pytest.raises(DamagedArrayError, match=rf"clip '{good}': array 'labels/valid' .* is missing"):
+        ds.clip(good).read_array("labels/valid")
+    assert main(["info", str(small_ds), "--verify", "--json"]) == 1
+    found = {(p["clip"], p["array"], p["step"]) for p in json.loads(capsys.readouterr().out)["verify"]}
+    assert found == {(bad, "source/rgb", "ingest"), (good, "labels/valid", "labels")}
+    plan = repair_damaged(small_ds, [{"clip_id": c, "source": {"kind": "synthetic"}} for c in (bad, good)], say=lambda m: None)
+    assert plan == {bad: ["ingest"], good: ["labels"]}
+    assert set(ds.clip(bad).steps()) == {"labels"} and set(ds.clip(good).steps()) == {"ingest"}
+
+
+def test_a_failed_step_keeps_its_first_reason(small_ds):
+    from embodiswap.tasks.base import StepFailed, StepJob, run_step
+
+    cid = Dataset.open(small_ds).clip_ids()[0]
+    job = StepJob(dataset=str(small_ds), clip_id=cid, step="render", key="render-k", settings={})
+
+    def first(ctx):
+        raise ValueError("the URDF's mesh is gone")
+
+    def derived(ctx):
+        ctx.read("render/rgb")
+
+    with pytest.raises(StepFailed):
+        run_step(job, first, "render")
+    with pytest.raises(StepFailed):
+        run_step(job, derived, "render")
+    m = Dataset.open(small_ds).clip(cid).step("render")
+    assert m.status == "failed" and m.reason == "ValueError: the URDF's mesh is gone"
+    assert m.error["repeats"] == 2 and "has no array" in m.error["latest"]["message"]
