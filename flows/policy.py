@@ -1,23 +1,23 @@
 """The policy flows: train, evaluate, and the frozen-backbone comparison (Prefect).
 
-- `train_flow`: split the clips of one action by clip (seeded, recorded in `split.json`), train
-  with the paper's recipe (`models.policy.policy.TrainSettings`), a checkpoint after every epoch
-  (model, optimiser, scheduler, epoch, RNG state), resumed by running the same command again;
-  the loss curve as a PNG and in a Rerun recording.
+- `train_flow`: split the clips of one action by clip (seeded, recorded in `split.json`), then
+  `models.policy.trainer.Trainer` trains with the paper's recipe (`TrainSettings`), a checkpoint
+  after every epoch, resumed by running the same command again; the loss curve as a PNG and in a
+  Rerun recording (`models.policy.report`).
 - `evaluate_flow`: the held-out clips' errors beside the no-motion and training-mean baselines on
   the same frames, as a Table I style markdown table.
 - `compare_flow`: one probe per backbone and action (frozen backbone, no proprioception or
   location), a row per backbone; a backbone that cannot run here is a row with the reason.
 
 Every table says whether the backbone weights were pretrained or random and whether the data is
-synthetic. The model folder's files are described in `storage.policy_data`.
+synthetic. The model folder's files are described in `storage.policy_data`. This module wires
+the dataset, the model folder and the console to the training code of `models.policy`; it holds
+no training loop, checkpoint format or table layout of its own.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -33,19 +33,18 @@ from pydantic import BaseModel, ConfigDict
 from embodiswap.models.policy.augment import AugmentSettings
 from embodiswap.models.policy.backbones import BACKBONES, TABLE_I
 from embodiswap.models.policy.data import PolicyFrames, split_by_clip
-from embodiswap.models.policy.metrics import errors_with_baselines, table_markdown
-from embodiswap.models.policy.policy import (
-    Policy,
-    PolicySpec,
-    TrainSettings,
-    cosine_lr,
-    load_policy_weights,
-    make_optimizer,
-    policy_weights,
-    predict_loader,
-    training_step,
+from embodiswap.models.policy.metrics import comparison_markdown, errors_with_baselines, table_markdown
+from embodiswap.models.policy.policy import Policy, PolicySpec, TrainSettings
+from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ActionInputs, ProbeSettings, action_inputs
+from embodiswap.models.policy.report import LossRecording, comparison_chart, honesty, plot_losses
+from embodiswap.models.policy.trainer import (
+    Trainer,
+    TrainingError,
+    load_finished,
+    predict_all,
+    resolve_device,
+    run_key,
 )
-from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ActionInputs, ProbeSettings, action_inputs, l1_loss
 from embodiswap.models.registry import UnknownBackendError
 from embodiswap.models.weights import MissingWeightsError
 from embodiswap.storage.policy_data import LabelledClip, PolicyRunDir, open_dataset, read_labelled_clip, usable_clips
@@ -53,7 +52,6 @@ from embodiswap.storage.policy_data import LabelledClip, PolicyRunDir, open_data
 # Our CPU size has no released weights to load: it runs with random weights without being asked
 # (and says so). Every other backbone needs --checkpoint FILE or --random-weights.
 RANDOM_BY_DEFAULT = ("vjepa-tiny", "vjepa-tiny+T")
-CHECKPOINT_FORMAT = "embodiswap-policy-checkpoint/1"
 
 
 class TrainRequest(BaseModel):
@@ -93,10 +91,6 @@ class TrainRequest(BaseModel):
     """Learn from the robot composites, or from the raw human frames (source/rgb: the zero-shot ablation)."""
 
 
-class TrainingError(RuntimeError):
-    """Training cannot start or go on; the message names the reason and the fix."""
-
-
 def random_allowed(req: TrainRequest) -> bool:
     """Whether the backbone may be built with random weights."""
     return req.random_weights or req.backbone in RANDOM_BY_DEFAULT
@@ -107,28 +101,10 @@ def probe_inputs(req: TrainRequest) -> ActionInputs:
     return NO_EXTRA_INPUTS if req.inputs == "none" else action_inputs(req.action)
 
 
-def resolve_device(name: str) -> torch.device:
-    """"auto" -> cuda when available, else cpu; anything else as torch names it."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise TrainingError(f"--device {name}: this torch sees no CUDA GPU; use --device cpu (or auto)")
-    return device
-
-
-def _to(batch: dict, device: torch.device) -> dict:
-    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-
-
 def _console():
     from rich.console import Console
 
     return Console(width=None if sys.stdout.isatty() else 130, highlight=False)
-
-
-def _key(data: dict) -> str:
-    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- the split by clip
@@ -189,39 +165,11 @@ def build_from_config(config: dict) -> Policy:
     return policy_spec(config).build(weights=req.checkpoint, allow_random=random_allowed(req))
 
 
-def frozen_fingerprint(policy: Policy, saved: dict[str, torch.Tensor]) -> list[float]:
-    """[count, sum, sum of squares] of the parameters a weights file does not hold: loading it onto
-    another backbone (another weights file) is caught by it."""
-    vals = [p.detach().double() for n, p in policy.named_parameters() if n not in saved]
-    if not vals:
-        return [0.0, 0.0, 0.0]
-    return [float(sum(v.numel() for v in vals)), float(sum(v.sum() for v in vals)), float(sum((v * v).sum() for v in vals))]
-
-
-def load_learned(policy: Policy, state: dict[str, torch.Tensor], fingerprint: list[float], where: Path) -> None:
-    """Load saved weights and check the frozen backbone is the one they were trained on."""
-    try:
-        load_policy_weights(policy, state)
-    except ValueError as exc:
-        raise TrainingError(f"{where}: {exc}") from None
-    now = frozen_fingerprint(policy, state)
-    if not np.allclose(now, fingerprint, rtol=1e-6, atol=1e-6):
-        raise TrainingError(f"the frozen backbone differs from the one {where} was trained with (fingerprint {now} vs {fingerprint}); "
-                            "pass the same --checkpoint file as in training")
-
-
 def load_trained(run: PolicyRunDir) -> tuple[Policy, dict, dict]:
     """The trained policy of a model folder, its config, and what was loaded (final or last checkpoint)."""
     config = run.read_json(run.config)
     policy = build_from_config(config)
-    if run.model.is_file():
-        data, what = run.load_torch(run.model), "final model"
-    elif run.checkpoint.is_file():
-        data, what = run.load_torch(run.checkpoint), "last checkpoint (training did not finish)"
-    else:
-        raise FileNotFoundError(f"{run.root} has neither model.pt nor checkpoint.pt; train first with embodiswap train --out {run.root}")
-    load_learned(policy, data["model"], data["frozen_fingerprint"], run.model if what == "final model" else run.checkpoint)
-    return policy, config, {"loaded": what, "epoch": int(data["epoch"])}
+    return policy, config, load_finished(policy, run)
 
 
 # --------------------------------------------------------------------------- training
@@ -239,16 +187,6 @@ def make_frames(policy: Policy, clips: list[LabelledClip], train: bool, seed: in
     bank = policy.backbone.bank if info.input == "features" else None
     return PolicyFrames(clips, AugmentSettings(out_size=info.img_size or 224), train=train, seed=seed,
                         clip_frames=info.clip_frames, features=bank)
-
-
-def predict_all(policy: Policy, ds: PolicyFrames, batch_size: int, seed: int = 0,
-                device: torch.device | str = "cpu") -> tuple[np.ndarray, np.ndarray]:
-    """Predictions and labels (N, 9) over a dataset, in eval mode (seeded: the noisy location draws)."""
-    from torch.utils.data import DataLoader
-
-    torch.manual_seed(seed)
-    out = predict_loader(policy, DataLoader(ds, batch_size=batch_size, shuffle=False), device)
-    return out["pred"], out["label"]
 
 
 class _Bars:
@@ -274,73 +212,9 @@ class _Bars:
         self.p.stop()
 
 
-def _recording(run: PolicyRunDir, history: dict):
-    """A Rerun recording of the losses, rewritten whole (the history so far, then live)."""
-    import rerun as rr
-
-    rec = rr.RecordingStream("embodiswap-train", recording_id=run.root.name)
-    rec.save(run.recording)
-    for step, loss in enumerate(history["step_loss"]):
-        rec.set_time("step", sequence=step)
-        rec.log("loss/train_step", rr.Scalars(loss))
-    for e in history["epochs"]:
-        _log_epoch(rec, e)
-    return rec
-
-
-def _log_epoch(rec, e: dict) -> None:
-    import rerun as rr
-
-    rec.set_time("epoch", sequence=e["epoch"])
-    rec.log("loss/train_epoch", rr.Scalars(e["train_l1"]))
-    if e.get("held_out_l1") is not None:
-        rec.log("loss/held_out", rr.Scalars(e["held_out_l1"]))
-    rec.log("lr", rr.Scalars(e["lr"]))
-
-
-def plot_losses(history: dict, path: Path, title: str) -> Path:
-    """The loss curve as a PNG: per-step training L1, per-epoch training and held-out L1."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
-    steps = history["step_loss"]
-    spe = max(1, history.get("steps_per_epoch", 1))
-    if steps:
-        ax.plot(np.arange(1, len(steps) + 1) / spe, steps, color="0.7", lw=0.8, label="train L1 (step)")
-    ep = history["epochs"]
-    if ep:
-        x = [e["epoch"] for e in ep]
-        ax.plot(x, [e["train_l1"] for e in ep], "o-", color="C0", label="train L1 (epoch mean)")
-        held = [e.get("held_out_l1") for e in ep]
-        if any(h is not None for h in held):
-            ax.plot(x, held, "s-", color="C1", label="held-out L1 (no augmentation)")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("L1 loss over the 9 numbers")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
-def honesty(pretrained: bool, synthetic: bool, sources: dict[str, str] | None = None) -> str:
-    """The words every report carries: weights and data."""
-    data = "synthetic data" if synthetic else "real data"
-    if sources:
-        n_syn = sum(s == "synthetic" for s in sources.values())
-        if 0 < n_syn < len(sources):
-            data = f"mixed data ({n_syn} of {len(sources)} clips synthetic)"
-    return f"{'pretrained' if pretrained else 'random weights'}, {data}"
-
-
 def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = False,
         on_epoch: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Train (or resume) into the model folder; returns the run's summary.
+    """Train (or resume) into the model folder with `models.policy.trainer.Trainer`; returns the run's summary.
 
     Args:
         req: the request.
@@ -365,8 +239,7 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
               "spec": spec.model_dump(mode="json")}
     # What must match for a checkpoint to be resumed: everything but bookkeeping options.
     same = {k: v for k, v in req.model_dump().items() if k not in ("restart", "threads", "device", "data", "out")}
-    config_key = _key({"request": same, "settings": settings.model_dump(), "spec": config["spec"], "split": split["held_out"]})
-    config["key"] = config_key
+    config["key"] = run_key({"request": same, "settings": settings.model_dump(), "spec": config["spec"], "split": split["held_out"]})
     device = resolve_device(req.device)
     policy = build_from_config(config).to(device)
     info = policy.describe()
@@ -379,96 +252,45 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     held_ds = make_frames(policy, held_clips, train=False, seed=settings.seed)
     if len(train_ds) == 0:
         raise TrainingError(f"the training clips {split['train']} have no valid frame")
-    steps_per_epoch = math.ceil(len(train_ds) / settings.batch_size)
-    total_steps = steps_per_epoch * settings.epochs
-    optimizer = make_optimizer(policy, settings)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: cosine_lr(s, total_steps, settings) / settings.lr)
-    history: dict[str, Any] = {"step_loss": [], "epochs": [], "steps_per_epoch": steps_per_epoch}
-    start_epoch, resumed = 0, None
-
+    trainer = Trainer(policy, settings, train_ds, held_ds, run, config["key"], device)
     if req.restart:
-        for p in (run.checkpoint, run.model, run.history, run.summary):
-            p.unlink(missing_ok=True)
-    elif run.checkpoint.is_file():
-        ck = run.load_torch(run.checkpoint)
-        if ck.get("format") != CHECKPOINT_FORMAT or ck.get("config_key") != config_key:
-            old = run.read_json(run.config) if run.config.is_file() else {}
-            diff = {k: (old.get("request", {}).get(k), v) for k, v in same.items() if old.get("request", {}).get(k) != v}
-            diff.update({k: (old.get("settings", {}).get(k), v) for k, v in settings.model_dump().items()
-                         if old.get("settings", {}).get(k) != v})
-            raise TrainingError(f"{run.root} holds a training run with other settings ({diff or 'its split or version'}); "
-                                "use another --out folder, the same options, or --restart to start over")
-        load_learned(policy, ck["model"], ck["frozen_fingerprint"], run.checkpoint)
-        optimizer.load_state_dict(ck["optimizer"])
-        scheduler.load_state_dict(ck["scheduler"])
-        torch.set_rng_state(ck["rng"]["torch"])
-        if device.type == "cuda" and "cuda" in ck["rng"]:
-            torch.cuda.set_rng_state(ck["rng"]["cuda"], device)
-        history = ck["history"]
-        start_epoch = resumed = int(ck["epoch"])
+        trainer.discard()
+        run.summary.unlink(missing_ok=True)
+    resumed = trainer.resume(lambda: _settings_diff(run, same, settings))
     run.write_json(run.config, config)
 
     label = f"{req.backbone} ({config['honesty']}), action {req.action}, train {settings.train}"
     if not quiet:
         console.print(f"[bold]train[/] {label}: {len(train_clips)} clips / {len(train_ds)} frames, held out "
-                      f"{len(held_clips)} clips / {len(held_ds)} frames; {settings.epochs} epochs x {steps_per_epoch} steps, "
+                      f"{len(held_clips)} clips / {len(held_ds)} frames; {settings.epochs} epochs x {trainer.steps_per_epoch} steps, "
                       f"batch {settings.batch_size}" + (f"; resuming after epoch {resumed}" if resumed else ""))
-    rec = _recording(run, history)
-    bars = _Bars(settings.epochs, start_epoch, steps_per_epoch)
-    from torch.utils.data import DataLoader
+    rec = LossRecording(run.recording, run.root.name, trainer.history)
+    bars = _Bars(settings.epochs, trainer.start_epoch, trainer.steps_per_epoch)
 
-    samples = 0
-    t_train = time.perf_counter()
+    def step_done(step: int, loss: float) -> None:
+        rec.step(step, loss)
+        bars.step(loss)
+
+    def epoch_done(entry: dict) -> None:
+        rec.epoch(entry)
+        plot_losses(trainer.history, run.loss_png, label)
+        held = entry["held_out_l1"]
+        note = f"train L1 {entry['train_l1']:.4f}" + (f", held-out L1 {held:.4f}" if held is not None else "")
+        bars.epoch(note)
+        if not quiet:
+            console.print(f"  epoch {entry['epoch']}/{settings.epochs}: {note}, lr {entry['lr']:.2e}, {entry['seconds']:.1f} s")
+        if on_epoch:
+            on_epoch(entry["epoch"])
+
     try:
-        for epoch in range(start_epoch, settings.epochs):
-            t0 = time.perf_counter()
-            train_ds.set_epoch(epoch)
-            order = torch.randperm(len(train_ds), generator=torch.Generator().manual_seed(settings.seed * 100_003 + epoch))
-            losses = []
-            lr_epoch = optimizer.param_groups[0]["lr"]
-            for batch in DataLoader(train_ds, batch_size=settings.batch_size, sampler=order.tolist()):
-                loss = training_step(policy, optimizer, _to(batch, device), lr=None, grad_clip=settings.grad_clip)
-                scheduler.step()
-                step = len(history["step_loss"])
-                history["step_loss"].append(loss)
-                rec.set_time("step", sequence=step)
-                rec.log("loss/train_step", _scalar(loss))
-                losses.append(loss)
-                samples += len(batch["label"])
-                bars.step(loss)
-            held_l1 = None
-            if len(held_ds):
-                pred, target = predict_all(policy, held_ds, settings.batch_size, seed=settings.seed, device=device)
-                held_l1 = float(l1_loss(torch.from_numpy(pred), torch.from_numpy(target)))
-            entry = {"epoch": epoch + 1, "train_l1": float(np.mean(losses)), "held_out_l1": held_l1, "lr": lr_epoch,
-                     "seconds": round(time.perf_counter() - t0, 3)}
-            history["epochs"].append(entry)
-            _log_epoch(rec, entry)
-            weights = policy_weights(policy)
-            run.save_torch(run.checkpoint, {
-                "format": CHECKPOINT_FORMAT, "config_key": config_key, "epoch": epoch + 1, "step": len(history["step_loss"]),
-                "model": weights, "frozen_fingerprint": frozen_fingerprint(policy, weights),
-                "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-                "rng": {"torch": torch.get_rng_state(), **({"cuda": torch.cuda.get_rng_state(device)} if device.type == "cuda" else {})},
-                "history": history,
-            })
-            run.write_json(run.history, history)
-            plot_losses(history, run.loss_png, label)
-            note = f"train L1 {entry['train_l1']:.4f}" + (f", held-out L1 {held_l1:.4f}" if held_l1 is not None else "")
-            bars.epoch(note)
-            if not quiet:
-                console.print(f"  epoch {epoch + 1}/{settings.epochs}: {note}, lr {lr_epoch:.2e}, {entry['seconds']:.1f} s")
-            if on_epoch:
-                on_epoch(epoch + 1)
+        history = trainer.fit(on_step=step_done, on_epoch=epoch_done)
     finally:
         bars.close()
         rec.flush()
-    train_s = time.perf_counter() - t_train
-    ck = run.load_torch(run.checkpoint)
-    run.save_torch(run.model, {"format": CHECKPOINT_FORMAT, "epoch": ck["epoch"], "model": ck["model"],
-                               "frozen_fingerprint": ck["frozen_fingerprint"]})
+    trainer.save_model()
     plot_losses(history, run.loss_png, label)
     ep = history["epochs"]
+    samples, train_s = trainer.samples, trainer.train_seconds
     summary = {
         "model_dir": str(run.root), "backbone": req.backbone, "action": req.action, "train": settings.train,
         "pretrained": info["pretrained"], "synthetic": synthetic, "honesty": config["honesty"],
@@ -484,10 +306,13 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     return summary
 
 
-def _scalar(value: float):
-    import rerun as rr
-
-    return rr.Scalars(value)
+def _settings_diff(run: PolicyRunDir, same: dict, settings: TrainSettings) -> str:
+    """What differs between the folder's recorded run and this one: {option: (recorded, asked)}."""
+    old = run.read_json(run.config) if run.config.is_file() else {}
+    diff = {k: (old.get("request", {}).get(k), v) for k, v in same.items() if old.get("request", {}).get(k) != v}
+    diff.update({k: (old.get("settings", {}).get(k), v) for k, v in settings.model_dump().items()
+                 if old.get("settings", {}).get(k) != v})
+    return str(diff) if diff else ""
 
 
 @task(name="train-policy", cache_policy=NO_CACHE, persist_result=False)
@@ -657,73 +482,6 @@ def compare_row(req: CompareRequest, settings: TrainSettings, backbone: str, act
 def compare_row_task(req: CompareRequest, settings: TrainSettings, backbone: str, actions: list[str]) -> dict[str, Any]:
     """Prefect task around `compare_row`."""
     return compare_row(req, settings, backbone, actions)
-
-
-def comparison_markdown(rows: list[dict], actions: list[str], synthetic: bool, epochs: int) -> str:
-    """The comparison in Table I form: translation m / rotation 6D L1 per action, and the composite."""
-    lines = [
-        f"Frozen-backbone comparison (probe only, no proprioception or location), {epochs} epochs; cells: translation m / "
-        f"rotation 6D L1 (unitless) / rotation deg; data: {'synthetic' if synthetic else 'real'}",
-        "",
-        "| backbone | weights | " + " | ".join(actions) + " | composite trans | composite rot | note |",
-        "|---|---|" + "---|" * len(actions) + "---|---|---|",
-    ]
-
-    def cells(per_action: dict[str, dict]) -> list[str]:
-        out = []
-        for a in actions:
-            e = per_action.get(a)
-            out.append("-" if e is None else f"{e['translation_m']:.3f} / {e['rotation_6d_l1']:.3f} / {e['rotation_deg']:.1f}")
-        got = [per_action[a] for a in actions if a in per_action]
-        comp_t = f"{np.mean([e['translation_m'] for e in got]):.3f}" if got else "-"
-        comp_r = f"{np.mean([e['rotation_6d_l1'] for e in got]):.3f}" if got else "-"
-        return out + [comp_t, comp_r]
-
-    for r in rows:
-        if r["reason"]:
-            lines.append(f"| {r['backbone']} | {'-' if r['pretrained'] is None else ('pretrained' if r['pretrained'] else 'random weights')} | "
-                         + " | ".join("-" for _ in actions) + f" | - | - | not run: {r['reason'].replace('|', '/')} |")
-        else:
-            model = {a: v["model"] for a, v in r["actions"].items()}
-            lines.append(f"| {r['backbone']} | {'pretrained' if r['pretrained'] else 'random weights'} | " + " | ".join(cells(model)) + " |  |")
-    done = [r for r in rows if not r["reason"]]
-    if done:
-        for key, name in (("no_motion", "no motion (baseline)"), ("train_mean", "train mean (baseline)")):
-            base = {a: v[key] for a, v in done[0]["actions"].items()}
-            lines.append(f"| {name} | - | " + " | ".join(cells(base)) + " | same held-out frames |")
-    return "\n".join(lines)
-
-
-def comparison_chart(rows: list[dict], path: Path, synthetic: bool) -> Path:
-    """Bar chart of the composite translation and rotation errors per backbone (baselines as lines)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(max(7, 0.6 * len(rows) + 3), 4), dpi=100)
-    names = [r["backbone"] for r in rows]
-    done = [r for r in rows if not r["reason"]]
-    for ax, key, title in ((axes[0], "translation_m", "translation error (m)"), (axes[1], "rotation_6d_l1", "rotation error (6D L1)")):
-        vals = [np.mean([v["model"][key] for v in r["actions"].values()]) if not r["reason"] else 0.0 for r in rows]
-        colors = ["C0" if not r["reason"] and r["pretrained"] else ("C7" if not r["reason"] else "white") for r in rows]
-        ax.bar(range(len(rows)), vals, color=colors, edgecolor="0.3")
-        bases = {b: float(np.mean([v[b][key] for v in done[0]["actions"].values()])) for b in ("no_motion", "train_mean")} if done else {}
-        top = max(vals + list(bases.values()) + [1e-6])
-        for i, r in enumerate(rows):
-            if r["reason"]:
-                ax.text(i, 0.03 * top, "not run", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
-        for (base, value), style in zip(bases.items(), ("--", ":")):
-            ax.axhline(value, ls=style, color="C3", label=base.replace("_", " ") + " (baseline)")
-        if bases:
-            ax.legend(fontsize=7)
-        ax.set_xticks(range(len(rows)), names, rotation=60, ha="right", fontsize=7)
-        ax.set_title(title, fontsize=9)
-    fig.suptitle(f"frozen backbones, probe only; grey bars: random weights; data: {'synthetic' if synthetic else 'real'}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
 
 
 @flow(name="embodiswap-compare-backbones", log_prints=False)

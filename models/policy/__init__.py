@@ -13,5 +13,8 @@ Modules, all pure torch / numpy (no Prefect, no paths but those passed in):
   itself is `embodiswap.robots.geometry`).
 - `augment`: random resized crop + flip with the intrinsics they imply.
 - `data`: the torch Dataset over labelled clips and the split by clip.
-- `metrics`: translation / rotation errors and the no-motion and train-mean baselines.
+- `metrics`: translation / rotation errors, the no-motion and train-mean baselines, the tables.
+- `trainer`: `Trainer`, the training loop, its checkpoint format and resume (files through a
+  `RunFiles` the caller gives: `storage.policy_data.PolicyRunDir` in the flows).
+- `report`: the honesty words, the loss curve (PNG and Rerun) and the comparison chart.
 """

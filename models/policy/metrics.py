@@ -106,28 +106,49 @@ def table_markdown(results: dict[str, dict[str, PoseErrors]], backbone: str, pre
     return "\n".join(lines)
 
 
-def comparison_markdown(results: dict[str, dict[str, PoseErrors]], pretrained: dict[str, bool], synthetic: bool) -> str:
-    """The backbone comparison in the paper's Table I form.
+def comparison_markdown(rows: list[dict], actions: list[str], synthetic: bool, epochs: int) -> str:
+    """The backbone comparison in the paper's Table I form, with both baselines.
 
     Args:
-        results: backbone -> action -> the model's errors on that action's held-out frames.
-        pretrained: backbone -> whether its weights were trained (a column of the table).
+        rows: one per backbone: {"backbone", "pretrained" (bool or None), "reason" (why it did not
+            run, or None), "actions": {action: {"model", "no_motion", "train_mean"}: each a
+            `PoseErrors.as_dict()`}}.
+        actions: the table's columns.
         synthetic: whether the data is synthetic (said in the caption).
+        epochs: training epochs of every probe (said in the caption).
 
-    Cells read "translation m / rotation 6D L1"; the composite columns are the means over actions.
+    Cells read "translation m / rotation 6D L1 / rotation deg"; the composite columns are the
+    means over actions. The baseline rows come from the first backbone that ran (the same
+    held-out frames for every backbone).
     """
-    actions = sorted({a for per in results.values() for a in per})
     lines = [
-        "Frozen backbone + probe, no proprioception or location input; cells: translation m / rotation 6D L1; "
-        f"data: {'synthetic' if synthetic else 'real'}",
+        f"Frozen-backbone comparison (probe only, no proprioception or location), {epochs} epochs; cells: translation m / "
+        f"rotation 6D L1 (unitless) / rotation deg; data: {'synthetic' if synthetic else 'real'}",
         "",
-        "| backbone | weights | " + " | ".join(actions) + " | composite trans | composite rot |",
-        "|---|---|" + "---|" * (len(actions) + 2),
+        "| backbone | weights | " + " | ".join(actions) + " | composite trans | composite rot | note |",
+        "|---|---|" + "---|" * len(actions) + "---|---|---|",
     ]
-    for name, per in results.items():
-        cells = [f"{per[a].translation_m:.3f} / {per[a].rotation_6d_l1:.3f}" if a in per else "-" for a in actions]
-        t = np.mean([e.translation_m for e in per.values()]) if per else float("nan")
-        r = np.mean([e.rotation_6d_l1 for e in per.values()]) if per else float("nan")
-        weights = "pretrained" if pretrained.get(name) else "RANDOM"
-        lines.append(f"| {name} | {weights} | " + " | ".join(cells) + f" | {t:.3f} | {r:.3f} |")
+
+    def cells(per_action: dict[str, dict]) -> list[str]:
+        out = []
+        for a in actions:
+            e = per_action.get(a)
+            out.append("-" if e is None else f"{e['translation_m']:.3f} / {e['rotation_6d_l1']:.3f} / {e['rotation_deg']:.1f}")
+        got = [per_action[a] for a in actions if a in per_action]
+        comp_t = f"{np.mean([e['translation_m'] for e in got]):.3f}" if got else "-"
+        comp_r = f"{np.mean([e['rotation_6d_l1'] for e in got]):.3f}" if got else "-"
+        return out + [comp_t, comp_r]
+
+    for r in rows:
+        if r["reason"]:
+            lines.append(f"| {r['backbone']} | {'-' if r['pretrained'] is None else ('pretrained' if r['pretrained'] else 'random weights')} | "
+                         + " | ".join("-" for _ in actions) + f" | - | - | not run: {r['reason'].replace('|', '/')} |")
+        else:
+            model = {a: v["model"] for a, v in r["actions"].items()}
+            lines.append(f"| {r['backbone']} | {'pretrained' if r['pretrained'] else 'random weights'} | " + " | ".join(cells(model)) + " |  |")
+    done = [r for r in rows if not r["reason"]]
+    if done:
+        for key, name in (("no_motion", "no motion (baseline)"), ("train_mean", "train mean (baseline)")):
+            base = {a: v[key] for a, v in done[0]["actions"].items()}
+            lines.append(f"| {name} | - | " + " | ".join(cells(base)) + " | same held-out frames |")
     return "\n".join(lines)

@@ -3,7 +3,8 @@
 `Policy.forward(frames (B, 3, S, S), proprio (B, 4, 4), location (B, 3)) -> (B, 9)`.
 The training helpers here are trainer-agnostic (no loop, no files): `make_optimizer`,
 `cosine_lr`, `training_step`, and `TrainSettings` with the paper's recipe as defaults
-(PAPER.md section 7). The train flow owns the loop, the data, checkpoints and logging.
+(PAPER.md section 7). `trainer.Trainer` owns the loop and the checkpoints; the train flow
+owns the data, the model folder and the console.
 """
 
 from __future__ import annotations

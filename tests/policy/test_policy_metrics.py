@@ -55,12 +55,21 @@ def test_shape_errors_and_markdown(targets):
     assert "| vjepa-tiny (ours) | 0.150 / 0.333 / 45.0 |" in md
 
 
-def test_comparison_table_composites(targets):
+def test_comparison_table_composites_baselines_and_reasons(targets):
     from embodiswap.models.policy.metrics import comparison_markdown
 
-    e1 = pose_errors(no_motion_prediction(2), targets)  # 0.150 / 0.333
-    e2 = pose_errors(targets.copy(), targets)  # 0 / 0
-    md = comparison_markdown({"vjepa-l": {"open": e1, "pour": e2}, "r3m": {"open": e2}}, {"vjepa-l": True}, synthetic=False)
-    assert "| vjepa-l | pretrained | 0.150 / 0.333 | 0.000 / 0.000 | 0.075 | 0.167 |" in md
-    assert "| r3m | RANDOM | 0.000 / 0.000 | - | 0.000 | 0.000 |" in md
-    assert "data: real" in md
+    e1 = pose_errors(no_motion_prediction(2), targets).as_dict()  # 0.150 / 0.333 / 45.0
+    e2 = pose_errors(targets.copy(), targets).as_dict()  # 0 / 0 / 0
+    per = {"open": {"model": e1, "no_motion": e1, "train_mean": e2}, "pour": {"model": e2, "no_motion": e1, "train_mean": e2}}
+    rows = [
+        {"backbone": "vjepa-l", "pretrained": True, "reason": None, "actions": per},
+        {"backbone": "r3m", "pretrained": False, "reason": None, "actions": {"open": per["open"]}},
+        {"backbone": "octo", "pretrained": None, "reason": "no features | here", "actions": {}},
+    ]
+    md = comparison_markdown(rows, ["open", "pour"], synthetic=False, epochs=3)
+    assert "| vjepa-l | pretrained | 0.150 / 0.333 / 45.0 | 0.000 / 0.000 / 0.0 | 0.075 | 0.167 |  |" in md
+    assert "| r3m | random weights | 0.150 / 0.333 / 45.0 | - | 0.150 | 0.333 |  |" in md
+    assert "| octo | - | - | - | - | - | not run: no features / here |" in md  # a | in a reason would split the cell
+    assert "| no motion (baseline) | - | 0.150 / 0.333 / 45.0 | 0.150 / 0.333 / 45.0 | 0.150 | 0.333 | same held-out frames |" in md
+    assert "| train mean (baseline) | - | 0.000 / 0.000 / 0.0 | 0.000 / 0.000 / 0.0 | 0.000 | 0.000 | same held-out frames |" in md
+    assert "3 epochs" in md and "data: real" in md
