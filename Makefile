@@ -43,7 +43,7 @@ demo: venv
 	$(BIN)/embodiswap evaluate --data $(DEMO_OUT)/demo.zarr --model $(DEMO_OUT)/policy-open
 
 test: venv
-	$(BIN)/pytest -q
+	$(BIN)/lint-imports && $(BIN)/pytest -q
 
 bench: venv
 	$(BIN)/pytest -q -s tests/benchmarks
