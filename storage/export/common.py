@@ -42,7 +42,7 @@ class Episode:
         fps: frames per second of the clip.
         K: (3, 3) intrinsics of `frames`, pixels.
         frames: (T, H, W, 3) uint8 composited frames.
-        state: (T, 16) float32 T_camera_gripper, row-major.
+        state: (T, 16) float32 T_camera_gripper, row-major (zeros on frames without a pose).
         action_label: (T, 9) float32 relative pose label (translation m + 6D rotation).
         valid: (T,) bool the frame's label is valid.
         source_index: (T,) int64 the frame's index in the clip (differs from 0..T-1 with valid_only).
@@ -121,7 +121,9 @@ def read_episode(ds: Dataset, clip_id: str, *, valid_only: bool = False) -> Epis
             raise DatasetError(f"clip {clip_id}: {name} has {a.shape[0]} frames but labels/valid has {T}. "
                                "Fix: rerun the dataset (embodiswap run) so its steps agree")
     return Episode(clip_id=clip_id, action=info.action, fps=float(info.fps), K=np.asarray(info.K, dtype=np.float64),
-                   frames=np.ascontiguousarray(frames[keep]), state=proprio[keep].reshape(len(keep), 16).astype(np.float32),
+                   frames=np.ascontiguousarray(frames[keep]),
+                   # frames without a gripper pose (no hand) hold NaN in labels/proprio: 0 here (label_valid is False)
+                   state=np.nan_to_num(proprio[keep].reshape(len(keep), 16), nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32),
                    action_label=rel[keep], valid=valid[keep], source_index=keep.astype(np.int64),
                    extra={"source": info.source, "hand": info.hand, "size": list(info.size), **info.extra})
 

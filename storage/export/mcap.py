@@ -7,7 +7,7 @@ Topics (log and publish time = the frame's timestamp, frame index / fps, in nano
 | `/camera/source` | `foxglove.CompressedImage` (JPEG) | the human video frame |
 | `/camera/composite` | `foxglove.CompressedImage` (JPEG) | the robot-composited frame |
 | `/camera/calibration` | `foxglove.CameraCalibration` | K and the image size, frame `camera` |
-| `/tf` | `foxglove.FrameTransform` | `world` -> `camera` (the camera pose), `camera` -> `gripper` (T_camera_gripper), and `gripper` -> `gripper_target` (the relative pose label, on frames with a valid label) |
+| `/tf` | `foxglove.FrameTransform` | `world` -> `camera` (the camera pose), `camera` -> `gripper` (T_camera_gripper, on frames with a hand), and `gripper` -> `gripper_target` (the relative pose label, on frames with a valid label) |
 
 Any MCAP reader with the protobuf decoder (`mcap-protobuf-support`) or Foxglove opens them.
 """
@@ -61,6 +61,7 @@ def write_clip(ds: Dataset, clip_id: str, path: Path, *, valid_only: bool = Fals
     T_world_camera, pose_from = camera_poses(ds, clip_id)
     T_world_camera = T_world_camera[ep.source_index]
     T_camera_gripper = ep.state.reshape(-1, 4, 4).astype(np.float64)
+    posed = T_camera_gripper[:, 3, 3] == 1.0
     H, W = ep.frames.shape[1:3]
     K = ep.K
     P = np.hstack([K, np.zeros((3, 1))])
@@ -92,7 +93,8 @@ def write_clip(ds: Dataset, clip_id: str, path: Path, *, valid_only: bool = Fals
             writer.write_message("/camera/calibration", cal, log_time=ns, publish_time=ns)
             counts["/camera/calibration"] = counts.get("/camera/calibration", 0) + 1
             tf(writer, "world", "camera", T_world_camera[i], ns)
-            tf(writer, "camera", "gripper", T_camera_gripper[i], ns)
+            if posed[i]:  # frames without a hand have no gripper pose
+                tf(writer, "camera", "gripper", T_camera_gripper[i], ns)
             if ep.valid[i]:
                 tf(writer, "gripper", "gripper_target", label_to_pose(ep.action_label[i].astype(np.float64)), ns)
             if progress is not None:
