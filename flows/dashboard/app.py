@@ -27,11 +27,13 @@ from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from starlette.concurrency import run_in_threadpool
 
+from embodiswap.flows.dashboard import boundaries as bnd
 from embodiswap.flows.dashboard import datasets as dsv
 from embodiswap.flows.dashboard.forms import FormError, form_fields, payload_from_form, request_from_payload, resume_request
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
 from embodiswap.flows.dashboard.policy import PolicySection, Starter, latest_tagged_run, make_router, prefect_starter
 from embodiswap.flows.dashboard.runs import RunConflict, latest_run, start_run
+from embodiswap.storage.boundaries import BoundaryError
 
 HERE = Path(__file__).resolve().parent
 # The sections in the navigation bar: (title, path). Training and evaluation join here.
@@ -193,6 +195,18 @@ def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -
     @api.get("/datasets/{name}/clips/{clip_id}")
     async def api_clip(name: str, clip_id: str):
         return await run_in_threadpool(dsv.clip_detail, root, name, clip_id)
+
+    # the clip page's Therblig boundary editor (flows/dashboard/boundaries.py; boundaries.json)
+    @api.get("/datasets/{name}/clips/{clip_id}/boundary")
+    async def api_boundary(name: str, clip_id: str):
+        return await run_in_threadpool(bnd.boundary_detail, root, name, clip_id)
+
+    @api.post("/datasets/{name}/clips/{clip_id}/boundary")
+    async def api_boundary_save(name: str, clip_id: str, body: dict[str, Any]):
+        try:
+            return await run_in_threadpool(bnd.save_boundary, root, name, clip_id, body)
+        except BoundaryError as exc:
+            return _error(422, str(exc))
 
     @api.get("/datasets/{name}/clips/{clip_id}/frames/{kind}/{t}.jpg")
     async def api_frame(name: str, clip_id: str, kind: str, t: int, w: int = 320):

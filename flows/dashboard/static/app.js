@@ -120,4 +120,82 @@ function setupClip() {
   }
 }
 
-document.addEventListener("DOMContentLoaded", () => { setupDataset(); setupClip(); });
+// The clip page's Therblig boundary editor: move over the frames with the keyboard, mark the
+// start and the end of the action and the dominant hand, save to the dataset's boundaries.json.
+function setupBoundary() {
+  const box = $("#boundary");
+  if (!box) return;
+  const n = parseInt(box.dataset.frames, 10) || 0, api = box.dataset.api;
+  const st = { frame: 0, start: null, end: null, hand: null, clipHand: "", saved: true };
+  const slider = $("#frame");
+  const show = () => {
+    $("#b-frame").textContent = st.frame;
+    $("#b-start").textContent = st.start ?? "–";
+    $("#b-end").textContent = st.end ?? "–";
+    $("#b-hand").textContent = st.hand ? st.hand : `${st.clipHand} (clip)`;
+    $("#b-state").textContent = st.saved ? (st.start === null ? "not set" : "saved") : "not saved (Enter saves)";
+    const w = Math.max(n - 1, 1);
+    const span = $("#bspan");
+    if (st.start !== null && st.end !== null) {
+      span.style.left = `${(100 * st.start) / w}%`; span.style.width = `${(100 * Math.max(st.end - st.start, 0.5)) / w}%`;
+      span.hidden = false;
+    } else span.hidden = true;
+    $("#bcursor").style.left = `${(100 * st.frame) / w}%`;
+    for (const img of box.querySelectorAll("#bstrip img")) {
+      const t = parseInt(img.dataset.t, 10);
+      img.classList.toggle("inside", st.start !== null && st.end !== null && t >= st.start && t <= st.end);
+      img.classList.toggle("current", t === st.frame);
+    }
+  };
+  const goto = (t) => {
+    st.frame = Math.min(Math.max(t, 0), Math.max(n - 1, 0));
+    if (slider) { slider.value = st.frame; slider.dispatchEvent(new Event("input")); }
+    show();
+  };
+  const load = (b) => {
+    st.clipHand = b.hand || "";
+    const x = b.boundary;
+    st.start = x ? x.start : null; st.end = x ? x.end : null; st.hand = x ? x.hand : null; st.saved = true;
+    show();
+  };
+  const fail = (msg) => { const e = $("#b-error"); e.textContent = msg; e.hidden = !msg; };
+  const send = async (body) => {
+    fail("");
+    try {
+      const r = await fetch(api, { method: "POST", headers: { "Content-Type": "application/json", "Accept": "application/json" },
+                                   body: JSON.stringify(body) });
+      const out = await r.json().catch(() => ({}));
+      if (!r.ok) throw new Error(out.error || out.detail || `${r.status} ${r.statusText}`);
+      load(out);
+    } catch (e) { fail(e.message); }
+  };
+  const save = () => {
+    if (st.start === null || st.end === null) { fail("set the start (S) and the end (E) first"); return; }
+    send({ start: st.start, end: st.end, hand: st.hand });
+  };
+  box.addEventListener("keydown", (ev) => {
+    const k = ev.key, step = ev.shiftKey ? 10 : 1;
+    const mark = () => { st.saved = false; show(); };
+    if (k === "ArrowRight") goto(st.frame + step);
+    else if (k === "ArrowLeft") goto(st.frame - step);
+    else if (k === "Home") goto(0);
+    else if (k === "End") goto(n - 1);
+    else if (k === "s" || k === "S" || k === "[") { st.start = st.frame; if (st.end !== null && st.end < st.start) st.end = st.start; mark(); }
+    else if (k === "e" || k === "E" || k === "]") { st.end = st.frame; if (st.start === null || st.start > st.end) st.start = st.start === null ? 0 : st.end; mark(); }
+    else if (k === "l" || k === "L") { st.hand = "left"; mark(); }
+    else if (k === "r" || k === "R") { st.hand = "right"; mark(); }
+    else if (k === "c" || k === "C") { st.hand = null; mark(); }
+    else if (k === "Enter") save();
+    else return;
+    ev.preventDefault();
+  });
+  for (const img of box.querySelectorAll("#bstrip img")) {
+    img.addEventListener("click", () => { goto(parseInt(img.dataset.t, 10)); box.focus(); });
+  }
+  if (slider) slider.addEventListener("input", () => { st.frame = parseInt(slider.value, 10); show(); });
+  $("#b-save").addEventListener("click", save);
+  $("#b-clear").addEventListener("click", () => send({ clear: true }));
+  fetch(api).then((r) => r.json()).then(load).catch((e) => fail(e.message));
+}
+
+document.addEventListener("DOMContentLoaded", () => { setupDataset(); setupClip(); setupBoundary(); });
