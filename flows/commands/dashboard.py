@@ -16,6 +16,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where the browser reaches Prefect's UI, for links to runs (default: the API's own address)")
     parser.add_argument("--no-flows", dest="serve_flows", action="store_false",
                         help="do not serve the flows here: another process runs `python -m embodiswap.flows.dashboard.deployment`")
+    parser.add_argument("--allow-dask", action="append", default=[], metavar="ADDRESS",
+                        help="a Dask scheduler address (tcp://host:8786) the web form may send runs to; repeatable "
+                             "(default: none: network settings cannot be set from the browser)")
     parser.add_argument("--viewer-port", type=int, default=9090, help="port of the Rerun web viewer, on the same --host (default: 9090)")
 
 
@@ -27,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         return run_dashboard(args.host, args.port, args.data_root, args.prefect_port, args.viewer_port, log=log,
-                             serve_flows=args.serve_flows, prefect_ui_url=args.prefect_ui)
+                             serve_flows=args.serve_flows, prefect_ui_url=args.prefect_ui,
+                             allow_network=tuple(args.allow_dask))
     except StartError as exc:
         print(f"embodiswap dashboard: {exc}", file=sys.stderr)
         return 1

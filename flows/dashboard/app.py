@@ -31,9 +31,10 @@ from embodiswap.flows.dashboard import boundaries as bnd
 from embodiswap.flows.dashboard import datasets as dsv
 from embodiswap.flows.dashboard.forms import FormError, form_fields, payload_from_form, request_from_payload, resume_request
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
-from embodiswap.flows.dashboard.policy import PolicySection, Starter, latest_tagged_run, make_router, prefect_starter
-from embodiswap.flows.dashboard.runs import RunConflict, latest_run, start_run
+from embodiswap.flows.dashboard.policy import PolicySection, Starter, make_router, prefect_starter
+from embodiswap.flows.dashboard.runs import RunConflict, latest_run, latest_tagged_run, start_run
 from embodiswap.storage.boundaries import BoundaryError
+from embodiswap.storage.dataset import DatasetError
 
 HERE = Path(__file__).resolve().parent
 # The sections in the navigation bar: (title, path). Training and evaluation join here.
@@ -52,6 +53,58 @@ class DashboardConfig:
     """Port of the Rerun web viewer on this host; None shows no viewer."""
     prefect: bool = True
     """Whether a Prefect API is reachable (PREFECT_API_URL); without it the app only shows datasets."""
+    allowed_hosts: tuple[str, ...] = ()
+    """Host names a POST may be addressed to (the Host header), e.g. 127.0.0.1 and localhost;
+    empty: any host, the same-origin check alone (a DNS-rebinding page then passes it)."""
+    allow_network: tuple[str, ...] = ()
+    """Network settings the web form may set (``dask_address`` values such as tcp://10.0.0.5:8786);
+    empty: a form or JSON post that sets one is refused (403). `embodiswap dashboard --allow-dask`."""
+
+
+UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+NETWORK_FIELDS = ("dask_address", "prefect_api_url", "api_url")
+"""Request fields that make the flow connect somewhere; the web may set them only from the allow-list."""
+
+
+def same_origin_problem(method: str, headers, allowed_hosts: tuple[str, ...] = ()) -> str | None:
+    """Why a request that changes something must be refused (cross-origin, odd Host), or None.
+
+    A browser sends ``Origin`` with every cross-origin POST (and ``Referer`` mostly); both must
+    name this very server (scheme, host and port of the ``Host`` header). Clients that send
+    neither (curl, scripts on this machine) are not browsers a page could drive, and pass.
+    """
+    if method.upper() not in UNSAFE_METHODS:
+        return None
+    host = (headers.get("host") or "").strip().lower()
+    if allowed_hosts:
+        name = host.rsplit(":", 1)[0].strip("[]") if not host.startswith("[") else host[1:].split("]")[0]
+        if name not in {h.lower() for h in allowed_hosts}:
+            return f"host {host!r} is not one this dashboard serves ({', '.join(allowed_hosts)})"
+    origin = headers.get("origin")
+    referer = headers.get("referer")
+    if origin is None and referer is None:
+        return None
+    for label, value in (("Origin", origin), ("Referer", referer)):
+        if value is None:
+            continue
+        try:
+            parts = urlsplit(value)
+            netloc = parts.netloc.lower()
+        except ValueError:
+            return f"{label} {value[:80]!r} is not a URL"
+        if value == "null" or not netloc or netloc != host:
+            return f"cross-origin request ({label} {value[:80]!r}, this server is {host!r}): refused"
+    return None
+
+
+def network_problem(payload: dict[str, Any] | None, allowed: tuple[str, ...]) -> str | None:
+    """Why a request's network settings may not come from the web (not on the allow-list), or None."""
+    for key in NETWORK_FIELDS:
+        value = (payload or {}).get(key)
+        if value and str(value) not in allowed:
+            return (f"{key}={str(value)[:100]!r} makes the run connect to the network and cannot be set from the web; "
+                    f"start the dashboard with --allow-dask {str(value)[:100]} to allow it")
+    return None
 
 
 class _Form(dict):
@@ -64,6 +117,10 @@ class _Form(dict):
     def get(self, key: str, default=None):
         values = super().get(key)
         return values[0] if values else default
+
+
+class NetworkRefused(Exception):
+    """A web request asked for a network setting that is not on the dashboard's allow-list."""
 
 
 def _origin_port(origin: str) -> int | None:
@@ -100,6 +157,30 @@ def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -
     async def _outside(request: Request, exc: OutsideDataRoot):
         return _error(400, str(exc)) if _wants_json(request) else _page(request, "error.html", {"message": str(exc)}, 400)
 
+    @app.exception_handler(FormError)
+    async def _form_error(request: Request, exc: FormError):  # a request that cannot run as given
+        return _error(422, str(exc)) if _wants_json(request) else _page(request, "error.html", {"message": str(exc)}, 400)
+
+    @app.exception_handler(RunConflict)
+    async def _run_conflict(request: Request, exc: RunConflict):  # a run already active, or no flow server
+        return _error(409, str(exc)) if _wants_json(request) else _page(request, "error.html", {"message": str(exc)}, 409)
+
+    @app.exception_handler(OSError)
+    async def _os_error(request: Request, exc: OSError):  # a name too long for the file system, a bad byte
+        msg = f"cannot use that name or path ({exc.strerror or type(exc).__name__})"
+        return _error(400, msg) if _wants_json(request) else _page(request, "error.html", {"message": msg}, 400)
+
+    @app.exception_handler(DatasetError)
+    async def _dataset_error(request: Request, exc: DatasetError):
+        return _error(404, str(exc)) if _wants_json(request) else _page(request, "error.html", {"message": str(exc)}, 404)
+
+    @app.middleware("http")
+    async def _same_origin(request: Request, call_next):
+        problem = same_origin_problem(request.method, request.headers, config.allowed_hosts)
+        if problem:
+            return _error(403, problem) if _wants_json(request) or request.method != "GET" else Response(problem, 403)
+        return await call_next(request)
+
     def _wants_json(request: Request) -> bool:
         p = request.url.path
         return p.startswith("/api/") or p.startswith("/files/")
@@ -119,6 +200,10 @@ def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -
         return summary | {"run": run}
 
     async def _start(name: str, req, settings, mode: str) -> dict[str, Any]:
+        problem = network_problem(req.model_dump(), config.allow_network)
+        if problem:
+            raise NetworkRefused(problem)
+        await run_in_threadpool(dsv.check_writable_tree, root, name)
         if not config.prefect:
             raise RunConflict("no Prefect API: start the dashboard with `embodiswap dashboard` to run flows")
         async with start_lock:
@@ -149,9 +234,10 @@ def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -
             req = request_from_payload(payload, root)
             name = str(payload["out"])
             run = await _start(name, req, None, "new")
-        except (FormError, RunConflict) as exc:
+        except (FormError, RunConflict, NetworkRefused, OutsideDataRoot) as exc:
             values = dict(form)
-            return _page(request, "new.html", {"fields": form_fields(), "values": values, "error": str(exc)}, 400)
+            return _page(request, "new.html", {"fields": form_fields(), "values": values, "error": str(exc)},
+                         403 if isinstance(exc, NetworkRefused) else 400)
         return RedirectResponse(f"/datasets/{name}?run={run['id']}", status_code=303)
 
     async def _summary_or_run(name: str) -> dict[str, Any]:
@@ -216,21 +302,20 @@ def create_app(config: DashboardConfig, policy_starter: Starter | None = None) -
     @api.post("/runs")
     async def api_runs(body: dict[str, Any]):
         try:
+            problem = network_problem(body, config.allow_network)
+            if problem:
+                raise NetworkRefused(problem)
             req = request_from_payload(body, root)
             return await _start(str(body["out"]), req, None, "new")
-        except FormError as exc:
-            return _error(422, str(exc))
-        except RunConflict as exc:
-            return _error(409, str(exc))
+        except NetworkRefused as exc:
+            return _error(403, str(exc))
 
     async def _resume(name: str, only_failed: bool):
         try:
             req, settings = await run_in_threadpool(resume_request, root, name, only_failed=only_failed)
             return await _start(name, req, settings, "retry-failed" if only_failed else "resume")
-        except FormError as exc:
-            return _error(422, str(exc))
-        except RunConflict as exc:
-            return _error(409, str(exc))
+        except NetworkRefused as exc:
+            return _error(403, str(exc))
 
     @api.post("/datasets/{name}/resume")
     async def api_resume(name: str):

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
+from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot, check_clip_id
 from embodiswap.flows.pipeline import summarize
 from embodiswap.storage.dataset import Dataset, DatasetError
 from embodiswap.tasks.dag import STEP_NAMES
@@ -36,6 +36,13 @@ def open_dataset(root: DataRoot, name: str) -> Dataset:
     path = root.dataset_path(name)
     if not path.is_dir():
         raise NotFound(f"no dataset {name!r} under the data root (looked for {name}.zarr)")
+    clips = path / "clips"
+    # the dataset's own levels: its clips folder and every clip folder stay inside the root
+    for p in [clips, *(sorted(clips.iterdir()) if clips.is_dir() and root.inside(clips) else [])]:
+        if p.is_symlink() and not root.inside(p):
+            raise OutsideDataRoot(f"dataset {name!r}: {root._shown(p)} is a symlink that leads outside the data root")
+    if clips.exists() and not root.inside(clips):
+        raise OutsideDataRoot(f"dataset {name!r}: its clips folder leads outside the data root")
     try:
         return Dataset.open(path, mode="r")
     except DatasetError as exc:
@@ -43,10 +50,25 @@ def open_dataset(root: DataRoot, name: str) -> Dataset:
 
 
 def open_clip(root: DataRoot, name: str, clip_id: str):
+    """A clip of a dataset, read only, every folder and file of it checked to stay inside the root."""
+    check_clip_id(clip_id)
     ds = open_dataset(root, name)
     if not ds.has_clip(clip_id):
         raise NotFound(f"no clip {clip_id!r} in dataset {name!r}")
+    root.check_tree(ds.path / "clips" / clip_id, what=f"clip {clip_id!r}")
     return ds.clip(clip_id)
+
+
+def check_writable_tree(root: DataRoot, name: str) -> None:
+    """Before a run writes into a dataset: the dataset, its recordings and logs folders, at every
+    level (clip, array, chunk file), stay inside the root."""
+    path = root.dataset_path(name)
+    stem = path.name.removesuffix(".zarr")
+    for p, what in ((path, f"dataset {name!r}"), (path.with_name(f"{stem}.rrd"), f"recordings of {name!r}"),
+                    (path.with_name(f"{stem}.logs"), f"logs of {name!r}")):
+        if p.is_symlink() and not root.inside(p):
+            raise OutsideDataRoot(f"{what}: {root._shown(p)} is a symlink that leads outside the data root")
+        root.check_tree(p, what=what)
 
 
 def per_action(summary: dict[str, Any]) -> dict[str, dict[str, int]]:

@@ -126,7 +126,8 @@ def _raise_interrupt(signum, frame):  # SIGTERM (docker stop) stops the stack li
 
 
 def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, viewer_port: int,
-                  log=print, serve_flows: bool = True, prefect_ui_url: str | None = None) -> int:
+                  log=print, serve_flows: bool = True, prefect_ui_url: str | None = None,
+                  allow_network: tuple[str, ...] = ()) -> int:
     """Start the stack, serve the app until Ctrl-C (or SIGTERM), then stop everything it started.
 
     With `serve_flows=False` no flow server is started here: another process serves the
@@ -184,7 +185,7 @@ def run_dashboard(host: str, port: int, data_root: Path, prefect_port: int, view
             if not wait_http(f"http://{local}:{viewer_port}/", 60, viewer):
                 raise StartError(f"the Rerun web viewer did not start on port {viewer_port}; see {viewer_log}")
             children.remember_descendants()
-            _serve_app(host, port, data_root, ui_url, viewer_port, log, children)
+            _serve_app(host, port, data_root, ui_url, viewer_port, log, children, tuple(allow_network))
     except KeyboardInterrupt:
         pass
     finally:
@@ -213,14 +214,24 @@ def _wait_deployment(flows: subprocess.Popen, flows_log: Path, timeout_s: float 
         time.sleep(0.5)
 
 
-def _serve_app(host: str, port: int, data_root: Path, ui_url: str, viewer_port: int, log, children: Children) -> None:
+def allowed_hosts(host: str) -> tuple[str, ...]:
+    """The Host names a POST may carry: the bound address and this machine's loopback names; a
+    wildcard bind (0.0.0.0) allows any (the same-origin check still applies)."""
+    if host in ("0.0.0.0", "::", ""):
+        return ()
+    return tuple(dict.fromkeys((host, "127.0.0.1", "localhost", "::1")))
+
+
+def _serve_app(host: str, port: int, data_root: Path, ui_url: str, viewer_port: int, log, children: Children,
+               allow_network: tuple[str, ...] = ()) -> None:
     import threading
 
     import uvicorn
 
     from embodiswap.flows.dashboard.app import DashboardConfig, create_app
 
-    app = create_app(DashboardConfig(data_root=data_root, prefect_ui_url=ui_url, viewer_port=viewer_port))
+    app = create_app(DashboardConfig(data_root=data_root, prefect_ui_url=ui_url, viewer_port=viewer_port,
+                                     allowed_hosts=allowed_hosts(host), allow_network=allow_network))
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False))
     shown = _local_host(host)
 
