@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(max(1, settings.threads))
-    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "600")  # a loaded 2-core machine
     from embodiswap.flows.prefect_env import quiet_prefect
 
     Path(settings.out).mkdir(parents=True, exist_ok=True)
@@ -45,8 +45,12 @@ def run(args: argparse.Namespace) -> int:
     from embodiswap.flows.sim import dumps
     from embodiswap.flows.zero_shot import zero_shot_flow
 
+    import contextlib
+
     try:
-        result = zero_shot_flow(settings=settings.model_dump())
+        # progress (training epochs, trials) goes to stderr, so that --json leaves stdout to the JSON
+        with contextlib.redirect_stdout(sys.stderr):
+            result = zero_shot_flow(settings=settings.model_dump())
     except Exception as exc:  # the message names the stage's problem; the traceback only with --verbose
         if args.verbose:
             raise
