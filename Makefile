@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 MEDIAPIPE_TASK := $(VENV)/share/embodiswap/hand_landmarker.task
 DEMO_OUT ?= out/demo
 
-.PHONY: venv demo test bench clean mediapipe-model
+.PHONY: venv demo test bench clean mediapipe-model zero-shot
 
 $(STAMP): pyproject.toml setup.py Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -44,6 +44,10 @@ demo: venv
 
 test: venv
 	$(BIN)/lint-imports && $(BIN)/pytest -q
+
+# The paper's zero-shot experiment in simulation: 5 actions, 20 trials each (resumes when run again)
+zero-shot: venv
+	$(BIN)/embodiswap zero-shot --out out/zero-shot --trials 20
 
 bench: venv
 	$(BIN)/pytest -q -s tests/benchmarks
