@@ -2,19 +2,20 @@
 validated by it, so the form, the CLI and the flow accept exactly the same settings.
 
 A field's docstring is its help text; a Literal becomes a choice, a bool a checkbox, the actions
-a set of checkboxes and `backend` one choice per step among the registered backend names. Paths
+a set of checkboxes and `backend` one choice per step among the registered backend names
+(`model_field` / `fields_of` / `form_value` are shared with the training form of `policy.py`). Paths
 (`out`, `video`, `intrinsics`, a URDF given as `robot`) are taken relative to the data root and
 checked by `DataRoot`; nothing from the form ever reaches a shell.
 """
 
 from __future__ import annotations
 
-import typing
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from dataclasses import dataclass, field
 from typing import Any, Literal, get_args, get_origin
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
 
 from embodiswap.flows.cli_models import plain_annotation
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
@@ -48,8 +49,42 @@ class FormField:
     """Values offered for a text input (a datalist), e.g. the built-in robots."""
 
 
-def _plain(annotation: Any) -> Any:
-    return plain_annotation(annotation)[0]
+def model_field(name: str, f: FieldInfo, key: str | None = None) -> FormField:
+    """The input of one pydantic field: a Literal is a choice, a bool a checkbox, an int or a
+    float a number, anything else text; the field's docstring is the help.
+
+    Args:
+        name: the field's name (its label, with spaces for underscores).
+        f: the field.
+        key: the input's name (default: `name`), e.g. `settings.<name>` for a nested model.
+    """
+    ann = plain_annotation(f.annotation)[0]
+    help_ = (f.description or "").strip()
+    default = None if f.is_required() else f.get_default(call_default_factory=True)
+    label, key = name.replace("_", " "), key or name
+    if get_origin(ann) is Literal:
+        return FormField(key, label, "select", help_, default, tuple(str(a) for a in get_args(ann)))
+    if ann is bool:
+        return FormField(key, label, "checkbox", help_, bool(default))
+    if ann in (int, float):
+        return FormField(key, label, "number", help_, default)
+    return FormField(key, label, "text", help_, default, required=f.is_required())
+
+
+def fields_of(model: type[BaseModel], prefix: str = "", skip: tuple[str, ...] = ()) -> list[FormField]:
+    """`model_field` of each of the model's fields but `skip`, in order, input names prefixed."""
+    return [model_field(name, f, prefix + name) for name, f in model.model_fields.items() if name not in skip]
+
+
+def form_value(form: Any, f: FormField) -> Any:
+    """What a submission (a multi-dict: `getlist`) says for one input: the list of a checkbox set,
+    the bool of a checkbox, a stripped text; None for an empty input (its default applies)."""
+    if f.kind == "checkboxes":
+        return [v for v in form.getlist(f.name) if v]
+    if f.kind == "checkbox":
+        return f.name in form and form.get(f.name) not in ("", "off", "false")
+    v = form.get(f.name)
+    return str(v).strip() if v is not None and str(v).strip() != "" else None
 
 
 def _builtin_robots() -> tuple[str, ...]:
@@ -61,36 +96,24 @@ def _builtin_robots() -> tuple[str, ...]:
 def form_fields() -> list[FormField]:
     """The form's inputs, in the order of RunRequest's fields."""
     out: list[FormField] = []
-    for name, f in RunRequest.model_fields.items():
-        if name in SKIP:
-            continue
-        ann = _plain(f.annotation)
-        help_ = (f.description or "").strip()
-        default = None if f.is_required() else f.get_default(call_default_factory=True)
-        label = name.replace("_", " ")
-        if name == "out":
+    for f in fields_of(RunRequest, skip=SKIP):
+        if f.name == "out":
             out.append(FormField("out", "dataset name", "text", "Name of the dataset: it is written to <data root>/<name>.zarr "
                                  "(an existing name is continued, like `embodiswap run --out`).", None, required=True))
-        elif name == "backend":
+        elif f.name == "backend":
             for stage in BACKENDS:
                 out.append(FormField(f"backend.{stage}", f"{stage} backend", "select",
                                      f"Registered {stage} backends; 'default' takes the source's own "
                                      f"({', '.join(f'{s}: {d[stage]}' for s, d in DEFAULT_BACKENDS.items())}).",
                                      "", ("",) + tuple(backend_names(stage))))
-        elif name == "actions":
-            out.append(FormField(name, label, "checkboxes", help_, list(default), ACTIONS))
-        elif name == "robot":
-            out.append(FormField(name, label, "text", help_ + " A URDF is a path relative to the data root.", default,
-                                 suggestions=_builtin_robots()))
-        elif get_origin(ann) is Literal:
-            out.append(FormField(name, label, "select", help_, default, tuple(str(a) for a in get_args(ann))))
-        elif ann is bool:
-            out.append(FormField(name, label, "checkbox", help_, bool(default)))
-        elif ann in (int, float):
-            out.append(FormField(name, label, "number", help_, default))
+        elif f.name == "actions":
+            out.append(FormField(f.name, f.label, "checkboxes", f.help, list(f.default), ACTIONS))
+        elif f.name == "robot":
+            out.append(replace(f, help=f.help + " A URDF is a path relative to the data root.", suggestions=_builtin_robots()))
+        elif f.name in PATH_FIELDS:
+            out.append(replace(f, help=f.help + " (relative to the data root)"))
         else:
-            extra = " (relative to the data root)" if name in PATH_FIELDS else ""
-            out.append(FormField(name, label, "text", help_ + extra, default))
+            out.append(f)
     return out
 
 
@@ -99,24 +122,19 @@ def payload_from_form(form: Any) -> dict[str, Any]:
     payload: dict[str, Any] = {}
     backends = []
     for f in form_fields():
-        if f.kind == "checkboxes":
-            payload[f.name] = [v for v in form.getlist(f.name) if v]
-        elif f.kind == "checkbox":
-            payload[f.name] = f.name in form and form.get(f.name) not in ("", "off", "false")
-        elif f.name.startswith("backend."):
-            v = (form.get(f.name) or "").strip()
+        v = form_value(form, f)
+        if f.name.startswith("backend."):
             if v:
                 backends.append(f"{f.name.split('.', 1)[1]}={v}")
-        else:
-            v = form.get(f.name)
-            if v is not None and str(v).strip() != "":
-                payload[f.name] = str(v).strip()
+        elif v is not None:
+            payload[f.name] = v
     if backends:
         payload["backend"] = backends
     return payload
 
 
-def _messages(exc: ValidationError) -> str:
+def validation_message(exc: ValidationError) -> str:
+    """pydantic's errors as one line: `field: problem; ...`."""
     lines = []
     for e in exc.errors():
         where = ".".join(str(p) for p in e.get("loc", ())) or "request"
@@ -150,7 +168,7 @@ def request_from_payload(payload: dict[str, Any], root: DataRoot) -> RunRequest:
     except OutsideDataRoot as exc:
         raise FormError(str(exc)) from None
     except ValidationError as exc:
-        raise FormError(_messages(exc)) from None
+        raise FormError(validation_message(exc)) from None
     except ValueError as exc:
         raise FormError(str(exc)) from None
 
@@ -174,7 +192,7 @@ def resume_request(root: DataRoot, name: str, *, only_failed: bool) -> tuple[Run
         else:
             req = RunRequest(out=path, source="dataset", robot=attrs.get("robot") or "ur10_2f85", only_failed=only_failed)
     except ValidationError as exc:
-        raise FormError(f"dataset {name!r}: its recorded request is not valid now: {_messages(exc)}") from None
+        raise FormError(f"dataset {name!r}: its recorded request is not valid now: {validation_message(exc)}") from None
     check_paths(req, root)
     settings = attrs.get("pipeline")
     return req, (settings if isinstance(settings, dict) else None)
