@@ -159,7 +159,7 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
     """Check the request (`prepare`), take the dataset's lock, (``repair``: clear the markers of
     the steps whose arrays are damaged), run the dataset flow, return its summary."""
     settings, entries = prepare(req, overrides)
-    from embodiswap.flows.prefect_env import quiet_prefect, task_runner
+    from embodiswap.flows.prefect_env import quiet_prefect, shared_api_for_workers, task_runner
 
     out = Path(req.out)
     quiet_prefect(out.parent / f"{out.name.removesuffix('.zarr')}.logs" / "prefect.log", verbose)
@@ -167,7 +167,7 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
     from embodiswap.storage.dataset import dataset_lock
 
     flow = dataset_flow.with_options(task_runner=task_runner(req.runner, req.workers, req.dask_address))
-    with dataset_lock(out, wait_s=lock_wait_s):
+    with dataset_lock(out, wait_s=lock_wait_s), shared_api_for_workers(req.runner):
         repaired = repair_damaged(out, entries) if repair else None
         if req.source not in ("dataset", "existing"):
             from embodiswap.storage.dataset import Dataset
@@ -232,7 +232,7 @@ def stored_request(out: str, given: dict) -> dict | None:
         stored = Dataset.open(out, "r").attrs.get("request")
     except DatasetError:
         return None
-    return {**stored, **given} if isinstance(stored, dict) else None
+    return {**RunRequest.upgraded(stored), **given} if isinstance(stored, dict) else None
 
 
 def print_summary(summary: dict) -> None:
@@ -283,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
         given = {k: v for k, v in vars(args).items() if k in RunRequest.model_fields}
         replay = stored_request(given["out"], given) if args.repair and set(given) <= REPLAYABLE else None
         if args.repair and set(given) <= REPLAYABLE:
-            replay = replay or {**given, "source": "dataset"}
+            replay = replay or {**given, "source": "existing"}
             print(f"embodiswap run --repair: replaying the request {args.out} was made with "
                   f"(source {replay.get('source')})", file=sys.stderr)
         req = RunRequest.model_validate(replay) if replay else model_from_args(RunRequest, args)

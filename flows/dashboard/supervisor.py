@@ -65,9 +65,12 @@ class Children:
 
     def start(self, name: str, argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
         log.parent.mkdir(parents=True, exist_ok=True)
+        from embodiswap.flows.prefect_env import die_with_parent_preexec
+
         with open(log, "ab") as out:
+            # a SIGKILLed dashboard takes its servers with it (parent-death signal, Linux)
             proc = subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                    start_new_session=True)
+                                    start_new_session=True, preexec_fn=die_with_parent_preexec())
         self.procs.append((name, proc))
         return proc
 
