@@ -45,3 +45,18 @@ class CameraTrack:
 
 class CameraBackend(Protocol):
     def __call__(self, clip: ClipFrames, inputs: CameraInputs) -> CameraTrack: ...
+
+
+def level_world_pose(pitch_deg: float) -> np.ndarray:
+    """T_world_camera (4, 4) of a camera at the world origin looking `pitch_deg` below the horizon.
+
+    For backends that measure no world frame (`vo`, `static`): the world's z axis is up (what
+    robot placement assumes, `PlacementSettings.world_up`) and the first camera's x axis is the
+    world's x. An egocentric camera looks down at the hands, about 45 degrees.
+    """
+    p = np.deg2rad(pitch_deg)
+    T = np.eye(4)
+    T[:3, 0] = (1.0, 0.0, 0.0)
+    T[:3, 1] = (0.0, -np.sin(p), -np.cos(p))
+    T[:3, 2] = (0.0, np.cos(p), -np.sin(p))
+    return T

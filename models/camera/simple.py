@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from embodiswap.models.camera.base import CameraInputs, CameraTrack
+from embodiswap.models.camera.base import CameraInputs, CameraTrack, level_world_pose
 from embodiswap.models.hands.annotations import require_annotations
 from embodiswap.models.protocols import ClipFrames
 
@@ -19,11 +19,20 @@ class AnnotationCamera:
 
 
 class StaticCamera:
-    """A camera that does not move: identity poses (the world is the camera's frame)."""
+    """A camera that does not move: one pose for every frame.
+
+    Args:
+        pitch_deg: the camera looks this far below the horizon of a z-up world
+            (`level_world_pose`); 0 with `level=False` gives identities (the world is the camera's frame).
+        level: False: identity poses.
+    """
+
+    def __init__(self, pitch_deg: float = 45.0, level: bool = True) -> None:
+        self.pose = level_world_pose(pitch_deg) if level else np.eye(4)
 
     def __call__(self, clip: ClipFrames, inputs: CameraInputs) -> CameraTrack:
         T = clip.num_frames
-        return CameraTrack(np.tile(np.eye(4), (T, 1, 1)), np.zeros(T, bool), {"method": "static"})
+        return CameraTrack(np.tile(self.pose, (T, 1, 1)), np.zeros(T, bool), {"method": "static"})
 
 
 class HandsCamera:

@@ -1,17 +1,19 @@
 """Visual odometry on the CPU: the camera's motion from the background outside the actor mask.
 
-Frame to frame, corners of the background (outside the dilated actor mask, where the scene
-does not move with the hand) are tracked by pyramidal Lucas-Kanade with a forward-backward
-check. Their bearings K^-1 [u, v, 1] give the rotation (an egocentric camera mostly turns:
+Corners of the background (outside the dilated actor mask, where the scene does not move with
+the hand) are found in a keyframe and tracked frame to frame by pyramidal Lucas-Kanade with a
+forward-backward check; each frame's motion is solved against the keyframe, so errors do not
+add up frame by frame. Their bearings K^-1 [u, v, 1] give the rotation (an egocentric camera mostly turns:
 the head rotates about the neck, a few millimetres of translation per frame): a RANSAC over
 two-point Kabsch fits, then Kabsch on the inliers. Where the depth backend gives metric scene
 depth, the translation comes with metric scale from PnP (RANSAC, seeded with that rotation) on
 the previous frame's back-projected corners, kept only if it agrees with the rotation;
 otherwise the translation is zero (rotation only: recorded as `method`).
 
-Poses chain: T_world_camera[0] = identity (the world is the first camera's frame),
-T_world_camera[t] = T_world_camera[t-1] @ inv(T_camera[t]_camera[t-1]). A frame with too few
-inliers holds the previous pose and is marked untracked.
+Poses: T_world_camera[0] = `level_world_pose(pitch_deg)` (the world is the first camera's
+frame turned so that its z axis is up, assuming the camera looks `pitch_deg` below the horizon),
+T_world_camera[t] = T_world_camera[key] @ inv(T_camera[t]_camera[key]). A frame with too few
+inliers holds the previous pose, is marked untracked and starts a new keyframe.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from embodiswap.models.camera.base import CameraInputs, CameraTrack
+from embodiswap.models.camera.base import CameraInputs, CameraTrack, level_world_pose
 from embodiswap.models.protocols import ClipFrames
 
 
@@ -90,11 +92,18 @@ class VisualOdometry:
         max_depth_m: depths beyond this are not used for PnP.
         max_rotation_disagreement_deg: a PnP solution whose rotation differs this much from the
             rotation-only fit is rejected (translation 0 for that frame).
+        pitch_deg: the first camera's assumed look below the horizon (sets the world's up).
+        keyframe_every: a new keyframe at least this often (frames): parallax grows with time.
+        keyframe_keep: a new keyframe when fewer than this share of its corners are still tracked.
     """
 
     def __init__(self, max_side_px: int = 640, corners: int = 600, min_distance_px: int = 7,
                  mask_dilate_frac: float = 0.02, ransac_px: float = 2.0, min_inliers: int = 15,
-                 use_depth: bool = True, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0) -> None:
+                 use_depth: bool = True, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0,
+                 pitch_deg: float = 45.0, keyframe_every: int = 15, keyframe_keep: float = 0.5) -> None:
+        self.pitch_deg = pitch_deg
+        self.keyframe_every = keyframe_every
+        self.keyframe_keep = keyframe_keep
         self.max_side_px = max_side_px
         self.corners = corners
         self.min_distance_px = min_distance_px
@@ -141,46 +150,65 @@ class VisualOdometry:
             z = np.asarray(d[y, x], dtype=np.float64)
             return np.where(np.isfinite(z) & (z > 0.05) & (z < self.max_depth_m), z, np.nan)
 
-        poses = np.tile(np.eye(4), (T, 1, 1))
+        poses = np.tile(level_world_pose(self.pitch_deg), (T, 1, 1))
         tracked = np.zeros(T, bool)
         tracked[:1] = T > 0
         inliers = np.zeros(T, np.int32)
-        with_depth = 0
+        with_depth = keyframes = 0
         rng = np.random.default_rng(0)
+
+        def corners(g: np.ndarray, bg: np.ndarray) -> np.ndarray:
+            p = cv2.goodFeaturesToTrack(g, self.corners, 0.01, self.min_distance_px, mask=bg, blockSize=5)
+            return np.zeros((0, 2), np.float32) if p is None else p.reshape(-1, 2).astype(np.float32)
+
+        # Corners are tracked frame to frame from a keyframe, and each frame's pose is solved
+        # against the keyframe (not chained frame to frame), so small per-frame errors do not
+        # add up; a new keyframe starts when too few corners survive or it is too old.
+        key = 0
         g_prev = gray(0) if T else None
-        bg_prev = background(0) if T else None
+        key_pts = cur = corners(g_prev, background(0)) if T else np.zeros((0, 2), np.float32)
+        key_z = depth_at(0, key_pts) if T else np.zeros(0)
+        n_key = len(key_pts)
         for t in range(1, T):
             g, bg = gray(t), background(t)
-            T_rel = np.eye(4)  # T_camera[t]_camera[t-1]
-            p0 = cv2.goodFeaturesToTrack(g_prev, self.corners, 0.01, self.min_distance_px, mask=bg_prev, blockSize=5)
-            if p0 is not None and len(p0) >= self.min_inliers:
-                p1, st, _ = cv2.calcOpticalFlowPyrLK(g_prev, g, p0, None, winSize=(21, 21), maxLevel=3)
+            if len(cur):
+                p1, st, _ = cv2.calcOpticalFlowPyrLK(g_prev, g, cur.reshape(-1, 1, 2), None, winSize=(21, 21), maxLevel=3)
                 pb, stb, _ = cv2.calcOpticalFlowPyrLK(g, g_prev, p1, None, winSize=(21, 21), maxLevel=3)
-                p0, p1, pb = p0.reshape(-1, 2), p1.reshape(-1, 2), pb.reshape(-1, 2)
-                ok = (st.ravel() == 1) & (stb.ravel() == 1) & (np.linalg.norm(pb - p0, axis=1) < 1.0)
+                p1, pb = p1.reshape(-1, 2), pb.reshape(-1, 2)
+                ok = (st.ravel() == 1) & (stb.ravel() == 1) & (np.linalg.norm(pb - cur, axis=1) < 1.0)
                 ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
-                xi, yi = np.clip(np.round(p1[:, 0]).astype(int), 0, w - 1), np.clip(np.round(p1[:, 1]).astype(int), 0, h - 1)
+                xi = np.clip(np.round(p1[:, 0]).astype(int), 0, w - 1)
+                yi = np.clip(np.round(p1[:, 1]).astype(int), 0, h - 1)
                 ok &= bg[yi, xi] > 0
-                p0, p1 = p0[ok].astype(np.float64), p1[ok].astype(np.float64)
+                key_pts, cur, key_z = key_pts[ok], p1[ok], key_z[ok]
+            solved = False
+            if len(cur) >= self.min_inliers:
+                p0, p1 = key_pts.astype(np.float64), cur.astype(np.float64)
                 b0 = np.c_[p0, np.ones(len(p0))] @ Kinv.T
                 b1 = np.c_[p1, np.ones(len(p1))] @ Kinv.T
                 b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
                 b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
                 R, inl = rotation_ransac(b0, b1, self.ransac_px / f, rng=rng)
                 if inl.sum() >= self.min_inliers:
+                    T_rel = np.eye(4)  # T_camera[t]_camera[key]
                     T_rel[:3, :3] = R
-                    tracked[t] = True
-                    inliers[t] = int(inl.sum())
-                    pnp = self._pnp(p0, p1, depth_at(t - 1, p0), Kinv, K, R)
+                    pnp = self._pnp(p0, p1, key_z, Kinv, K, R)
                     if pnp is not None:
                         T_rel = pnp
                         with_depth += 1
-            poses[t] = poses[t - 1] @ np.linalg.inv(T_rel)
-            g_prev, bg_prev = g, bg
+                    poses[t] = poses[key] @ np.linalg.inv(T_rel)
+                    tracked[t], inliers[t], solved = True, int(inl.sum()), True
+            if not solved:
+                poses[t] = poses[t - 1]
+            if not solved or len(cur) < max(2 * self.min_inliers, self.keyframe_keep * n_key) or t - key >= self.keyframe_every:
+                key, keyframes = t, keyframes + 1
+                key_pts = cur = corners(g, bg)
+                key_z, n_key = depth_at(t, key_pts), len(key_pts)
+            g_prev = g
         info = {"method": "rotation + depth translation" if with_depth else "rotation only",
                 "tracked_fraction": round(float(tracked.mean()), 4) if T else 0.0,
                 "median_inliers": int(np.median(inliers[1:])) if T > 1 else 0,
-                "frames_with_depth_translation": int(with_depth)}
+                "frames_with_depth_translation": int(with_depth), "keyframes": int(keyframes) + 1}
         return CameraTrack(poses, tracked, info)
 
     def _pnp(self, p0: np.ndarray, p1: np.ndarray, z0: np.ndarray, Kinv: np.ndarray, K: np.ndarray,
@@ -200,6 +228,6 @@ class VisualOdometry:
         R2 = cv2.Rodrigues(rvec)[0]
         if geodesic_deg(R2.T @ R) > self.max_rotation_disagreement_deg:
             return None
-        T_rel = np.eye(4)
-        T_rel[:3, :3], T_rel[:3, 3] = R2, tvec.ravel()
+        T_rel = np.eye(4)  # the rotation of the bearing fit (measured more accurately than PnP's), PnP's metric translation
+        T_rel[:3, :3], T_rel[:3, 3] = R, tvec.ravel()
         return T_rel

@@ -198,6 +198,7 @@ class Detection:
     chirality: float
     side: float
     dorsal: float = 0.0
+    world: np.ndarray | None = None  # (21, 3) the detector's metric hand shape, metres (for re-lifting)
 
 
 @dataclass
@@ -256,3 +257,87 @@ def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float =
             used_t.add(j)
         tracks += [Track([d]) for i, d in enumerate(dets) if i not in used_d]
     return tracks
+
+
+def agree_chirality(det: Detection, hand: str, K: np.ndarray, *, refine_rotation: bool = True,
+                    min_abs: float = 0.02) -> Detection:
+    """The detection lifted with a metric shape of the hand it was labelled as.
+
+    A detector that takes a right hand for a left one (MediaPipe does, on synthetic hands and
+    some real ones) returns the mirror image of the hand in depth: the same 2D keypoints with
+    the depth order reversed, so the palm normal points the wrong way (the 150-175 degree
+    orientation flips). When the shape's `chirality` disagrees with `hand`, its depth axis is
+    mirrored (MediaPipe's metric landmarks are roughly camera-aligned) and the hand is lifted
+    again; the 2D keypoints stay.
+    """
+    want = 1.0 if hand == "right" else -1.0
+    if det.world is None or det.chirality * want >= -min_abs:
+        return det
+    world = det.world * np.array([1.0, 1.0, -1.0])
+    lift = lift_to_camera(det.uv, world, K, refine_rotation=refine_rotation)
+    if not np.isfinite(lift.reprojection_px):
+        return det
+    return Detection(det.frame, det.uv, lift.keypoints_3d, det.score, -det.chirality, det.side, det.dorsal, world)
+
+
+def orientation_runs(R: np.ndarray, valid: np.ndarray, flip_deg: float = 75.0, max_gap: int = 3) -> list[np.ndarray]:
+    """Runs of valid frames whose hand orientation changes by less than `flip_deg` frame to frame.
+
+    Args:
+        R: (T, 3, 3) hand rotations (any frame, the same for every t).
+        valid: (T,) bool.
+        flip_deg: a larger turn between neighbouring valid frames starts a new run (a hand turns
+            a few degrees a frame; a detector's palm/back confusion turns it 120-180).
+        max_gap: valid frames further apart than this start a new run too.
+
+    Returns:
+        Frame indices of each run, in time order.
+    """
+    idx = np.flatnonzero(valid)
+    if not len(idx):
+        return []
+    runs, cur = [], [idx[0]]
+    for a, b in zip(idx, idx[1:]):
+        if b - a <= max_gap + 1 and _angle_deg(R[a], R[b]) < flip_deg:
+            cur.append(b)
+        else:
+            runs.append(np.array(cur))
+            cur = [b]
+    runs.append(np.array(cur))
+    return runs
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def consistent_orientation(R: np.ndarray, valid: np.ndarray, flip_deg: float = 75.0,
+                           per_frame_deg: float = 12.0, max_flip_frames: int = 8) -> np.ndarray:
+    """(T,) bool: the valid frames whose hand orientation agrees with the clip's main run.
+
+    The longest run of `orientation_runs` is trusted; going outwards in time, a run is kept
+    when its orientation next to the nearest kept frame is within `flip_deg` plus
+    `per_frame_deg` per frame between them, so a run flipped by the detector (palm taken for
+    the back of the hand, 120-180 degrees off) is dropped while a hand that really turns,
+    slowly, across a short gap is kept. Runs longer than `max_flip_frames` are kept whatever
+    their orientation: a detector's flips are brief, and a long run that disagrees is more
+    likely a fast real turn the detector caught late (pouring).
+    """
+    valid = np.asarray(valid, dtype=bool)
+    runs = orientation_runs(R, valid, flip_deg)
+    keep = np.zeros(len(valid), dtype=bool)
+    if not runs:
+        return keep
+    ref = int(np.argmax([len(r) for r in runs]))
+    keep[runs[ref]] = True
+    last = runs[ref][-1]
+    for run in runs[ref + 1:]:
+        if len(run) > max_flip_frames or _angle_deg(R[last], R[run[0]]) < flip_deg + per_frame_deg * (run[0] - last - 1):
+            keep[run] = True
+            last = run[-1]
+    first = runs[ref][0]
+    for run in reversed(runs[:ref]):
+        if len(run) > max_flip_frames or _angle_deg(R[first], R[run[-1]]) < flip_deg + per_frame_deg * (first - run[-1] - 1):
+            keep[run] = True
+            first = run[0]
+    return keep

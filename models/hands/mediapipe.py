@@ -15,6 +15,8 @@ The model bundle is built at set-up time by `make mediapipe-model`
 
 from __future__ import annotations
 
+import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -26,6 +28,8 @@ from embodiswap.models.hands.lifting import (
     ActorHandTrack,
     WRIST,
     Detection,
+    agree_chirality,
+    consistent_orientation,
     Track,
     associate,
     backproject,
@@ -38,6 +42,28 @@ from embodiswap.models.optional import require
 from embodiswap.models.protocols import ClipFrames, HandTrack
 
 HANDS = ("left", "right")
+
+
+VERBOSE_ENV = "EMBODISWAP_VERBOSE"
+"""Set (to anything but "" or "0") by `--verbose`: MediaPipe's native log lines then reach the terminal."""
+
+
+@contextmanager
+def native_logs_hidden(first: bool = True):
+    """Hide what MediaPipe / TensorFlow Lite's C++ code prints (`INFO: [environment.cc...]`,
+    `W0000 ...`) inside the block, unless `EMBODISWAP_VERBOSE` is set or `first` is False.
+
+    Their loggers ignore GLOG_minloglevel / TF_CPP_MIN_LOG_LEVEL, so the process's stdout and
+    stderr file descriptors are pointed elsewhere for the block (kept short: model creation,
+    the first frame, closing).
+    """
+    if not first or os.environ.get(VERBOSE_ENV, "") not in ("", "0"):
+        yield
+        return
+    from embodiswap.robots._pybullet import quiet_fds
+
+    with quiet_fds():
+        yield
 
 
 class MissingModelError(FileNotFoundError):
@@ -67,6 +93,10 @@ class MediaPipeHands:
             (marked valid, with half the neighbours' confidence); longer gaps stay invalid.
         min_track_frames: tracks shorter than this are dropped as false detections (clips
             shorter than this keep every track).
+        fix_chirality: re-lift detections whose metric shape is of the other hand than the
+            track's label with the mirrored shape (fixes palm-normal flips).
+        orientation_flip_deg: frames whose hand orientation jumps more than this away from the
+            clip's main run are marked invalid (temporal consistency; 0 = off).
     """
 
     def __init__(
@@ -83,7 +113,11 @@ class MediaPipeHands:
         smooth_sigma_frames: float = 1.0,
         fill_gap_frames: int = 3,
         min_track_frames: int = 3,
+        fix_chirality: bool = True,
+        orientation_flip_deg: float = 90.0,
     ) -> None:
+        self.fix_chirality = fix_chirality
+        self.orientation_flip_deg = orientation_flip_deg
         if hand not in (*HANDS, "auto"):
             raise ValueError(f"hand must be 'left', 'right' or 'auto', not {hand!r}")
         self.model_path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
@@ -130,16 +164,18 @@ class MediaPipeHands:
         K = np.asarray(clip.K, dtype=np.float64)
         scale = min(1.0, self.max_side_px / max(W, H))
         per_frame: list[list[Detection]] = []
-        landmarker = self._landmarker()
+        with native_logs_hidden():
+            landmarker = self._landmarker()
         try:
             for t, frame in enumerate(clip.rgb):
                 if scale < 1.0:
                     frame = cv2.resize(frame, (round(W * scale), round(H * scale)), interpolation=cv2.INTER_AREA)
                 image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(frame))
-                if self.video_mode:
-                    result = landmarker.detect_for_video(image, int(round(t * 1000.0 / max(clip.fps, 1e-3))))
-                else:
-                    result = landmarker.detect(image)
+                with native_logs_hidden(first=t == 0):  # the graph logs its warnings on the first frame
+                    if self.video_mode:
+                        result = landmarker.detect_for_video(image, int(round(t * 1000.0 / max(clip.fps, 1e-3))))
+                    else:
+                        result = landmarker.detect(image)
                 dets = []
                 for lms, world, label in zip(result.hand_landmarks, result.hand_world_landmarks, result.handedness):
                     # normalised image coordinates -> pixels with centres at integers (K's convention)
@@ -151,10 +187,12 @@ class MediaPipeHands:
                     hand_px = np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST]) + 1e-6
                     fit = 1.0 / (1.0 + (lift.reprojection_px / (0.25 * hand_px)) ** 2)
                     score = float(label[0].score) if label else 1.0
-                    dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W), dorsal_cue(uv)))
+                    dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W),
+                                          dorsal_cue(uv), world_m))
                 per_frame.append(dets)
         finally:
-            landmarker.close()
+            with native_logs_hidden():
+                landmarker.close()
         return per_frame
 
     # ------------------------------------------------------------------ clip
@@ -171,6 +209,9 @@ class MediaPipeHands:
             smooth_sigma_frames=self.smooth_sigma_frames,
             fill_gap_frames=self.fill_gap_frames,
             min_track_frames=self.min_track_frames,
+            fix_chirality=self.fix_chirality,
+            refine_rotation=self.refine_rotation,
+            orientation_flip_deg=self.orientation_flip_deg,
         )
 
 
@@ -210,8 +251,18 @@ def track_hands(
     smooth_sigma_frames: float = 1.0,
     fill_gap_frames: int = 3,
     min_track_frames: int = 3,
+    fix_chirality: bool = True,
+    refine_rotation: bool = True,
+    orientation_flip_deg: float = 90.0,
 ) -> HandTrack:
-    """Turn per-frame detections into the dominant hand's track (see `MediaPipeHands`)."""
+    """Turn per-frame detections into the dominant hand's track (see `MediaPipeHands`).
+
+    With `fix_chirality`, a detection whose metric shape is of the other hand than its track's
+    label is lifted again with the mirrored shape (`lifting.agree_chirality`): the detector's
+    own left/right is often wrong, and with it the depth order of the keypoints. With
+    `orientation_flip_deg`, the dominant hand's frames whose hand orientation jumps away from
+    the clip's main run by more than that are marked invalid (`lifting.consistent_orientation`).
+    """
     T = num_frames
     tracks = associate(per_frame, width)
     keep = min(min_track_frames, T)
@@ -221,6 +272,8 @@ def track_hands(
     per_hand: dict[str, list[Detection | None]] = {h: [None] * T for h in HANDS}
     for tr, lab in zip(tracks, labels):
         for d in tr.detections:
+            if fix_chirality:
+                d = agree_chirality(d, lab, K, refine_rotation=refine_rotation)
             cur = per_hand[lab][d.frame]
             if cur is None or d.score > cur.score:
                 per_hand[lab][d.frame] = d
@@ -228,7 +281,7 @@ def track_hands(
     if hand == "auto":
         hand = dominant_hand(per_hand, fps)
 
-    def arrays(dets: list[Detection | None]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def arrays(dets: list[Detection | None], label: str, check: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         uv = np.zeros((T, 21, 2))
         z = np.ones((T, 21))
         conf = np.zeros(T)
@@ -236,6 +289,13 @@ def track_hands(
         for t, d in enumerate(dets):
             if d is not None:
                 uv[t], z[t], conf[t], valid[t] = d.uv, d.xyz[:, 2], d.score, True
+        if check and orientation_flip_deg and valid.any():
+            # temporal consistency, on the raw detections (before gaps are filled and smoothed):
+            # runs of frames whose palm normal the detector flipped are dropped
+            from embodiswap.robots.retarget import hand_frame
+
+            R = hand_frame(backproject(uv, np.maximum(z, 1e-3), K), label)[0][:, :3, :3]
+            valid &= consistent_orientation(R, valid, orientation_flip_deg)
         uv, z, conf, valid = fill_gaps(uv, z, conf, valid, fill_gap_frames)
         if smooth_sigma_frames > 0:
             uv = smooth_valid(uv, valid, smooth_sigma_frames)
@@ -244,8 +304,9 @@ def track_hands(
         uv[~valid], xyz[~valid] = 0.0, 0.0
         return uv, xyz, conf, valid
 
-    uv, xyz, conf, valid = arrays(per_hand[hand])
-    other_uv, _, _, other_valid = arrays(per_hand[HANDS[1 - HANDS.index(hand)]])
+    uv, xyz, conf, valid = arrays(per_hand[hand], hand, True)
+    other = HANDS[1 - HANDS.index(hand)]
+    other_uv, _, _, other_valid = arrays(per_hand[other], other, False)
     return ActorHandTrack(
         keypoints_2d=uv.astype(np.float32),
         keypoints_3d=xyz.astype(np.float32),

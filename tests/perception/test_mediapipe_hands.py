@@ -137,15 +137,16 @@ def test_tracking_labels_two_hands_fills_gaps_and_picks_the_dominant_one():
         if t < 4:
             dets.append(_det(t, 150.0, side=-0.5))  # left hand, first frames only
         per_frame.append(dets)
-    track = track_hands(per_frame, num_frames=T, width=640, K=K, fill_gap_frames=3, smooth_sigma_frames=0)
+    # the keypoints here are blobs, not hands (no orientation): the orientation check is off
+    track = track_hands(per_frame, num_frames=T, width=640, K=K, fill_gap_frames=3, smooth_sigma_frames=0, orientation_flip_deg=0)
     assert track.hand == "right"
     assert track.valid.all()  # the 2-frame gap is filled
     assert track.confidence[5] == pytest.approx(0.45) and track.confidence[4] == pytest.approx(0.9)
     assert track.keypoints_2d[5, 0, 0] == pytest.approx((2 * track.keypoints_2d[4, 0, 0] + track.keypoints_2d[7, 0, 0]) / 3, abs=0.01)
-    left = track_hands(per_frame, num_frames=T, width=640, K=K, hand="left")
+    left = track_hands(per_frame, num_frames=T, width=640, K=K, hand="left", orientation_flip_deg=0)
     assert left.valid[:4].all() and not left.valid[4:].any()
     assert (left.keypoints_2d[:4, :, 0] < 200).all()
-    none = track_hands(per_frame, num_frames=T, width=640, K=K, fill_gap_frames=1, smooth_sigma_frames=0)
+    none = track_hands(per_frame, num_frames=T, width=640, K=K, fill_gap_frames=1, smooth_sigma_frames=0, orientation_flip_deg=0)
     assert not none.valid[5] and not none.valid[6]
 
 

@@ -1,0 +1,86 @@
+"""The camera step's backends: visual odometry of a textured scene against its true rotation."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from embodiswap.models.camera.base import CameraInputs, level_world_pose
+from embodiswap.models.camera.simple import StaticCamera
+from embodiswap.models.camera.vo import VisualOdometry, kabsch, rotation_ransac
+from embodiswap.models.protocols import ClipFrames
+from embodiswap.robots.geometry import geodesic_deg
+
+
+def _rot(axis, deg):
+    return cv2.Rodrigues(np.asarray(axis, float) * np.deg2rad(deg) / np.linalg.norm(axis))[0]
+
+
+def _panorama_clip(T=10, W=240, H=180, seed=0):
+    """A camera turning inside a textured sphere (pure rotation: depth does not matter)."""
+    rng = np.random.default_rng(seed)
+    tex = cv2.GaussianBlur(rng.integers(0, 255, (512, 1024, 3), dtype=np.uint8), (0, 0), 2.0)
+    K = np.array([[200.0, 0, (W - 1) / 2], [0, 200.0, (H - 1) / 2], [0, 0, 1]])
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    rays = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3) @ np.linalg.inv(K).T
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    Rs = [_rot([0.2, 1.0, 0.1], 1.5 * t) for t in range(T)]  # R_world_camera
+    frames = []
+    for R in Rs:
+        d = rays @ R.T
+        lon = (np.arctan2(d[:, 0], d[:, 2]) / (2 * np.pi) + 0.5) * 1023
+        lat = (np.arcsin(np.clip(d[:, 1], -1, 1)) / np.pi + 0.5) * 511
+        img = cv2.remap(tex, lon.reshape(H, W).astype(np.float32), lat.reshape(H, W).astype(np.float32), cv2.INTER_LINEAR)
+        frames.append(img)
+    return ClipFrames("vo-test", np.stack(frames), K, 30.0), np.stack(Rs)
+
+
+def test_kabsch_and_ransac_recover_a_rotation_with_outliers():
+    rng = np.random.default_rng(1)
+    R = _rot([1, 2, 3], 10)
+    b0 = rng.normal(size=(200, 3))
+    b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
+    b1 = b0 @ R.T
+    assert geodesic_deg(kabsch(b0, b1)[None], R[None])[0] < 1e-6
+    b1[:60] = rng.normal(size=(60, 3))  # 30% outliers
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    R_est, inl = rotation_ransac(b0, b1, 1e-3)
+    assert geodesic_deg(R_est[None], R[None])[0] < 0.01
+    assert inl[60:].all() and inl[:60].mean() < 0.1
+
+
+def test_vo_follows_a_turning_camera_and_ignores_the_actor():
+    clip, R_true = _panorama_clip()
+    mask = np.zeros(clip.rgb.shape[:3], bool)
+    rgb = clip.rgb.copy()
+    for t in range(len(rgb)):  # an "actor" moving against the scene, masked out
+        x = 20 + 12 * t
+        rgb[t, 100:180, x:x + 50] = (200, 150, 120) + np.random.default_rng(t).integers(0, 40, (80, 50, 3))
+        mask[t, 95:180, x - 5:x + 55] = True
+    clip = ClipFrames(clip.clip_id, rgb, clip.K, clip.fps)
+    track = VisualOdometry(use_depth=False)(clip, CameraInputs(actor_mask=mask))
+    assert track.tracked.all()
+    T0 = level_world_pose(45.0)
+    assert np.allclose(track.T_world_camera[0], T0)
+    rel_est = np.linalg.inv(track.T_world_camera[0]) @ track.T_world_camera
+    rel_true = np.swapaxes(R_true[0], -1, -2)[None] @ R_true
+    err = geodesic_deg(rel_est[:, :3, :3], rel_true)
+    assert err.max() < 0.5, err  # the true turn reaches 13.5 degrees
+    assert np.allclose(track.T_world_camera[:, :3, 3], 0.0)  # no depth: rotation only
+
+
+def test_static_camera_is_one_level_pose_or_identity():
+    clip = ClipFrames("s", np.zeros((3, 8, 8, 3), np.uint8), np.eye(3), 30.0)
+    T = StaticCamera()(clip, CameraInputs()).T_world_camera
+    assert np.allclose(T, level_world_pose(45.0)) and np.allclose(T[0, :3, 2], [0, np.cos(np.pi / 4), -np.sin(np.pi / 4)])
+    assert np.allclose(StaticCamera(level=False)(clip, CameraInputs()).T_world_camera, np.eye(4))
+
+
+@pytest.mark.parametrize("pitch", [0.0, 45.0, 80.0])
+def test_level_world_pose_is_a_rotation_with_z_up(pitch):
+    T = level_world_pose(pitch)
+    R = T[:3, :3]
+    assert np.allclose(R.T @ R, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    # the camera's image "up" (-y) has a positive world z component below 90 degrees of pitch
+    assert (-R[:, 1])[2] > 0
