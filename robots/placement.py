@@ -23,7 +23,8 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
 5. The start configuration: of the IK solutions for the first valid frame (64 random starts),
    the 4 that look most like a human arm from the camera are tracked through the clip, and the
    one whose trajectory looks best wins (`arm_look_cost`: the arm at least camera_clearance_m
-   from the camera, below the tool in the image, few invalid frames). Pass it on:
+   from the camera, below the tool in the image, its forearm running from the wrist towards the
+   acting hand's shoulder as a human forearm does, few invalid frames). Pass it on:
    `solve_trajectory(..., q_init=placement.q_start)`; tracking keeps that branch.
 
 A user-given `settings.T_world_base` skips the search (its margin is still reported).
@@ -51,6 +52,9 @@ class Placement:
         ik_solved: of those, frames IK solved within the bounds.
         report: how the pose was chosen (start, offset, yaw, candidates, source).
         q_start: (J,) human-looking IK solution for the first valid frame, or None.
+        trajectory: the IK trajectory tracked from `q_start` with the robot's IK settings while
+            choosing it (`solve_trajectory(robot, inv(T_world_base) @ T_world_tool, valid,
+            q_init=q_start)` gives the same), so the caller need not solve it again; or None.
     """
 
     T_world_base: np.ndarray
@@ -60,6 +64,7 @@ class Placement:
     ik_solved: int
     report: dict = field(default_factory=dict)
     q_start: np.ndarray | None = None
+    trajectory: object | None = None
 
 
 @dataclass(frozen=True)
@@ -200,7 +205,7 @@ def place_base(
         margins[ok] = margins_for(T_best)
     margin = float(np.nanmin(margins)) if ok.any() else float("nan")
     checked = solved = 0
-    q_start = None
+    q_start = trajectory = None
     if verify_ik and len(targets):
         from embodiswap.robots.ik import solve_poses
 
@@ -208,21 +213,33 @@ def place_base(
         _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[pick])
         bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
         checked, solved = len(pick), int(np.all(err <= bound, axis=1).sum())
-        q_start, start_info = start_configuration(robot, T_best, T_tool, ok, T_cam, settings)
+        q_start, start_info, trajectory = start_configuration(robot, T_best, T_tool, ok, T_cam, settings, return_trajectory=True,
+                                                              hand=hand)
         report.update(start_configuration=start_info)
     report.update(margin_m=round(margin, 4), wanted_margin_m=settings.margin_m, ik_checked=checked, ik_solved=solved,
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
-                     report=report, q_start=q_start)
+                     report=report, q_start=q_start, trajectory=trajectory)
+
+
+SHOULDER_IN_CAMERA_M = np.array([0.2, 0.35, -0.1])
+"""Where a right shoulder is in an egocentric camera's frame (x right, y down, z forward), metres;
+a left shoulder has x negated. The human forearm runs from the wrist towards it."""
+FOREARM_WEIGHT = 1.0
+"""Weight of the forearm-direction term of `arm_look_cost` (1 - cos of the angle: 0 to 2)."""
 
 
 def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
-                  clearance_m: float) -> tuple[np.ndarray, np.ndarray]:
+                  clearance_m: float, hand: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How unlike a human arm configurations (K, J) look from cameras (K, 4, 4) or one (4, 4).
 
     The arm is the polyline through its joint origins, sampled 8 times per segment. Cost =
     10 x the sum of clearance shortfalls (points nearer the camera than `clearance_m`) + the mean
-    height of the points above the tool in the image (camera y points down), metres.
+    height of the points above the tool in the image (camera y points down), metres; with `hand`
+    ("right"/"left"), + FOREARM_WEIGHT x (1 - cos) of the angle between the robot's forearm
+    (wrist point -> elbow, the links around the middle joint of the arm) and the human forearm
+    (wrist -> that side's shoulder, `SHOULDER_IN_CAMERA_M`), so the robot's forearm enters the
+    image where the human one does.
 
     Returns:
         cost (K,) and the smallest distance of the arm to the camera (K,), metres.
@@ -242,34 +259,48 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
     dist = np.linalg.norm(p_cam, axis=-1)
     rise = np.maximum(0.0, p_cam[:, -1:, 1] - p_cam[:, :-1, 1]).mean(axis=1)
     cost = 10.0 * np.maximum(0.0, clearance_m - dist).sum(axis=1) + rise
+    if hand in ("right", "left"):
+        J = len(robot.arm_joints)
+        joints_cam = np.einsum("...ij,...nj->...ni", R, pts) + t[..., None, :]  # (K, L, 3)
+        elbow, wrist = joints_cam[:, J // 2], joints_cam[:, J // 2 + 1]
+        shoulder = SHOULDER_IN_CAMERA_M * np.array([1.0 if hand == "right" else -1.0, 1.0, 1.0])
+        d_robot = elbow - wrist
+        d_human = shoulder - wrist
+        cos = np.sum(d_robot * d_human, axis=-1) / (np.linalg.norm(d_robot, axis=-1) * np.linalg.norm(d_human, axis=-1) + 1e-9)
+        cost = cost + FOREARM_WEIGHT * (1.0 - cos)
     return cost, dist.min(axis=1)
 
 
 def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
-                        T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int = 4) -> tuple[np.ndarray | None, dict]:
+                        T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int = 4,
+                        return_trajectory: bool = False, hand: str | None = None):
     """The first-frame IK solution whose tracked trajectory looks most like a human arm.
 
     The `candidates` best-looking solutions of the first valid frame are each tracked through
     the clip; the winner has the lowest mean look cost over up to 20 frames, with each invalid
     frame costing 10.
+
+    Returns:
+        (q_start or None, report dict), and the winner's IKResult too with `return_trajectory`.
     """
     from embodiswap.robots.ik import ik_solutions, solve_trajectory
 
     frames = np.flatnonzero(valid)
     sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]])
     if not len(sols):
-        return None, {"solutions": 0}
-    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m)
+        return (None, {"solutions": 0}, None) if return_trajectory else (None, {"solutions": 0})
+    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m, hand)
     order = np.argsort(cost0)[:candidates]
     T_base_tool = np.linalg.inv(T_world_base) @ T_world_tool
     look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
     best = None
     for k in order:
         res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k])
-        cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look], settings.camera_clearance_m)
+        cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look], settings.camera_clearance_m, hand)
         total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
         if best is None or total < best[0]:
-            best = (total, k, float(clearance.min()), float(res.valid[frames].mean()))
-    total, k, clearance, ok = best
-    return sols[k], {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
-                     "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4)}
+            best = (total, k, float(clearance.min()), float(res.valid[frames].mean()), res)
+    total, k, clearance, ok, res = best
+    info = {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
+            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4)}
+    return (sols[k], info, res) if return_trajectory else (sols[k], info)

@@ -41,7 +41,10 @@ def compute(ctx: StepContext) -> dict:
     # placement chose (elbow out, away from the camera), not from a random IK branch
     placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings, hand=hand)
     T_base_tool = np.linalg.inv(placement.T_world_base) @ T_world_tool
-    result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
+    if placement.trajectory is not None and ik_settings == robot.spec.ik:
+        result = placement.trajectory  # the placement already tracked this trajectory from q_start
+    else:
+        result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
     # reason codes by kind (decimal amounts masked: "IK error # mm / # deg over the bound ..."); the
     # per-frame amounts are in ik/error
     kinds = [re.sub(r"\d+\.\d+", "#", r) for r in result.reason]

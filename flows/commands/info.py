@@ -48,7 +48,8 @@ def describe(dataset: Dataset) -> dict[str, Any]:
 
     Returns:
         ``{"path", "schema_version", "image_codec", "attrs", "clips": [{"id", "source", "action",
-        "hand", "size", "num_frames", "arrays", "steps": {step: {status, reason, seconds}}}],
+        "hand", "size", "num_frames", "arrays", "steps": {step: {status, reason, seconds}},
+        "robot_over_actor": {coverage, area_ratio, frames} or None}],
         "summary": {"clips", "frames", "actions": {action: n}, "steps": {step: {state: n}}}}``.
         A clip whose attributes cannot be read has ``"error"`` instead of its attributes.
     """
@@ -59,6 +60,7 @@ def describe(dataset: Dataset) -> dict[str, Any]:
         try:
             info = clip.info
             entry.update(source=info.source, action=info.action, hand=info.hand, size=list(info.size), num_frames=info.num_frames)
+            entry["robot_over_actor"] = _coverage(clip.attrs)
             entry["steps"] = {
                 name: {"status": m.status, "reason": m.reason, "seconds": round(m.seconds, 3)}
                 for name, m in sorted(clip.steps().items())
@@ -84,6 +86,15 @@ def describe(dataset: Dataset) -> dict[str, Any]:
             "steps": step_counts,
         },
     }
+
+
+def _coverage(attrs: dict[str, Any]) -> dict[str, Any] | None:
+    """How well the robot covers the human arm it replaces (the `quality` step's numbers), or None."""
+    q = attrs.get("quality") or {}
+    if "robot_actor_coverage" not in q:
+        return None
+    return {"coverage": q["robot_actor_coverage"], "area_ratio": q.get("robot_actor_area_ratio"),
+            "frames": q.get("coverage_frames", 0)}
 
 
 def _pipeline_order(names: set[str]) -> list[str]:
@@ -135,6 +146,15 @@ def _print_tables(report: dict[str, Any]) -> None:
         w, h = clip["size"]
         table.add_row(clip["id"], clip["action"], clip["hand"], f"{w}x{h}", str(clip["num_frames"]), *cells)
     console.print(table)
+    covered = [(c["id"], c["robot_over_actor"]) for c in report["clips"] if c.get("robot_over_actor")]
+    if covered:
+        cover = Table(title="robot over the human arm (quality step; median over IK-valid frames)")
+        for column in ("clip", "coverage of the arm", "area ratio robot/arm", "frames"):
+            cover.add_column(column, justify="left" if column == "clip" else "right")
+        for cid, q in covered:
+            cover.add_row(cid, "-" if q["coverage"] is None else f"{q['coverage']:.0%}",
+                          "-" if q["area_ratio"] is None else f"{q['area_ratio']:.2f}", str(q["frames"]))
+        console.print(cover)
     if problems:
         failed = Table(title="failures")
         for column in ("clip", "step", "reason"):
