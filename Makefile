@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 MEDIAPIPE_TASK := $(VENV)/share/embodiswap/hand_landmarker.task
 DEMO_OUT ?= out/demo
 
-.PHONY: venv demo test bench clean mediapipe-model zero-shot
+.PHONY: venv demo test bench faults clean mediapipe-model zero-shot
 
 $(STAMP): pyproject.toml setup.py Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -48,6 +48,10 @@ test: venv
 # The paper's zero-shot experiment in simulation: 5 actions, 20 trials each (resumes when run again)
 zero-shot: venv
 	$(BIN)/embodiswap zero-shot --out out/zero-shot --trials 20
+
+# the fault campaign (tests/faults/campaign.py; tens of minutes, not part of `make test`)
+faults: venv
+	$(BIN)/python tests/faults/campaign.py
 
 bench: venv
 	$(BIN)/pytest -q -s tests/benchmarks

@@ -20,15 +20,36 @@ x-app: &app
     PREFECT_RUNNER_POLL_FREQUENCY: "2"
 
 services:
+  # Postgres behind the Prefect server: SQLite carried four dataset runs at once on one server in
+  # tests/faults/check_server_load.py, but many runs (each step of each clip is a task run with
+  # its state writes) want Postgres. Remove this service and the connection URL below for SQLite.
+  postgres:
+    image: postgres:16
+    environment:
+      POSTGRES_USER: prefect
+      POSTGRES_PASSWORD: prefect
+      POSTGRES_DB: prefect
+    volumes:
+      - prefect-db:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U prefect -d prefect"]
+      interval: 5s
+      retries: 30
+
   prefect-server:
     <<: *app
     command: ["prefect", "server", "start", "--host", "0.0.0.0", "--port", "4200"]
     environment:
       PREFECT_HOME: /data/.prefect
+      # asyncpg comes with Prefect; the server creates its tables on start
+      PREFECT_API_DATABASE_CONNECTION_URL: postgresql+asyncpg://prefect:prefect@postgres:5432/prefect
       # The UI in the browser talks to the API through the published port.
       PREFECT_UI_API_URL: http://127.0.0.1:4200/api
     ports:
       - "127.0.0.1:4200:4200"
+    depends_on:
+      postgres:
+        condition: service_healthy
     healthcheck:
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:4200/api/health')"]
       interval: 5s
@@ -38,7 +59,9 @@ services:
     <<: *app
     # The flows are served by the worker service, not inside the dashboard (--no-flows).
     command: ["embodiswap", "dashboard", "--host", "0.0.0.0", "--port", "8765", "--viewer-port", "9090",
-              "--data-root", "/data", "--no-flows", "--prefect-ui", "http://127.0.0.1:4200"]
+              "--data-root", "/data", "--no-flows", "--prefect-ui", "http://127.0.0.1:4200",
+              # the one scheduler the web form may send runs to (network settings are refused otherwise)
+              "--allow-dask", "tcp://dask-scheduler:8786"]
     ports:
       - "127.0.0.1:8765:8765"
       - "127.0.0.1:9090:9090"
@@ -62,10 +85,12 @@ services:
 
   dask-worker:
     <<: *app
-    # One process and one thread per worker: PyBullet holds the GIL (DESIGN.md).
+    # One process and one thread per worker: PyBullet holds the GIL (DESIGN.md). PREFECT_API_URL
+    # (from x-app) makes its task runs report to the stack's server instead of starting their own.
     command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1"]
     depends_on:
       - dask-scheduler
 
 volumes:
   data:
+  prefect-db:

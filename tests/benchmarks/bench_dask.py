@@ -1,0 +1,106 @@
+"""Dask scale-out benchmark (`make bench`): one worker process against two, as an operator runs them.
+
+A `dask scheduler` and one, then two, `dask worker` processes (one thread each) are started as
+separate processes on 127.0.0.1; `embodiswap run --runner dask --dask-address tcp://...` makes
+the same synthetic dataset (EMBODISWAP_BENCH_DASK_CLIPS clips of _FRAMES frames at _SIZE,
+default 4 x 24 at 320x240, the issue's setting) on each, against one Prefect server started
+before (its start is not timed). The arrays of both runs are compared, bit for bit, with a
+threads run of the same arguments. Printed: wall time per run, speed-up (goal: 1.7x on two
+cores), the sum of step seconds (the work) and what is left (orchestration, worker start-up,
+the flow process's own robot load and the steps that wait on others).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "faults"))
+from faultlib import same_arrays  # noqa: E402
+
+CLIPS = int(os.environ.get("EMBODISWAP_BENCH_DASK_CLIPS", 4))
+FRAMES = int(os.environ.get("EMBODISWAP_BENCH_DASK_FRAMES", 24))
+SIZE = os.environ.get("EMBODISWAP_BENCH_DASK_SIZE", "320x240")
+BIN = Path(sys.executable).parent
+ACTIONS = ["open", "close", "pour", "cut", "place"]
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _args() -> list[str]:
+    actions = ACTIONS[: min(CLIPS, 5)]
+    per = -(-CLIPS // len(actions))
+    return ["--actions", ",".join(actions), "--clips", str(per), "--frames", str(FRAMES), "--size", SIZE, "--seed", "2"]
+
+
+def _run(out: Path, *extra: str) -> tuple[float, dict]:
+    t0 = time.perf_counter()
+    p = subprocess.run([str(BIN / "embodiswap"), "run", "--out", str(out), *_args(), "--json", *extra],
+                       capture_output=True, text=True, timeout=3600)
+    wall = time.perf_counter() - t0
+    assert p.returncode == 0, p.stderr[-3000:]
+    return wall, json.loads(p.stdout[p.stdout.index("{"):])
+
+
+def _cluster(n: int, log_dir: Path) -> tuple[str, list[subprocess.Popen]]:
+    port = _free_port()
+    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=open(log_dir / f"scheduler-{n}.log", "w"), stderr=subprocess.STDOUT, start_new_session=True)]
+    time.sleep(5)
+    for i in range(n):
+        procs.append(subprocess.Popen([str(BIN / "dask"), "worker", f"tcp://127.0.0.1:{port}", "--nworkers", "1",
+                                       "--nthreads", "1", "--no-dashboard"],
+                                      stdout=open(log_dir / f"worker-{n}-{i}.log", "w"), stderr=subprocess.STDOUT,
+                                      start_new_session=True))
+    from distributed import Client
+
+    with Client(f"tcp://127.0.0.1:{port}", timeout=60) as c:
+        c.wait_for_workers(n, timeout=120)
+    return f"tcp://127.0.0.1:{port}", procs
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in reversed(procs):
+        try:
+            os.killpg(p.pid, signal.SIGTERM)
+            p.wait(timeout=30)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            os.killpg(p.pid, signal.SIGKILL)
+
+
+def test_two_dask_workers_against_one(prefect_server, tmp_path):
+    results = {}
+    threads_out = tmp_path / "threads.zarr"
+    results["threads (2)"] = _run(threads_out, "--workers", "2")
+    for n in (1, 2):
+        address, procs = _cluster(n, tmp_path)
+        try:
+            out = tmp_path / f"dask{n}.zarr"
+            results[f"dask, {n} worker{'s' if n > 1 else ''}"] = _run(out, "--runner", "dask", "--dask-address", address)
+        finally:
+            _stop(procs)
+        diff = same_arrays(out, threads_out)
+        assert not diff, f"dask with {n} workers differs from threads: {diff[:5]}"
+    print(f"\nDask scale-out: {CLIPS} clips x {FRAMES} frames at {SIZE}, one Prefect server "
+          f"(load average {os.getloadavg()[0]:.1f} at the end)")
+    print(f"{'runner':<18} {'wall s':>8} {'step s':>8} {'rest s':>8}")
+    for name, (wall, summary) in results.items():
+        work = sum(s["seconds"] for c in summary["clips"].values() for s in c["steps"].values())
+        workers = 2 if "2" in name else 1
+        print(f"{name:<18} {wall:8.1f} {work:8.1f} {wall - work / workers:8.1f}")
+    one, two = results["dask, 1 worker"][0], results["dask, 2 workers"][0]
+    print(f"speed-up, two workers against one: {one / two:.2f}x (goal 1.7x); arrays of both equal the threads run's bit for bit")
+    assert np.isfinite(one / two)
