@@ -27,8 +27,25 @@ class _Extend(argparse.Action):
         setattr(namespace, self.dest, (current if isinstance(current, list) else []) + list(values))
 
 
+def _refusing(convert: Any, model: type[BaseModel], name: str) -> Any:
+    """`convert`, after the model's `old_spelling(name, text)` had its say: an old spelling is refused
+    with the message that names the new one (argparse prints it as the option's error)."""
+
+    def parse(text: str) -> Any:
+        why = model.old_spelling(name, text)
+        if why:
+            raise argparse.ArgumentTypeError(why)
+        return convert(text)
+
+    return parse
+
+
 def add_model_arguments(parser: argparse.ArgumentParser, model: type[BaseModel], *, skip: tuple[str, ...] = ()) -> None:
-    """Add `--field-name` options for the model's scalar, literal and list-of-str fields."""
+    """Add `--field-name` options for the model's scalar, literal and list-of-str fields.
+
+    A model with a classmethod `old_spelling(field, value) -> str | None` refuses the values it
+    names before anything else is checked (e.g. `--source dataset`, now `--source existing`).
+    """
     for name, field in model.model_fields.items():
         if name in skip:
             continue
@@ -50,6 +67,8 @@ def add_model_arguments(parser: argparse.ArgumentParser, model: type[BaseModel],
             kw["type"] = ann
         else:
             kw["type"] = str
+        if hasattr(model, "old_spelling") and "action" not in kw:
+            kw["type"] = _refusing(kw.get("type", str), model, name)
         if field.is_required():
             kw.pop("default")
             kw["required"] = True

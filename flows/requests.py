@@ -17,8 +17,8 @@ from embodiswap.tasks.settings import ACTIONS, PipelineSettings
 DEFAULT_BACKENDS: dict[str, dict[str, str]] = {
     "synthetic": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations",
                   "camera": "annotations"},
-    "dataset": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations",
-                "camera": "annotations"},
+    "existing": {"segment": "annotations", "hands": "annotations", "depth": "annotations", "inpaint": "annotations",
+                 "camera": "annotations"},
     "video": {"segment": "grabcut", "hands": "mediapipe", "depth": "none", "inpaint": "temporal", "camera": "vo"},
 }
 
@@ -44,14 +44,16 @@ class RunRequest(BaseModel):
     """Path of the Zarr dataset to create or continue (e.g. data/kitchen.zarr)."""
     robot: str = "ur10_2f85"
     """Built-in robot name (see `embodiswap robots list`) or a path to a URDF."""
-    source: Literal["synthetic", "video", "dataset", "epic", "manifest"] = "synthetic"
-    """Where clips come from: procedural synthetic demonstrations, a video file or image folder, or the clips already in the dataset."""
+    source: Literal["synthetic", "video", "existing", "epic", "manifest"] = "synthetic"
+    """Where clips come from: procedural synthetic demonstrations, a video file or image folder, EPIC-KITCHENS, a manifest, or the clips already in this dataset (existing)."""
     actions: list[str] = Field(default_factory=lambda: ["open", "close", "pour", "cut", "place"])
     """Synthetic: the actions to make clips of."""
     clips: int = 1
     """Synthetic: clips per action."""
-    frames: str | None = None
-    """Synthetic: frames per clip (e.g. 48). Video: START:STOP[:STEP] (or N for the first N frames)."""
+    frames: int | None = None
+    """A frame count: synthetic clips have this many frames (default 48); a video gives its first N."""
+    frame_range: str | None = None
+    """Video: the frames START:STOP[:STEP] to use (Python slice rules, e.g. 0:120:4); instead of --frames."""
     size: str | None = None
     """Frame size WIDTHxHEIGHT (synthetic default 320x240; video default: the video's own)."""
     seed: int = 0
@@ -93,6 +95,39 @@ class RunRequest(BaseModel):
     only_failed: bool = False
     """Retry only the clips that have a failed step."""
 
+    @classmethod
+    def old_spelling(cls, field: str, value: Any) -> str | None:
+        """Why `value` for `field` is an old spelling, naming the new one; None when it is not.
+
+        `--source dataset` became `--source existing`; a `--frames START:STOP` range became
+        `--frame-range`. `upgraded` turns a request recorded with them into today's spelling.
+        """
+        if field == "source" and value == "dataset":
+            return "--source dataset is now --source existing (the clips already in this dataset)"
+        if field == "frames" and isinstance(value, str) and ":" in value:
+            return f"--frames is a frame count now; a range of video frames is --frame-range {value}"
+        return None
+
+    @classmethod
+    def upgraded(cls, data: dict[str, Any]) -> dict[str, Any]:
+        """A request recorded before the renames (a dataset's `request` attribute) in today's spelling."""
+        out = dict(data)
+        if out.get("source") == "dataset":
+            out["source"] = "existing"
+        frames = out.get("frames")
+        if isinstance(frames, str) and ":" in frames and not out.get("frame_range"):
+            out["frame_range"], out["frames"] = frames, None
+        return out
+
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_old_spellings(cls, data: Any) -> Any:
+        for key, value in (data.items() if isinstance(data, dict) else ()):
+            why = cls.old_spelling(key, value)
+            if why:
+                raise ValueError(why)
+        return data
+
     @field_validator("actions")
     @classmethod
     def _actions(cls, v: list[str]) -> list[str]:
@@ -120,6 +155,13 @@ class RunRequest(BaseModel):
             raise ValueError("--source manifest needs --manifest CSV (columns video, start_frame, stop_frame, action, hand)")
         if self.clips < 1 or self.workers < 1:
             raise ValueError("--clips and --workers must be at least 1")
+        if self.frames is not None and self.frames < 1:
+            raise ValueError(f"--frames {self.frames}: a clip needs at least 1 frame")
+        if self.frame_range is not None:
+            if self.source != "video":
+                raise ValueError(f"--frame-range is for --source video; {self.source} clips take --frames N")
+            if self.frames is not None:
+                raise ValueError("give --frames N (the first N frames) or --frame-range START:STOP[:STEP], not both")
         self.backend_choices()
         return self
 
@@ -166,7 +208,9 @@ def synthetic_clips(req: RunRequest) -> list[dict[str, Any]]:
 def video_clips(req: RunRequest) -> list[dict[str, Any]]:
     from embodiswap.storage.sources import video_source
 
-    return [video_source.clip_entry(req.video, intrinsics=req.intrinsics, fov_deg=req.fov_deg, frames=req.frames,
+    # The source spec keeps the frames as START:STOP text ("0:N" for a count), as it always did.
+    frames = req.frame_range if req.frame_range is not None else (None if req.frames is None else str(req.frames))
+    return [video_source.clip_entry(req.video, intrinsics=req.intrinsics, fov_deg=req.fov_deg, frames=frames,
                                     size=parse_size(req.size), action=req.action or "place", hand=req.hand)]
 
 
@@ -202,9 +246,9 @@ def dataset_clips(req: RunRequest) -> list[dict[str, Any]]:
 
 def clip_entries(req: RunRequest) -> list[dict[str, Any]]:
     """The clips a request covers; a continued dataset keeps the clips it already has."""
-    new = {"synthetic": synthetic_clips, "video": video_clips, "dataset": dataset_clips, "epic": epic_clips,
+    new = {"synthetic": synthetic_clips, "video": video_clips, "existing": dataset_clips, "epic": epic_clips,
            "manifest": manifest_clips}[req.source](req)
-    if req.source != "dataset" and Path(req.out).exists():
+    if req.source != "existing" and Path(req.out).exists():
         from embodiswap.storage.dataset import Dataset
 
         have = {e["clip_id"] for e in new}

@@ -44,11 +44,11 @@ def parse_frames(spec: str | None) -> slice | None:
         return None
     parts = spec.strip().split(":")
     if len(parts) not in (2, 3):
-        raise SourceError(None, f"frames spec {spec!r} is not START:STOP[:STEP]", "write e.g. --frames 0:30 or 0:120:4")
+        raise SourceError(None, f"frames spec {spec!r} is not START:STOP[:STEP]", "write e.g. --frame-range 0:30 or 0:120:4")
     try:
         values = [int(p) if p.strip() else None for p in parts]
     except ValueError:
-        raise SourceError(None, f"frames spec {spec!r} has a part that is not an integer", "write e.g. --frames 0:30:2") from None
+        raise SourceError(None, f"frames spec {spec!r} has a part that is not an integer", "write e.g. --frame-range 0:30:2") from None
     if len(values) == 3 and values[2] is not None and values[2] <= 0:
         raise SourceError(None, f"frames spec {spec!r} has step {values[2]}", "use a positive step")
     if any(v is not None and v < 0 for v in values[:2]):
@@ -182,7 +182,7 @@ def _decode_av(path: Path, frames: slice | None) -> tuple[list[np.ndarray], floa
         raise SourceError(
             path,
             f"the header says {expected} frames but only {decoded} decode; the file is truncated or damaged",
-            "re-download or re-encode the video, or select frames before the damage with --frames 0:N",
+            "re-download or re-encode the video, or select frames before the damage with --frame-range 0:N (or --frames N)",
         )
     return out, rate / step
 

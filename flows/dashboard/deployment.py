@@ -55,7 +55,7 @@ def dashboard_run(request: dict[str, Any], settings: dict[str, Any] | None = Non
     root = os.environ.get(DATA_ROOT_ENV)
     if root:
         check_paths(req, DataRoot(root))
-    if req.source != "dataset":
+    if req.source != "existing":
         # Kept so that resuming replays the request: a killed run may not have created every clip.
         Dataset.create(req.out, attrs={"request": req.model_dump(mode="json")})
     summary = execute(req, settings)

@@ -178,7 +178,8 @@ def resume_request(root: DataRoot, name: str, *, only_failed: bool) -> tuple[Run
 
     A dataset started by the dashboard keeps its request in its attributes (`request`): replaying
     it recreates any clip the killed run had not reached. Otherwise its existing clips are
-    continued (`source=dataset`) with the pipeline settings recorded in the dataset.
+    continued (`source=existing`) with the pipeline settings recorded in the dataset. A request
+    recorded before `--source existing` and `--frame-range` is read in today's spelling.
     """
     from embodiswap.flows.dashboard.datasets import open_dataset
 
@@ -188,9 +189,9 @@ def resume_request(root: DataRoot, name: str, *, only_failed: bool) -> tuple[Run
     stored = attrs.get("request")
     try:
         if isinstance(stored, dict):
-            req = RunRequest.model_validate({**stored, "out": path, "only_failed": only_failed})
+            req = RunRequest.model_validate({**RunRequest.upgraded(stored), "out": path, "only_failed": only_failed})
         else:
-            req = RunRequest(out=path, source="dataset", robot=attrs.get("robot") or "ur10_2f85", only_failed=only_failed)
+            req = RunRequest(out=path, source="existing", robot=attrs.get("robot") or "ur10_2f85", only_failed=only_failed)
     except ValidationError as exc:
         raise FormError(f"dataset {name!r}: its recorded request is not valid now: {validation_message(exc)}") from None
     check_paths(req, root)

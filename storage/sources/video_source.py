@@ -68,7 +68,7 @@ def clip_entry(video: str, *, intrinsics: str | None, fov_deg: float | None, fra
     n = len(range(n0)[sl]) if sl is not None else n0
     if n == 0:
         raise vio.SourceError(path, f"frames {frames!r} select no frame of its {n0}",
-                              f"choose START:STOP with START < STOP <= {n0}, e.g. --frames 0:{min(n0, 30)}")
+                              f"choose START:STOP with START < STOP <= {n0}, e.g. --frame-range 0:{min(n0, 30)}")
     if fov_deg is not None and not (math.isfinite(fov_deg) and 1.0 <= fov_deg <= 179.0):
         raise vio.SourceError(None, f"field of view {fov_deg} degrees is out of range", "give --fov-deg between 1 and 179")
     step = (sl.step or 1) if sl is not None else 1

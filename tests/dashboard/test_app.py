@@ -134,7 +134,7 @@ def test_form_is_generated_from_the_run_request():
     for name in RunRequest.model_fields:
         if name not in ("backend", "only_failed"):
             assert name in fields, name
-    assert fields["source"].choices == ("synthetic", "video", "dataset")
+    assert fields["source"].choices == ("synthetic", "video", "existing", "epic", "manifest")
     assert fields["actions"].kind == "checkboxes" and "pour" in fields["actions"].choices
     for stage in BACKENDS:
         assert fields[f"backend.{stage}"].choices[1:] == tuple(backend_names(stage))
@@ -187,7 +187,7 @@ def test_resume_and_retry_requests(data_root, dataset_factory):
     root = DataRoot(data_root)
     # Made outside the dashboard: continue its clips with the settings it was made with.
     req, settings = resume_request(root, "kitchen", only_failed=True)
-    assert req.source == "dataset" and req.only_failed and req.out == str((data_root / "kitchen.zarr").resolve())
+    assert req.source == "existing" and req.only_failed and req.out == str((data_root / "kitchen.zarr").resolve())
     assert settings["render"]["feather_px"] == 0
     # Made by the dashboard: replay its request (a killed run may not have created every clip).
     ds = dataset_factory(data_root / "made.zarr", {"c000": {"action": "cut"}})

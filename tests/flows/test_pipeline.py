@@ -114,7 +114,7 @@ def test_corrupt_source_fails_alone(prefect_server, tmp_path):
     bad, good = write_clips(Dataset.create(path), SynthSettings(actions=["open", "place"], frames=8, size="160x120"), progress=False)
     chunk = next(p for p in sorted((path / "clips" / bad / "source" / "rgb").rglob("*")) if p.is_file() and p.name != "zarr.json")
     chunk.write_bytes(b"not a chunk" * 10)
-    proc = subprocess.run([EXE, "run", "--out", str(path), "--source", "dataset", "--json"], capture_output=True, text=True, timeout=900)
+    proc = subprocess.run([EXE, "run", "--out", str(path), "--source", "existing", "--json"], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]  # failures are reported, not fatal, without --strict
     summary = json.loads(proc.stdout[proc.stdout.index("{"):])
     assert summary["clips"][bad]["state"] == "failed"
@@ -124,7 +124,7 @@ def test_corrupt_source_fails_alone(prefect_server, tmp_path):
     reported = json.loads(info.stdout)
     row = next(c for c in reported["clips"] if c["id"] == bad)
     assert row["steps"]["ingest"]["status"] == "failed" and row["steps"]["ingest"]["reason"]
-    strict = subprocess.run([EXE, "run", "--out", str(path), "--source", "dataset", "--strict"], capture_output=True, text=True, timeout=900)
+    strict = subprocess.run([EXE, "run", "--out", str(path), "--source", "existing", "--strict"], capture_output=True, text=True, timeout=900)
     assert strict.returncode == 1
 
 

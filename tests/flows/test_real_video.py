@@ -53,7 +53,7 @@ def test_real_kitchen_video(prefect_server, shared_data, tmp_path):
     out = tmp_path / "kitchen.zarr"
     summary = _run("--out", str(out), "--source", "video", "--video", str(shared_data / "video" / "hawor_kitchen_plate.mp4"),
                    "--intrinsics", str(shared_data / "camera" / "hd1080_intrinsics.json"), "--robot", "ur10_2f85",
-                   "--frames", "0:30", "--size", "480x270", "--hand", "auto", "--action", "place")
+                   "--frame-range", "0:30", "--size", "480x270", "--hand", "auto", "--action", "place")
     (cid, c), = summary["clips"].items()
     assert c["state"] == "done", c
     assert c["hand_detection_rate"] > 0
