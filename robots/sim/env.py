@@ -284,6 +284,8 @@ class SimEpisode:
                 break
         note = ""
         if self.task.mode == "compliant":
+            self._simulate(int(self.task.catch_up_s / SIM_DT), self.T_world_hand, stop_on_contact=False)
+            self.t_s += self.task.catch_up_s
             yielded = self.task.yielded_hand(self.T_world_hand)
             if self.task.finished():
                 self.failure = getattr(self.task, "lost", "") or "the grasp was lost"

@@ -15,8 +15,8 @@ measured from the simulator's state (PAPER.md section 8):
 
 Episodes start after the grasp (the Therblig segment's start): the gripper already holds the
 handle, the cup, the knife or the object. How the grasp is held depends on the controller the
-paper names: a force-limited, compliant grasp for the articulated objects (a fixed constraint with
-a force limit pulls the handle towards the gripper; the arm then yields to where the mechanism
+paper names: a force-limited, compliant grasp for the articulated objects (a point constraint with
+a force limit pulls the handle towards the gripper and lets it turn in the hand; the arm then yields to where the mechanism
 let the handle go, so it follows the drawer's line or the door's arc), and a rigid grasp with a
 stop on contact for pour, cut and place.
 
@@ -158,8 +158,9 @@ class ArticulatedTask(SimTask):
 
     mode = "compliant"
     opening = True
-    grasp_force_n = 80.0
-    slip_limit_m = 0.05
+    grasp_force_n = 120.0
+    slip_limit_m = 0.08
+    catch_up_s = 0.15  # after a move the arm holds its target while the mechanism catches up
 
     def build(self) -> None:
         pb, c, act = self.pb, self.client, self.act
@@ -204,18 +205,18 @@ class ArticulatedTask(SimTask):
     def attach(self, T_world_hand: np.ndarray) -> None:
         pb, c = self.pb, self.client
         self.T_part_hand = invert_pose(self.T_world_part()) @ T_world_hand
+        # A point constraint: the compliant grasp pulls the handle with a bounded force and lets it
+        # turn in the hand (a door's handle rotates with the door whatever orientation is asked).
         self.constraint = pb.createConstraint(
-            self.mech, 0, -1, -1, pb.JOINT_FIXED, [0, 0, 0],
-            parentFramePosition=_pos(self.T_part_hand), childFramePosition=_pos(T_world_hand),
-            parentFrameOrientation=_quat(self.T_part_hand), childFrameOrientation=_quat(T_world_hand), physicsClientId=c,
+            self.mech, 0, -1, -1, pb.JOINT_POINT2POINT, [0, 0, 0],
+            parentFramePosition=_pos(self.T_part_hand), childFramePosition=_pos(T_world_hand), physicsClientId=c,
         )
         pb.changeConstraint(self.constraint, maxForce=self.grasp_force_n, physicsClientId=c)
 
     def hold(self, T_world_hand: np.ndarray) -> None:
         if self.constraint is None:
             return
-        self.pb.changeConstraint(self.constraint, jointChildPivot=_pos(T_world_hand),
-                                 jointChildFrameOrientation=_quat(T_world_hand), maxForce=self.grasp_force_n,
+        self.pb.changeConstraint(self.constraint, jointChildPivot=_pos(T_world_hand), maxForce=self.grasp_force_n,
                                  physicsClientId=self.client)
 
     def yielded_hand(self, T_world_hand: np.ndarray) -> np.ndarray:
