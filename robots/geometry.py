@@ -73,7 +73,7 @@ def rot_axis(axis, angle_rad: float) -> np.ndarray:
     """Rotation (3, 3) by `angle_rad` about `axis` (3,), any non-zero length (Rodrigues)."""
     a = np.asarray(axis, dtype=np.float64)
     K = skew(a / np.linalg.norm(a))
-    return np.eye(3) + np.sin(angle_rad) * K + (1 - np.cos(angle_rad)) * (K @ K)
+    return np.eye(3) + np.sin(angle_rad) * K + (1 - np.cos(angle_rad)) * K @ K  # the order the callers had
 
 
 def rot_x(angle_rad: float) -> np.ndarray:
