@@ -23,6 +23,7 @@ import numpy as np
 
 from embodiswap.models.camera.base import CameraInputs, CameraTrack, level_world_pose
 from embodiswap.models.protocols import ClipFrames
+from embodiswap.robots.geometry import geodesic_deg
 
 
 def kabsch(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
@@ -71,10 +72,6 @@ def rotation_ransac(b0: np.ndarray, b1: np.ndarray, threshold_rad: float, hypoth
         R = kabsch(b0[inl], b1[inl])
         inl = np.linalg.norm(b0 @ R.T - b1, axis=1) < threshold_rad
     return R, inl
-
-
-def geodesic_deg(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
 
 
 class VisualOdometry:
@@ -226,7 +223,7 @@ class VisualOdometry:
         if not ok or inl is None or len(inl) < self.min_inliers:
             return None
         R2 = cv2.Rodrigues(rvec)[0]
-        if geodesic_deg(R2.T @ R) > self.max_rotation_disagreement_deg:
+        if geodesic_deg(R2, R) > self.max_rotation_disagreement_deg:
             return None
         T_rel = np.eye(4)  # the rotation of the bearing fit (measured more accurately than PnP's), PnP's metric translation
         T_rel[:3, :3], T_rel[:3, 3] = R, tvec.ravel()
