@@ -90,6 +90,21 @@ def _check_weights(name: str, weights: str | Path | None, allow_random: bool, wh
 # --------------------------------------------------------------------------- V-JEPA
 
 
+def _vjepa_weights(weights: str | None, encoder: VJEPAEncoder, predictor: VJEPAPredictor | None,
+                   encoder_key: str, strict: bool, random_init: str):
+    """Load the official file into the encoder (and the predictor), or initialise them at random
+    (`random_init`: "fan-in" or "vjepa", see `VJEPAFrameBackbone`); returns the load report or None."""
+    if weights is not None:
+        return load_vjepa_checkpoint(weights, encoder, predictor, encoder_key, strict)
+    if random_init == "fan-in":
+        for module in (encoder, predictor):
+            if module is not None:
+                fan_in_init(module)
+    elif random_init != "vjepa":
+        raise ValueError(f"random_init must be 'vjepa' or 'fan-in', got {random_init!r}")
+    return None
+
+
 class VJEPAFrameBackbone(Backbone):
     """One frame as the first tubelet through the frozen encoder, then the predictor's target tokens.
 
@@ -131,14 +146,7 @@ class VJEPAFrameBackbone(Backbone):
         self.config = config
         self.encoder = VJEPAEncoder(config)
         self.predictor = VJEPAPredictor(config)
-        self.load_report = None
-        if weights is not None:
-            self.load_report = load_vjepa_checkpoint(weights, self.encoder, self.predictor, encoder_key, strict)
-        elif random_init == "fan-in":
-            fan_in_init(self.encoder)
-            fan_in_init(self.predictor)
-        elif random_init != "vjepa":
-            raise ValueError(f"random_init must be 'vjepa' or 'fan-in', got {random_init!r}")
+        self.load_report = _vjepa_weights(weights, self.encoder, self.predictor, encoder_key, strict, random_init)
         ctx, tgt = single_frame_indices(config, num_future_tubelets)
         self.register_buffer("context_index", ctx, persistent=False)
         self.register_buffer("target_index", tgt, persistent=False)
@@ -176,13 +184,7 @@ class VJEPAVideoBackbone(Backbone):
         weights = _check_weights(name, weights, allow_random, f"the official V-JEPA file for {size}")
         self.config = config
         self.encoder = VJEPAEncoder(config)
-        self.load_report = None
-        if weights is not None:
-            self.load_report = load_vjepa_checkpoint(weights, self.encoder, None, encoder_key, strict)
-        elif random_init == "fan-in":
-            fan_in_init(self.encoder)
-        elif random_init != "vjepa":
-            raise ValueError(f"random_init must be 'vjepa' or 'fan-in', got {random_init!r}")
+        self.load_report = _vjepa_weights(weights, self.encoder, None, encoder_key, strict, random_init)
         self.info = BackboneInfo(
             name, "clip", config.embed_dim, config.img_size, weights is not None, weights, clip_frames=config.num_frames
         )

@@ -7,8 +7,8 @@ layer's), the samples come from `PolicyFrames` over clips made in memory.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -49,25 +49,16 @@ class Files:
         path.write_text(json.dumps(data))
 
 
-@dataclass(frozen=True)
-class Clip:
-    clip_id: str
-    K: np.ndarray
-    frames: np.ndarray
-    index: np.ndarray
-    label: np.ndarray
-    proprio: np.ndarray
-    location: np.ndarray
-
-
-def _clip(clip_id: str, n: int, seed: int) -> Clip:
+def _clip(clip_id: str, n: int, seed: int) -> SimpleNamespace:
+    """A labelled clip in memory, with what `PolicyFrames` reads (`data.LabelledClipLike`)."""
     rng = np.random.default_rng(seed)
     proprio = np.tile(np.eye(4, dtype=np.float32), (n, 1, 1))
     proprio[:, :3, 3] = rng.normal(scale=0.1, size=(n, 3))
     K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
     frames = rng.integers(0, 255, size=(n, 48, 64, 3), dtype=np.uint8)
     label = np.tile(np.array([0.01, 0.0, 0.02, 1, 0, 0, 0, 1, 0], np.float32), (n, 1)) + rng.normal(scale=0.01, size=(n, 9)).astype(np.float32)
-    return Clip(clip_id, K, frames, np.arange(n), label, proprio, rng.normal(size=(n, 3)).astype(np.float32))
+    return SimpleNamespace(clip_id=clip_id, K=K, frames=frames, index=np.arange(n), label=label, proprio=proprio,
+                           location=rng.normal(size=(n, 3)).astype(np.float32))
 
 
 def _trainer(root: Path, settings: TrainSettings = SETTINGS, key: str = "k1", spec: PolicySpec = SPEC) -> Trainer:
