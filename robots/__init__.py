@@ -12,6 +12,10 @@ whole hand-to-composite sequence). Modules:
 - `render`: `RobotRenderer` (RGB, metric depth, mask from K and a camera pose).
 - `composite`: nearer-depth compositing.
 - `camera`: `PinholeCamera` from K for PyBullet.
+- `geometry`: the pose maths every layer uses (rotations, quaternions, 6D, geodesic angle, rigid
+  transforms, relative-pose labels) and the hand keypoint convention; imports nothing of embodiswap.
+- `hand`, `hand_body`: the procedural human hand and its PyBullet body; `sim/`: the scene library
+  (objects, scenes, scripted actions) shared by the synthetic source and the simulated tasks.
 
 Built-in robots live in `assets/<name>/` (robot.json, README with provenance, LICENSE, CHANGELOG).
 """
