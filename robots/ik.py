@@ -1,10 +1,12 @@
 """Inverse kinematics for whole trajectories: batched restarts to start, seeded tracking after.
 
-- The first frame, and any frame after tracking was lost, is solved by pytorch-kinematics in
-  one batch with `restarts` random starts (plus the last good solution when there is one).
-- Every other frame is PyBullet IK seeded from the previous frame (fast, and it stays on the
-  same branch of the solution set, so joints do not flip), then polished by a few damped
-  least-squares steps until it meets the bounds.
+- Every frame after the first solved one is PyBullet IK seeded from the last good frame (fast,
+  and it stays on the same branch of the solution set, so joints do not flip), then polished
+  by a few damped least-squares steps until it meets the bounds, and by a longer polish from
+  the last good frame if that fails.
+- The first frame, and a frame where that tracking fails, is solved by pytorch-kinematics in
+  one batch with `restarts` random starts (plus the last good solution); restart rounds stop
+  early for a pose far out of reach (`GIVE_UP_POSITION_M`).
 - Joint limits always hold. Every frame gets its position error (m) and orientation error
   (geodesic angle, rad). A frame over a bound, or whose joints jump more than
   `max_joint_step_rad` from the previous valid frame, is marked invalid with the reason; its
@@ -52,6 +54,11 @@ def pose_error(T: np.ndarray, T_target: np.ndarray) -> np.ndarray:
     R = np.swapaxes(T[..., :3, :3], -1, -2) @ T_target[..., :3, :3]
     cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     return np.stack([dp, np.arccos(cos)], axis=-1)
+
+
+GIVE_UP_POSITION_M = 0.05
+"""A pose whose best batched solution still misses by more than this is taken as out of reach:
+no further restart rounds are spent on it (the frame is marked invalid with its error)."""
 
 
 def _wrap_near(q: np.ndarray, ref: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -215,6 +222,8 @@ def solve_poses(
     best_e = np.full((N, 2), np.inf)
     todo = np.arange(N)
     for attempt in range(3):
+        if attempt and np.all(best_e[todo, 0] > GIVE_UP_POSITION_M):
+            break  # every pose left is far out of reach: more restarts will not bring it in
         # Most poses solve from a few starts; only the rest pay for all of them.
         M = settings.restarts if attempt else max(8, settings.restarts // 4)
         starts = rng.uniform(lim[:, 0], lim[:, 1], size=(len(todo), M, J))
@@ -294,6 +303,7 @@ def solve_trajectory(
     valid: np.ndarray | None = None,
     settings: IKSettings | None = None,
     q_init: np.ndarray | None = None,
+    batch_fallback: bool = True,
 ) -> IKResult:
     """Joint trajectory for a tool-pose trajectory.
 
@@ -304,6 +314,9 @@ def solve_trajectory(
             their joints held from the last solved frame).
         settings: IK settings (default: the robot's spec).
         q_init: (J,) configuration preferred for the first frame (e.g. a home pose).
+        batch_fallback: where tracking is lost (and a longer polish from the last good frame
+            does not recover it), re-solve with batched restarts; False marks the frame invalid
+            instead (a quick trajectory, for comparing start configurations).
 
     Returns:
         IKResult with joints (T, J), error (T, 2), valid (T,), reason and method per frame.
@@ -328,16 +341,26 @@ def solve_trajectory(
             tracking = False
             continue
         q = None
-        if tracking:
+        if q_prev is not None:
+            # track from the last good frame, also after frames without a target or a lost frame:
+            # the hand has not gone far, and batched restarts cost a hundred times more
             q = solver.track(T_target[t], q_prev, settings.tracking_iterations)
             e = pose_error(solver.tool_pose(q), T_target[t])
             if np.any(e > bound):
                 q = refine(robot, q[None], T_target[t][None], settings.refine_iterations, settings)[0]
                 e = pose_error(robot.fk(q)[0], T_target[t])
+            if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad):
+                # a longer polish from the last good frame first: cheap, and it stays on its branch
+                q2 = refine(robot, q_prev[None], T_target[t][None], 4 * settings.refine_iterations, settings)[0]
+                e2 = pose_error(robot.fk(q2)[0], T_target[t])
+                if np.all(e2 <= bound) and np.max(np.abs(q2 - q_prev)) <= settings.max_joint_step_rad:
+                    q, e = q2, e2
             if np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad:
                 method[t] = "track"
-            else:
+            elif batch_fallback:
                 q = None  # tracking lost: re-solve with restarts, seeded with the last good frame
+            else:
+                method[t] = "track"
         if q is None:
             seed = q_prev[None] if q_prev is not None else seed0
             qs, es = solve_poses(robot, T_target[t][None], settings, seeds=seed)
@@ -347,7 +370,7 @@ def solve_trajectory(
         if np.any(e > bound):
             reason[t] = (f"IK error {e[0] * 1000:.2f} mm / {np.rad2deg(e[1]):.2f} deg over the bound "
                          f"{bound[0] * 1000:.2f} mm / {settings.max_orientation_error_deg:.2f} deg (target unreachable?)")
-        elif q_prev is not None and tracking and np.max(np.abs(q - q_prev)) > settings.max_joint_step_rad:
+        elif q_prev is not None and (tracking or method[t] == "track") and np.max(np.abs(q - q_prev)) > settings.max_joint_step_rad:
             k = int(np.argmax(np.abs(q - q_prev)))
             reason[t] = (f"joint {robot.joint_names[k]!r} jumps {abs(q[k] - q_prev[k]):.3f} from the previous frame "
                          f"(bound {settings.max_joint_step_rad}): a flip")

@@ -277,8 +277,9 @@ def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np
     """The first-frame IK solution whose tracked trajectory looks most like a human arm.
 
     The `candidates` best-looking solutions of the first valid frame are each tracked through
-    the clip; the winner has the lowest mean look cost over up to 20 frames, with each invalid
-    frame costing 10.
+    the clip (quickly: no batched re-solves where tracking is lost); the winner has the lowest
+    mean look cost over up to 20 frames, with each invalid frame costing 10, and is then
+    solved in full (the trajectory returned with `return_trajectory`).
 
     Returns:
         (q_start or None, report dict), and the winner's IKResult too with `return_trajectory`.
@@ -295,12 +296,16 @@ def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np
     look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
     best = None
     for k in order:
-        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k])
+        # a quick trajectory per candidate (no batched re-solves where tracking is lost); the
+        # winner is solved in full below
+        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k], batch_fallback=False)
         cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look], settings.camera_clearance_m, hand)
         total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
         if best is None or total < best[0]:
             best = (total, k, float(clearance.min()), float(res.valid[frames].mean()), res)
     total, k, clearance, ok, res = best
+    if return_trajectory:
+        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k])
     info = {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
             "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4)}
     return (sols[k], info, res) if return_trajectory else (sols[k], info)

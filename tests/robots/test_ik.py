@@ -56,8 +56,8 @@ def test_unreachable_and_missing_frames_are_marked(robots):
     others = np.delete(np.arange(12), [4, 8])
     assert res.valid[others].all()
     assert res.error[4, 0] > 1.0
-    # After the lost frame tracking restarts with the batched solve.
-    assert res.method[5] == "batch"
+    # After the lost frame, tracking goes on from the last good frame (no batched re-solve).
+    assert res.method[5] == "track" and res.method[9] == "track"
 
 
 def test_joint_jump_is_a_flip(robots):
