@@ -35,7 +35,7 @@ from embodiswap.models.policy.backbones import BACKBONES, TABLE_I
 from embodiswap.models.policy.data import PolicyFrames, split_by_clip
 from embodiswap.models.policy.metrics import comparison_markdown, errors_with_baselines, table_markdown
 from embodiswap.models.policy.policy import Policy, PolicySpec, TrainSettings
-from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ActionInputs, ProbeSettings, action_inputs
+from embodiswap.models.policy.probe import NO_EXTRA_INPUTS, ActionInputs, InputMode, ProbeSettings, action_inputs
 from embodiswap.models.policy.report import LossRecording, comparison_chart, honesty, plot_losses
 from embodiswap.models.policy.trainer import (
     Trainer,
@@ -73,8 +73,8 @@ class TrainRequest(BaseModel):
     """Allow a backbone without --checkpoint to run with random weights (vjepa-tiny always may); every report says so."""
     encoder_key: Literal["encoder", "target_encoder"] = "encoder"
     """V-JEPA: which encoder of the checkpoint file (the context encoder the predictor was trained with, by default)."""
-    inputs: Literal["paper", "none"] = "paper"
-    """Extra probe inputs: the paper's per-action proprioception/location table, or none (placeholders, as in the backbone comparison)."""
+    inputs: Literal["paper", "none", "all"] = "paper"
+    """Extra probe inputs: the paper's per-action proprioception/location table, none (placeholders, as in the backbone comparison), or all (proprioception for every action, place included; location as the paper's table)."""
     probe_dim: int = 384
     """Width of the attention probe."""
     held_out: float = 0.2
@@ -98,7 +98,10 @@ def random_allowed(req: TrainRequest) -> bool:
 
 def probe_inputs(req: TrainRequest) -> ActionInputs:
     """The probe's extra inputs for the request."""
-    return NO_EXTRA_INPUTS if req.inputs == "none" else action_inputs(req.action)
+    if req.inputs == "none":
+        return NO_EXTRA_INPUTS
+    paper = action_inputs(req.action)
+    return paper.model_copy(update={"proprio": InputMode.USE}) if req.inputs == "all" else paper
 
 
 def _console():

@@ -30,7 +30,7 @@ from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from embodiswap.robots.sim.tasks import SIM_TASKS
+from embodiswap.robots.sim.tasks import SIM_TASKS, SIM_VERSION
 
 VARIANTS = {"composited": "composite", "human": "source"}
 """Model variants: what each is trained on (`embodiswap train --images`)."""
@@ -69,6 +69,8 @@ class ZeroShotSettings(BaseModel):
     """Peak learning rate (the paper's)."""
     train: str = "predictor+probe"
     """What is trained: predictor+probe (the paper's robot recipe; the encoder is frozen) or probe."""
+    inputs: str = "all"
+    """Probe inputs: all (proprioception for every action, place included), paper (the paper's table: none for place), none."""
     held_out: float = 0.2
     """Fraction of each action's clips held out of training for the forecasting errors."""
     threads: int = 1
@@ -192,7 +194,7 @@ def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
 
     out = s.model_dir(action, variant)
     req = TrainRequest(data=str(s.data), action=action, out=str(out), backbone=s.backbone, images=VARIANTS[variant],
-                       held_out=s.held_out, threads=s.threads, device=s.device)
+                       inputs=s.inputs, held_out=s.held_out, threads=s.threads, device=s.device)
     settings = TrainSettings(epochs=s.epochs, batch_size=s.batch_size, lr=s.lr, train=s.train)
     stage = _Stage(s, f"train-{action}-{variant}", _key([ZERO_SHOT_VERSION, req.model_dump(), settings.model_dump()]))
     model = out / "model.pt"
@@ -227,7 +229,7 @@ def rollout_stage(s: ZeroShotSettings, action: str, policy: str, model_hash: str
     from embodiswap.flows.sim import rollout, wilson_interval
 
     spec = policy if policy in BASELINES else str(s.model_dir(action, policy))
-    key = _key([ZERO_SHOT_VERSION, action, policy, model_hash, s.robot, s.size, s.frames])
+    key = _key([ZERO_SHOT_VERSION, SIM_VERSION, action, policy, model_hash, s.robot, s.size, s.frames])
     results = []
     first_new = None
     for k in range(s.trials):

@@ -33,6 +33,9 @@ from embodiswap.robots.geometry import invert_pose, make_T, matrix_from_quat, qu
 from embodiswap.robots.sim.actions import Action
 from embodiswap.robots.sim.scene import HIDDEN, TABLE_Z
 
+SIM_VERSION = "2"
+"""Changes whenever a task's physics, controller or criterion would give another outcome (cached rollouts rerun)."""
+
 SIM_DT = 1.0 / 240.0
 """Physics step, seconds (PyBullet's default)."""
 
