@@ -65,10 +65,15 @@ def process_clip(ds: Dataset, clip_id: str, source: dict[str, Any], settings: Pi
 def _collect(ds: Dataset, submitted: dict[str, dict[str, Any]], on_done: Callable[[], None] | None) -> dict[str, Any]:
     """Wait for every future; count what ran and what came from the cache."""
     ran = cached = 0
+    errors: list[dict[str, str]] = []  # failures the clips' markers could not record (disk full, a lost worker)
     for clip_id, futures in submitted.items():
         for step, (fut, done_before) in futures.items():
             fut.wait()
             state = fut.state
+            if state.is_failed() or state.is_crashed():
+                exc = fut.result(raise_on_failure=False)
+                if isinstance(exc, BaseException) and not getattr(exc, "recorded", False):
+                    errors.append({"clip": clip_id, "step": step, "error": f"{type(exc).__name__}: {exc}"[:500]})
             if state.is_completed():
                 hit = done_before or state.name == "Cached"
                 if not hit:
@@ -80,7 +85,7 @@ def _collect(ds: Dataset, submitted: dict[str, dict[str, Any]], on_done: Callabl
                 ran += not hit
             if on_done:
                 on_done()
-    return {"steps_ran": ran, "steps_cached": cached}
+    return {"steps_ran": ran, "steps_cached": cached, "errors": errors}
 
 
 def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:

@@ -166,7 +166,7 @@ def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
     handler: logging.Handler
     if log_file is not None:
         log_file.parent.mkdir(parents=True, exist_ok=True)
-        handler = logging.FileHandler(log_file)
+        handler = _LogFile(log_file)
     else:
         handler = logging.NullHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
@@ -178,6 +178,15 @@ def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
         lg.addHandler(handler)
         if name:
             lg.propagate = False
+
+
+class _LogFile(logging.FileHandler):
+    """Prefect's log file; a record that cannot be written (the disk is full) is dropped quietly
+    instead of printing logging's "--- Logging error ---" traceback to the terminal: the run's own
+    error says the disk is full."""
+
+    def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 - logging's name
+        pass
 
 
 def task_runner(kind: str, workers: int, address: str | None = None):

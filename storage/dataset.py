@@ -861,7 +861,23 @@ class Clip:
         """Check every array of the clip: metadata, every chunk present, and (``decode``) every
         chunk decodes (checksum, image codec). Returns the problems found, one per array."""
         problems: list[DamagedArrayError] = []
-        for name in self.array_names():
+        names = []
+        for folder, dirs, files in os.walk(self._dir):  # like array_names, but a garbled zarr.json is a problem, not a stop
+            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+            here = Path(folder)
+            if here == self._dir or "zarr.json" not in files:
+                continue
+            rel = here.relative_to(self._dir).as_posix()
+            try:
+                node = _read_node(here)
+            except DatasetError as exc:
+                problems.append(DamagedArrayError(self.dataset.path, self.id, rel, "", f"cannot be read ({exc})"))
+                dirs[:] = []
+                continue
+            if node is not None and node.get("node_type") == "array":
+                names.append(rel)
+                dirs[:] = []
+        for name in sorted(names):
             try:
                 array = self._open_array(name)
                 self._check_chunks(name, array)

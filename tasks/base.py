@@ -62,7 +62,22 @@ class StepRef(BaseModel):
 
 
 class StepFailed(RuntimeError):
-    """A step failed on a clip; the message names the clip, the step and the reason."""
+    """A step failed on a clip; the message names the clip, the step and the reason.
+
+    Attributes:
+        recorded: whether the failure is in the clip's marker (False when writing the marker
+            failed too, e.g. the disk is full): the flow then reports it itself.
+    """
+
+    def __init__(self, message: str, recorded: bool = True) -> None:
+        super().__init__(message, recorded)  # both in args, so the exception survives pickling (Dask)
+
+    @property
+    def recorded(self) -> bool:
+        return bool(self.args[1]) if len(self.args) > 1 else True
+
+    def __str__(self) -> str:
+        return str(self.args[0])
 
 
 def canonical_hash(obj: Any) -> str:
@@ -212,10 +227,18 @@ def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], output
         if first_error is not None:  # the first failure's record stays; this one is noted beside it
             error = {**first_error, "latest": {k: error[k] for k in ("type", "message", "where")},
                      "repeats": int(first_error.get("repeats", 1)) + 1}
-        clip.mark_step(job.step, key=job.key, status="failed", reason=reason, seconds=seconds, error=error)
+        try:
+            clip.mark_step(job.step, key=job.key, status="failed", reason=reason, seconds=seconds, error=error)
+        except (OSError, DatasetError) as record_exc:  # the disk is full, the store is damaged: say both
+            raise StepFailed(f"clip {job.clip_id}: step {job.step} failed: {reason} (and the failure could not be "
+                             f"recorded on the clip: {one_line(record_exc)})", recorded=False) from exc
         raise StepFailed(f"clip {job.clip_id}: step {job.step} failed: {reason}") from exc
     seconds = time.perf_counter() - t0
-    clip.mark_step(job.step, key=job.key, status="done", seconds=seconds)
+    try:
+        clip.mark_step(job.step, key=job.key, status="done", seconds=seconds)
+    except (OSError, DatasetError) as exc:  # its arrays are written, its marker is not: it is redone next time
+        raise StepFailed(f"clip {job.clip_id}: step {job.step} could not record that it is done: {one_line(exc)}",
+                         recorded=False) from exc
     return StepRef(dataset=job.dataset, clip_id=job.clip_id, step=job.step, key=job.key, status="done",
                    arrays=_shapes(clip, outputs), seconds=seconds)
 

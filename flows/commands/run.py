@@ -323,6 +323,15 @@ def run(args: argparse.Namespace) -> int:
         if args.contact_sheet:
             print(f"contact sheet: {summary['contact_sheet']}")
         print(f"Rerun recordings: {summary['recordings']}/<clip>.rrd  (open one with: embodiswap inspect {req.out} --clip ID [--serve])")
+    errors = summary.get("errors") or []
+    for e in errors:  # failures the clips could not record (disk full, a worker lost): the run says them
+        print(f"embodiswap run: clip {e['clip']}: step {e['step']}: {e['error']}", file=sys.stderr)
+    if errors:
+        full = any(w in e["error"] for e in errors for w in ("No space left", "Errno 28", "File too large", "Errno 27",
+                                                          "Disk quota"))
+        print("  fix: " + ("free space on the dataset's file system, then run the same command again: finished steps are kept"
+                           if full else "fix the cause, then run the same command again: finished steps are kept"), file=sys.stderr)
+        return 1
     if args.strict and summary["clip_states"]["failed"]:
         return 1
     return 0
