@@ -233,6 +233,17 @@ class GrabCutMask:
             return dominant, dominant
         other_hand = {"left": "right", "right": "left"}.get(hands.hand)
         other = self.hand_masks(clip, other_uv, other_valid, other_hand)
+        # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
+        # to the arm whose sure-foreground seeds (skeleton and forearm axis) are nearer
+        H, W = dominant.shape[1:]
+        for t in np.flatnonzero(np.any(dominant & other, axis=(1, 2))):
+            dist = []
+            for uv, hand in ((hands.keypoints_2d[t], hands.hand), (other_uv[t], other_hand)):
+                uv = np.asarray(uv, dtype=np.float64)
+                d = self.forearm_direction(uv, H, W, hand, clip.rgb[t]) if self.forearm else None
+                sure = (self.seeds(uv, H, W, d) == cv2.GC_FGD).astype(np.uint8)
+                dist.append(cv2.distanceTransform(1 - sure, cv2.DIST_L2, 3))
+            dominant[t] &= ~(other[t] & (dist[1] < dist[0]))
         return dominant | other, dominant
 
     def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:
