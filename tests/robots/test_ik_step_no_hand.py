@@ -47,3 +47,26 @@ def test_placement_trajectory_is_the_one_solve_trajectory_gives(tmp_path):
     again = solve_trajectory(robot, np.linalg.inv(pl.T_world_base) @ T_wt, valid, q_init=pl.q_start)
     np.testing.assert_allclose(pl.trajectory.joints, again.joints, atol=1e-9)
     assert np.array_equal(pl.trajectory.valid, again.valid)
+
+
+def test_forearm_term_prefers_the_robot_forearm_towards_the_acting_shoulder():
+    from embodiswap.models.camera.base import level_world_pose
+    from embodiswap.robots.ik import ik_solutions
+    from embodiswap.robots.placement import FOREARM_WEIGHT, arm_look_cost
+    from embodiswap.tasks.robot_io import robot_for
+
+    robot = robot_for("ur10_2f85")
+    T_wc = level_world_pose(45.0)
+    T_wb = np.eye(4)
+    T_wb[:3, 3] = T_wc[:3, 3] + [0.3, -0.3, -0.6]  # behind, right of and below the camera
+    T_ct = np.eye(4)
+    T_ct[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]
+    T_ct[:3, 3] = [0.05, 0.1, 0.45]
+    sols = ik_solutions(robot, np.linalg.inv(T_wb) @ T_wc @ T_ct)
+    assert len(sols) >= 2
+    plain, _ = arm_look_cost(robot, sols, T_wb, T_wc, 0.3)
+    right, _ = arm_look_cost(robot, sols, T_wb, T_wc, 0.3, hand="right")
+    left, _ = arm_look_cost(robot, sols, T_wb, T_wc, 0.3, hand="left")
+    extra_r, extra_l = right - plain, left - plain
+    assert np.all((extra_r >= 0) & (extra_r <= 2 * FOREARM_WEIGHT + 1e-9))
+    assert not np.allclose(extra_r, extra_l)  # the side of the shoulder matters
