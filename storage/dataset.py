@@ -750,9 +750,6 @@ class Clip:
     def _commit(self, plan: _WritePlan) -> dict[str, Any]:
         parts, data, spec, frames = plan.parts, plan.data, plan.spec, plan.chunk_frames
         name = "/".join(parts)
-        for i in range(1, len(parts)):
-            if _read_node(self._dir.joinpath(*parts[:i])) is None:
-                _require_group(self.dataset._store, f"{self._zpath}/{'/'.join(parts[:i])}")
         final = self._dir.joinpath(*parts)
         for stale in final.parent.glob(f".{final.name}.*-*"):  # left by a writer that was killed
             shutil.rmtree(stale, ignore_errors=True)
@@ -774,6 +771,10 @@ class Clip:
                 **spec.zarr_codecs(data.dtype),
             )
             array[...] = data
+            # the parent groups only once the array is written: a failed write (disk full) adds nothing
+            for i in range(1, len(parts)):
+                if _read_node(self._dir.joinpath(*parts[:i])) is None:
+                    _require_group(self.dataset._store, f"{self._zpath}/{'/'.join(parts[:i])}")
             _replace_folder(temp, final)
         except BaseException:
             shutil.rmtree(temp, ignore_errors=True)

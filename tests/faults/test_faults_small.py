@@ -129,3 +129,26 @@ def test_a_failed_step_keeps_its_first_reason(small_ds):
     m = Dataset.open(small_ds).clip(cid).step("render")
     assert m.status == "failed" and m.reason == "ValueError: the URDF's mesh is gone"
     assert m.error["repeats"] == 2 and "has no array" in m.error["latest"]["message"]
+
+
+def test_disk_full_leaves_the_dataset_intact_and_a_write_with_space_succeeds(small_ds):
+    """A writer whose files may not grow past 20 kB (RLIMIT_FSIZE, as a full disk): the write fails
+    with EFBIG, nothing half-written is visible, every earlier file is as it was."""
+    cid = Dataset.open(small_ds).clip_ids()[0]
+    code = ("import resource, signal, sys, numpy as np\n"
+            "from embodiswap.storage.dataset import Dataset\n"
+            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
+            "clip = Dataset.open(sys.argv[1]).clip(sys.argv[2])\n"
+            "try:\n"
+            "    clip.write_array('scratch/noise', np.random.default_rng(0).random((4, 48, 64)).astype('float32'))\n"
+            "except OSError as exc:\n"
+            "    print('errno', exc.errno); sys.exit(3)\n")
+    before = tree_hash(small_ds)
+    p = subprocess.run([sys.executable, "-c", code, str(small_ds), cid], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3 and "errno 27" in p.stdout, p.stdout + p.stderr  # EFBIG
+    assert tree_hash(small_ds) == before
+    clip = Dataset.open(small_ds).clip(cid)
+    assert not clip.has_array("scratch/noise")
+    clip.write_array("scratch/noise", np.zeros((4, 48, 64), np.float32))
+    assert Dataset.open(small_ds).verify() == {}
