@@ -139,6 +139,7 @@ def corpus(ds: Path, tmp: Path) -> list[BadInput]:
         BadInput("mesh-less URDF", [*run, *syn, "--robot", str(f["meshless_urdf"])], ["meshless.urdf", "nowhere.stl"]),
         BadInput("joint-less URDF", [*run, *syn, "--robot", str(f["jointless_urdf"])], ["jointless.urdf"]),
         BadInput("two-root URDF", [*run, *syn, "--robot", str(f["two_root_urdf"])], ["tworoot.urdf"]),
+        BadInput("old spelling --source dataset", [*run, "--source", "dataset"], ["--source existing"]),
         BadInput("unknown robot", [*run, *syn, "--robot", "ur11_fancy"], ["ur11_fancy", "ur10_2f85"]),
         BadInput("unknown action", [*run, "--actions", "juggle", "--frames", "6"], ["juggle", "open"]),
         BadInput("unknown --set key", [*run, *syn, "--set", "render.feather=2"], ["feather", "--set"]),
