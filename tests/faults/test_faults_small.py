@@ -152,3 +152,36 @@ def test_disk_full_leaves_the_dataset_intact_and_a_write_with_space_succeeds(sma
     assert not clip.has_array("scratch/noise")
     clip.write_array("scratch/noise", np.zeros((4, 48, 64), np.float32))
     assert Dataset.open(small_ds).verify() == {}
+
+
+@pytest.mark.parametrize("how", ["watchdog", "pdeathsig"])
+def test_a_guarded_child_dies_with_its_sigkilled_parent(how):
+    """What keeps Prefect's embedded server from outliving a killed run (flows.prefect_env)."""
+    import psutil
+
+    child = ("import os, time\n"
+             "from embodiswap.flows import prefect_env as pe\n"
+             + ("pe.watch_parent(os.getppid(), interval_s=0.2, grace_s=1)\n" if how == "watchdog" else "")
+             + "time.sleep(60)\n")
+    parent = ("import subprocess, sys, time\n"
+              "from embodiswap.flows.prefect_env import die_with_parent_preexec\n"
+              f"kw = {{'preexec_fn': die_with_parent_preexec()}} if {how == 'pdeathsig'!r} else {{}}\n"
+              f"p = subprocess.Popen([sys.executable, '-c', {child!r}], **kw)\n"
+              "print(p.pid, flush=True); time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True)
+    pid = int(proc.stdout.readline())
+    time.sleep(1.0)
+    assert psutil.pid_exists(pid)
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 15
+    while time.time() < deadline:
+        try:
+            if psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
+                break
+        except psutil.NoSuchProcess:
+            break
+        time.sleep(0.2)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        pytest.fail(f"the child {pid} outlived its killed parent ({how})")
