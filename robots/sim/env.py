@@ -40,7 +40,7 @@ from embodiswap.robots.geometry import invert_pose, make_T, rot_axis
 from embodiswap.robots.hand import keypoints_world, sample_hand_shape
 from embodiswap.robots.ik import pose_error, refine, solve_poses
 from embodiswap.robots.render import RobotRenderer
-from embodiswap.robots.retarget import aperture
+from embodiswap.robots.retarget import aperture, hand_frame
 from embodiswap.robots.robot import Robot
 from embodiswap.robots.sim.actions import ACTIONS
 from embodiswap.robots.sim.scene import Builder, HeadMotion, build_room, egocentric_camera, sample_lighting
@@ -161,8 +161,17 @@ class SimEpisode:
         camera = egocentric_camera(W, H)
         # The compositing's base placement, on this scene's demonstration (hand and head as a
         # person would have moved them).
+        # The hand frame everything uses is the paper's G, made from the demonstration hand's 21
+        # keypoints exactly as the pipeline's retarget step makes it (not the procedural hand's own
+        # link frame): the composites put the robot's tool there, and the labels and the
+        # proprioception are poses of G.
         n = settings.demo_frames
-        T_hand = np.stack([sim_task.demo_hand(t / (n - 1)) for t in range(n)])
+        us = [t / (n - 1) for t in range(n)]
+        T_synth = np.stack([sim_task.demo_hand(u) for u in us])
+        kp = np.stack([keypoints_world(shape, act.state(u).angles, T) for u, T in zip(us, T_synth)])
+        T_hand, ok = hand_frame(kp, "right")
+        if not ok.all():
+            raise RuntimeError(f"{task} seed {seed}: the demonstration hand's keypoints give no hand frame")
         T_cam = np.stack([head.pose(t / settings.fps, T_hand[t, :3, 3]) for t in range(n)])
         placement = place_base(robot, robot.tool_from_hand(T_hand), None, T_cam, hand="right")
         # a randomised grasp: the hand starts off the demonstration's grasp by a small offset
@@ -174,8 +183,7 @@ class SimEpisode:
         seed_q = None if placement.q_start is None else placement.q_start[None]
         qs, err = solve_poses(robot, T_base_tool0[None], seeds=seed_q)
         q0 = qs[0]
-        kp = keypoints_world(shape, act.state(0.0).angles, T_hand[0])
-        ap = float(aperture(kp[None], robot.gripper.aperture_range_m)[0])
+        ap = float(aperture(kp[:1], robot.gripper.aperture_range_m)[0])
         location = act.target_point if task in ("place", "pour") and act.target_point is not None else None
         env = cls(task=sim_task, robot=robot, settings=settings, seed=seed, camera=camera, head=head,
                   lighting=light.render_kwargs(), T_world_base=placement.T_world_base, q=q0, aperture_m=ap,

@@ -33,7 +33,7 @@ from embodiswap.robots.geometry import invert_pose, make_T, matrix_from_quat, qu
 from embodiswap.robots.sim.actions import Action
 from embodiswap.robots.sim.scene import HIDDEN, TABLE_Z
 
-SIM_VERSION = "2"
+SIM_VERSION = "3"
 """Changes whenever a task's physics, controller or criterion would give another outcome (cached rollouts rerun)."""
 
 SIM_DT = 1.0 / 240.0
@@ -109,7 +109,8 @@ class SimTask:
         """Add the physics (collision shapes, joints, dynamic bodies)."""
 
     def demo_hand(self, u: float) -> np.ndarray:
-        """The human demonstration's hand pose at clip phase u (world, right-handed layout)."""
+        """The human demonstration's hand pose at clip phase u (the procedural hand's link frame, world,
+        right-handed layout; the episode turns it into the paper's frame G through the keypoints)."""
         return self.act.state(u).T_world_hand
 
     def attach(self, T_world_hand: np.ndarray) -> None:
