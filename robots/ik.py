@@ -4,9 +4,11 @@
   and it stays on the same branch of the solution set, so joints do not flip), then polished
   by a few damped least-squares steps until it meets the bounds, and by a longer polish from
   the last good frame if that fails.
-- The first frame, and a frame where that tracking fails, is solved by pytorch-kinematics in
-  one batch with `restarts` random starts (plus the last good solution); restart rounds stop
-  early for a pose far out of reach (`GIVE_UP_POSITION_M`).
+- A frame where that fails right after a valid frame is polished from a few starts around the
+  last good solution (only a solution near it can be valid: a far one is a flip).
+- The first frame, and a frame after one without a target or an invalid one, is solved by
+  pytorch-kinematics in one batch with `restarts` random starts (plus the last good solution);
+  restart rounds stop early for a pose far out of reach (`GIVE_UP_POSITION_M`).
 - Joint limits always hold. Every frame gets its position error (m) and orientation error
   (geodesic angle, rad). A frame over a bound, or whose joints jump more than
   `max_joint_step_rad` from the previous valid frame, is marked invalid with the reason; its
@@ -15,6 +17,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +36,7 @@ class IKResult:
         error: (T, 2) float64 [position error m, orientation error rad] against the target.
         valid: (T,) bool, within the bounds and without a jump.
         reason: T strings, "" for valid frames, else why the frame is invalid.
-        method: T strings, "batch" or "track": which solver produced the frame.
+        method: T strings, "batch", "track" or "restarts near": which solver produced the frame.
     """
 
     joints: np.ndarray
@@ -54,6 +57,24 @@ def pose_error(T: np.ndarray, T_target: np.ndarray) -> np.ndarray:
     R = np.swapaxes(T[..., :3, :3], -1, -2) @ T_target[..., :3, :3]
     cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     return np.stack([dp, np.arccos(cos)], axis=-1)
+
+
+@contextmanager
+def torch_threads(n: int = 1):
+    """Run the block with torch on `n` CPU threads (restored after).
+
+    The batched solves are many small matrix operations: on the 2-core machine one thread made
+    `solve_poses` 5x faster than two (0.24 s against 1.19 s a pose, under load), since threads
+    only add synchronisation there.
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 GIVE_UP_POSITION_M = 0.05
@@ -194,6 +215,7 @@ def solve_poses(
     T_base_tool: np.ndarray,
     settings: IKSettings | None = None,
     seeds: np.ndarray | None = None,
+    rounds: int = 3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Solve independent poses in one batch with random restarts (pytorch-kinematics).
 
@@ -203,6 +225,7 @@ def solve_poses(
         settings: IK settings (default: the robot's).
         seeds: (N, J) preferred configurations, tried first; among solutions within the bounds
             the one nearest the seed wins (so consecutive frames stay on one branch).
+        rounds: restart rounds at most (the first with a quarter of the restarts).
 
     Returns:
         joints (N, J) float64 and error (N, 2) [m, rad].
@@ -221,7 +244,7 @@ def solve_poses(
     best_q = np.zeros((N, J))
     best_e = np.full((N, 2), np.inf)
     todo = np.arange(N)
-    for attempt in range(3):
+    for attempt in range(rounds):
         if attempt and np.all(best_e[todo, 0] > GIVE_UP_POSITION_M):
             break  # every pose left is far out of reach: more restarts will not bring it in
         # Most poses solve from a few starts; only the rest pay for all of them.
@@ -297,6 +320,22 @@ def ik_solutions(robot: Robot, T_base_tool: np.ndarray, starts: int = 64, settin
             out.append(q)
     return np.array(out).reshape(-1, robot.dof)
 
+def _polish_around(robot: Robot, q_prev: np.ndarray, T_target: np.ndarray, settings: IKSettings,
+                   rng: np.random.Generator, starts: int = 8, spread_rad: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+    """The best of `starts` damped least-squares polishes from around q_prev (J,), within a joint
+    step of it if any is; returns joints (J,) and error (2,)."""
+    lim = robot.joint_limits
+    q0 = np.clip(q_prev[None] + rng.normal(0.0, spread_rad, size=(starts, robot.dof)), lim[:, 0], lim[:, 1])
+    q0[0] = q_prev
+    q = refine(robot, q0, np.repeat(T_target[None], starts, axis=0), 2 * settings.refine_iterations, settings)
+    e = pose_error(robot.fk(q), T_target[None])
+    bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
+    near = np.max(np.abs(q - q_prev), axis=1) <= settings.max_joint_step_rad
+    score = e[:, 0] / bound[0] + e[:, 1] / bound[1] + np.where(np.all(e <= bound, axis=1) & near, 0.0, 1e6)
+    k = int(np.argmin(score))
+    return q[k], e[k]
+
+
 def solve_trajectory(
     robot: Robot,
     T_base_tool: np.ndarray,
@@ -334,6 +373,7 @@ def solve_trajectory(
     q_prev: np.ndarray | None = None  # last valid solution
     tracking = False
     seed0 = None if q_init is None else np.asarray(q_init, dtype=np.float64).reshape(1, J)
+    rng = np.random.default_rng(settings.seed)
     for t in range(n):
         if not has[t] or not np.all(np.isfinite(T_target[t])):
             joints[t] = q_prev if q_prev is not None else np.mean(robot.joint_limits, axis=1)
@@ -351,7 +391,7 @@ def solve_trajectory(
                 e = pose_error(robot.fk(q)[0], T_target[t])
             if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad):
                 # a longer polish from the last good frame first: cheap, and it stays on its branch
-                q2 = refine(robot, q_prev[None], T_target[t][None], 4 * settings.refine_iterations, settings)[0]
+                q2 = refine(robot, q_prev[None], T_target[t][None], 2 * settings.refine_iterations, settings)[0]
                 e2 = pose_error(robot.fk(q2)[0], T_target[t])
                 if np.all(e2 <= bound) and np.max(np.abs(q2 - q_prev)) <= settings.max_joint_step_rad:
                     q, e = q2, e2
@@ -361,6 +401,11 @@ def solve_trajectory(
                 q = None  # tracking lost: re-solve with restarts, seeded with the last good frame
             else:
                 method[t] = "track"
+        if q is None and tracking:
+            # right after a valid frame only a solution near it can be valid (a far one is a
+            # flip) and the polish from it has failed: polish from a few starts around it
+            q, e = _polish_around(robot, q_prev, T_target[t], settings, rng)
+            method[t] = "restarts near"
         if q is None:
             seed = q_prev[None] if q_prev is not None else seed0
             qs, es = solve_poses(robot, T_target[t][None], settings, seeds=seed)

@@ -21,7 +21,7 @@ def settings_of(settings) -> dict:
 
 
 def compute(ctx: StepContext) -> dict:
-    from embodiswap.robots.ik import solve_trajectory
+    from embodiswap.robots.ik import solve_trajectory, torch_threads
     from embodiswap.robots.placement import place_base
 
     robot = robot_for(ctx.settings.robot)
@@ -39,12 +39,13 @@ def compute(ctx: StepContext) -> dict:
     hand = ctx.clip.attrs.get("hands_dominant") or ctx.clip.info.hand
     # the base goes to the acting hand's side, and the first frame starts from the arm pose the
     # placement chose (elbow out, away from the camera), not from a random IK branch
-    placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings, hand=hand)
-    T_base_tool = np.linalg.inv(placement.T_world_base) @ T_world_tool
-    if placement.trajectory is not None and ik_settings == robot.spec.ik:
-        result = placement.trajectory  # the placement already tracked this trajectory from q_start
-    else:
-        result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
+    with torch_threads(1):  # small batched solves: one thread is several times faster
+        placement = place_base(robot, T_world_tool, valid, T_world_camera, placement_settings, hand=hand)
+        T_base_tool = np.linalg.inv(placement.T_world_base) @ T_world_tool
+        if placement.trajectory is not None and ik_settings == robot.spec.ik:
+            result = placement.trajectory  # the placement already tracked this trajectory from q_start
+        else:
+            result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
     # reason codes by kind (decimal amounts masked: "IK error # mm / # deg over the bound ..."); the
     # per-frame amounts are in ik/error
     kinds = [re.sub(r"\d+\.\d+", "#", r) for r in result.reason]

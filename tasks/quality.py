@@ -174,7 +174,7 @@ def _joints_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true, T_world
     backends) this is exactly `ik/joints`; otherwise the true trajectory is solved the same way
     (placement kept), so the comparison measures the perception error, not an IK branch flip.
     """
-    from embodiswap.robots.ik import solve_trajectory
+    from embodiswap.robots.ik import solve_trajectory, torch_threads
 
     T_est, v_est = ctx.read("retarget/gripper_pose"), ctx.read("retarget/valid")
     T_wc_est = ctx.read("camera/pose")
@@ -184,7 +184,8 @@ def _joints_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true, T_world
     if same:
         return ctx.read("ik/joints")
     T_base_tool = np.linalg.inv(T_world_base) @ robot.tool_from_hand(T_world_camera_true @ T_camera_gripper_true)
-    return solve_trajectory(robot, T_base_tool, v_true).joints
+    with torch_threads(1):
+        return solve_trajectory(robot, T_base_tool, v_true).joints
 
 
 task = make_task(STEP, compute, OUTPUTS)
