@@ -355,6 +355,21 @@ def _children(pid: int) -> list[int]:
         return [pid]
 
 
+def snapshot(work: Path) -> str:
+    """Copy the package's source folders into ``work/snapshot`` and put them first on the path of
+    every process the campaign starts (runs, workers, servers): the clean run and the faulted runs
+    then use the same code even while the working tree changes under them. Returns a description."""
+    repo = Path(__file__).resolve().parents[2]
+    dest = work / "snapshot" / "embodiswap"
+    shutil.rmtree(dest, ignore_errors=True)
+    for folder in ("flows", "models", "robots", "storage", "tasks"):
+        shutil.copytree(repo / folder, dest / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(dest.parent), os.environ.get("PYTHONPATH", "")]))
+    sys.path.insert(0, str(dest.parent))
+    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    return f"code: a snapshot of the working tree at {time.strftime('%H:%M')} (HEAD {head}) in {dest}"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", default="", help="comma-separated kinds: kill,train,disk,chunks,dask,two,bad,load")
@@ -365,6 +380,7 @@ def main() -> int:
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="embodiswap-faults-"))
     work.mkdir(parents=True, exist_ok=True)
     only = set(filter(None, args.only.split(",")))
+    print(snapshot(work), flush=True)
     c = Campaign(work, args.seed)
     t0 = time.time()
     try:
