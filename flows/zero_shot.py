@@ -47,8 +47,8 @@ class ZeroShotSettings(BaseModel):
     """Experiment folder: data.zarr, models/, rollouts/, table.md, success.png, result.json."""
     actions: list[str] = Field(default_factory=lambda: list(SIM_TASKS))
     """Actions (tasks) to run, comma-separated."""
-    clips: int = 10
-    """Synthetic demonstrations per action (two are held out for the forecasting errors)."""
+    clips: int = 12
+    """Synthetic demonstrations per action (20%, two, are held out for the forecasting errors)."""
     frames: int = 36
     """Frames per demonstration (1.2 s at 30 fps)."""
     size: str = "320x240"
@@ -61,7 +61,7 @@ class ZeroShotSettings(BaseModel):
     """The robot the composites show and the simulation drives."""
     backbone: str = "vjepa-tiny"
     """Policy backbone (vjepa-tiny: the V-JEPA architecture at CPU size, random weights)."""
-    epochs: int = 12
+    epochs: int = 15
     """Training epochs per model."""
     batch_size: int = 16
     """Training batch size."""
