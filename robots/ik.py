@@ -387,6 +387,13 @@ def solve_trajectory(
             q = solver.track(T_target[t], q_prev, settings.tracking_iterations)
             e = pose_error(solver.tool_pose(q), T_target[t])
             if np.any(e > bound):
+                # more PyBullet iterations from where it got to first (a few ms, against tens
+                # of ms for the damped least-squares polish)
+                q3 = solver.track(T_target[t], q, 3 * settings.tracking_iterations)
+                e3 = pose_error(solver.tool_pose(q3), T_target[t])
+                if e3[0] / bound[0] + e3[1] / bound[1] < e[0] / bound[0] + e[1] / bound[1]:
+                    q, e = q3, e3
+            if np.any(e > bound):
                 q = refine(robot, q[None], T_target[t][None], settings.refine_iterations, settings)[0]
                 e = pose_error(robot.fk(q)[0], T_target[t])
             if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad):
