@@ -81,26 +81,44 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             os.killpg(p.pid, signal.SIGKILL)
 
 
-def test_two_dask_workers_against_one(prefect_server, tmp_path):
+def _snapshot(tmp_path: Path) -> Path:
+    """The package's source folders copied once: the three runs (and the workers) use the same code
+    while the working tree may change under them (five people edit it at once)."""
+    import shutil
+
+    repo = Path(__file__).resolve().parents[2]
+    dest = tmp_path / "snapshot" / "embodiswap"
+    for folder in ("flows", "models", "robots", "storage", "tasks"):
+        shutil.copytree(repo / folder, dest / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    return dest.parent
+
+
+def test_two_dask_workers_against_one(prefect_server, tmp_path, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(_snapshot(tmp_path)), os.environ.get("PYTHONPATH")])))
     results = {}
     threads_out = tmp_path / "threads.zarr"
     results["threads (2)"] = _run(threads_out, "--workers", "2")
-    for n in (1, 2):
+    # ABBA order (1, 2, 2, 1 workers): a machine whose load drifts (others' jobs) biases neither side
+    for i, n in enumerate((1, 2, 2, 1)[: int(os.environ.get("EMBODISWAP_BENCH_DASK_REPEATS", 4))]):
         address, procs = _cluster(n, tmp_path)
         try:
-            out = tmp_path / f"dask{n}.zarr"
-            results[f"dask, {n} worker{'s' if n > 1 else ''}"] = _run(out, "--runner", "dask", "--dask-address", address)
+            out = tmp_path / f"dask{n}-{i}.zarr"
+            results[f"dask, {n} worker{'s' if n > 1 else ''} #{i}"] = (*_run(out, "--runner", "dask", "--dask-address", address),
+                                                                     os.getloadavg()[0])
         finally:
             _stop(procs)
         diff = same_arrays(out, threads_out)
         assert not diff, f"dask with {n} workers differs from threads: {diff[:5]}"
-    print(f"\nDask scale-out: {CLIPS} clips x {FRAMES} frames at {SIZE}, one Prefect server "
-          f"(load average {os.getloadavg()[0]:.1f} at the end)")
-    print(f"{'runner':<18} {'wall s':>8} {'step s':>8} {'rest s':>8}")
-    for name, (wall, summary) in results.items():
+    results["threads (2)"] = (*results["threads (2)"], float("nan"))
+    print(f"\nDask scale-out: {CLIPS} clips x {FRAMES} frames at {SIZE}, one Prefect server, {os.cpu_count()} cores")
+    print(f"{'runner':<20} {'wall s':>8} {'step s':>8} {'rest s':>8} {'load 1 min':>10}")
+    for name, (wall, summary, load) in results.items():
         work = sum(s["seconds"] for c in summary["clips"].values() for s in c["steps"].values())
-        workers = 2 if "2" in name else 1
-        print(f"{name:<18} {wall:8.1f} {work:8.1f} {wall - work / workers:8.1f}")
-    one, two = results["dask, 1 worker"][0], results["dask, 2 workers"][0]
-    print(f"speed-up, two workers against one: {one / two:.2f}x (goal 1.7x); arrays of both equal the threads run's bit for bit")
+        workers = 2 if "2 workers" in name or "threads" in name else 1
+        print(f"{name:<20} {wall:8.1f} {work:8.1f} {wall - work / workers:8.1f} {load:10.1f}")
+    one = np.mean([r[0] for k, r in results.items() if "1 worker" in k])
+    two = np.mean([r[0] for k, r in results.items() if "2 workers" in k])
+    print(f"speed-up, two workers against one (mean wall): {one / two:.2f}x (goal 1.7x); every dask run's arrays equal "
+          "the threads run's bit for bit. 'step s' is the steps' own time (summed), 'rest s' the wall time the steps "
+          "do not explain (cluster and flow start, the flow process's robot load, steps waiting on their upstream)")
     assert np.isfinite(one / two)
