@@ -300,7 +300,7 @@ def table_markdown(s: ZeroShotSettings, rollouts: dict, errors: dict, honesty: s
     return "\n".join(lines) + "\n"
 
 
-def success_chart(s: ZeroShotSettings, rollouts: dict, path: Path) -> Path:
+def success_chart(s: ZeroShotSettings, rollouts: dict, path: Path, honesty: str = "") -> Path:
     """DIR/success.png: success rate per task and policy with Wilson intervals."""
     import matplotlib
 
@@ -322,7 +322,7 @@ def success_chart(s: ZeroShotSettings, rollouts: dict, path: Path) -> Path:
     ax.set_xticks(x, s.actions)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success rate")
-    ax.set_title(f"Zero-shot in simulation ({s.trials} trials; {s.backbone}, synthetic data)", fontsize=9)
+    ax.set_title(f"Zero-shot in simulation ({s.trials} trials; {s.backbone}: {honesty or 'synthetic data'})", fontsize=9)
     ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.12))
     fig.tight_layout()
     fig.savefig(path)
@@ -353,7 +353,7 @@ def zero_shot_flow(settings: dict[str, Any]) -> dict[str, Any]:
     honesty = errors["composited"][s.actions[0]]["honesty"]
     seconds = time.perf_counter() - t0
     (s.root / "table.md").write_text(table_markdown(s, rollouts, errors, honesty, seconds))
-    success_chart(s, rollouts, s.root / "success.png")
+    success_chart(s, rollouts, s.root / "success.png", honesty)
     result = {
         **{k: {a: {kk: r[kk] for kk in ("success_rate", "successes", "trials", "wilson_95", "failures")} for a, r in per.items()}
            for k, per in rollouts.items()},
