@@ -20,7 +20,7 @@ from embodiswap.robots.geometry import HAND_BONES
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "inspect"
-VERSION = "1"
+VERSION = "2"
 UPSTREAM = ("blend", "labels")
 OUTPUTS = ""  # writes only the .rrd file
 
@@ -81,7 +81,7 @@ def compute(ctx: StepContext) -> dict:
     kp2 = ctx.read("hands/keypoints_2d")
     kp3 = ctx.read("hands/keypoints_3d")
     valid = ctx.read("hands/valid")
-    T_world_camera = ctx.read("hands/camera_pose")
+    T_world_camera = ctx.read("camera/pose")  # the camera step's poses (labels, upstream, needs them)
     gripper = ctx.read("retarget/gripper_pose")
     joints = ctx.read("ik/joints")
     render_rgb = ctx.read("render/rgb")
