@@ -131,10 +131,12 @@ class Campaign:
             time.sleep(delay)
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
+            done = done_steps(out)
             again = self.run(out, "--strict")
             why = f"trial {i} (killed at {delay:.1f} s): rerun exit {again.returncode}: {again.stderr[-300:]}" if again.returncode else ""
             results.append(why or self.check(out, ref))
-            print(f"    kill trial {i}: killed at {delay:.1f} s -> {'survived' if not results[-1] else 'LOST'}", flush=True)
+            print(f"    kill trial {i}: killed at {delay:.1f} s with {done} steps done -> "
+                  f"{'survived' if not results[-1] else 'LOST'}", flush=True)
         self.row(f"SIGKILL of embodiswap run at random points", results)
 
     def kill_train(self, trials: int) -> None:
@@ -157,16 +159,23 @@ class Campaign:
             out = self.work / f"model-killed-{i}"
             delay = self.rng.uniform(0.4, 0.9) * train_s
             k = self.start([EXE, "train", "--data", str(data), "--out", str(out), *TRAIN])
+            if i < trials - 1:  # after the first checkpoint (so the rerun resumes from it), then a random moment
+                end = time.time() + 600
+                while time.time() < end and not (out / "checkpoint.pt").is_file() and k.poll() is None:
+                    time.sleep(0.1)
+                delay = self.rng.uniform(0.0, 1.5)
             time.sleep(delay)
             os.killpg(k.pid, signal.SIGKILL)
             k.wait()
+            had = (out / "checkpoint.pt").is_file()
             again = subprocess.run([EXE, "train", "--data", str(data), "--out", str(out), *TRAIN], capture_output=True,
                                    text=True, env=self.env)
             if again.returncode:
                 results.append(f"trial {i}: rerun exit {again.returncode}: {again.stderr[-300:]}")
                 continue
             results.append(same_weights(base / "model.pt", out / "model.pt"))
-            print(f"    train kill trial {i}: killed at {delay:.1f} s -> {'survived' if not results[-1] else 'LOST'}", flush=True)
+            print(f"    train kill trial {i}: killed {'after a checkpoint' if had else 'before any checkpoint'} -> "
+                  f"{'survived' if not results[-1] else 'LOST'}", flush=True)
         self.row("SIGKILL during embodiswap train", results)
 
     def disk_full(self) -> None:
@@ -243,7 +252,10 @@ class Campaign:
                 time.sleep(8)
                 out = self.work / f"dask-killed-{i}.zarr"
                 run = self.start([EXE, "run", "--out", str(out), *ARGS, "--runner", "dask", "--dask-address", f"tcp://127.0.0.1:{port}"])
-                time.sleep(self.rng.uniform(8, 20))
+                end = time.time() + 600  # mid-run: once a few steps are done
+                while time.time() < end and done_steps(out) < 3 + i and run.poll() is None:
+                    time.sleep(0.2)
+                at = done_steps(out)
                 victim = workers[0]
                 for child in _children(victim.pid):  # the worker process itself, below the nanny
                     os.kill(child, signal.SIGKILL)
@@ -251,9 +263,12 @@ class Campaign:
                 if "Traceback (most recent call last)" in text:
                     results.append(f"trial {i}: a traceback reached the terminal: {text[-500:]}")
                     continue
+                after = done_steps(out)
                 again = self.run(out, "--strict", "--runner", "dask", "--dask-address", f"tcp://127.0.0.1:{port}")
                 results.append(f"trial {i}: rerun exit {again.returncode}: {again.stderr[-300:]}" if again.returncode
                                else self.check(out, ref))
+                print(f"    dask trial {i}: worker killed with {at} steps done; the run ended with {after} done "
+                      f"(exit {run.returncode}) -> {'survived' if not results[-1] else 'LOST'}", flush=True)
             finally:
                 for p in [*workers, sched]:
                     try:
@@ -310,6 +325,17 @@ class Campaign:
         p = subprocess.run([str(BIN / "pytest"), "-q", "-p", "no:cacheprovider", str(Path(__file__).parent / "check_server_load.py")],
                            capture_output=True, text=True, env={k: v for k, v in self.env.items() if k != "PREFECT_API_URL"})
         self.row("four runs at once on one prefect server start", ["" if p.returncode == 0 else p.stdout[-600:]])
+
+
+def done_steps(path: Path) -> int:
+    """Steps marked done over all clips of a dataset (0 when it cannot be read yet)."""
+    from embodiswap.storage.dataset import Dataset
+
+    try:
+        ds = Dataset.open(path, "r")
+        return sum(m.status == "done" for c in ds.clip_ids() for m in ds.clip(c).steps().values())
+    except Exception:  # noqa: BLE001 - not created yet, or mid-write
+        return 0
 
 
 def same_weights(a: Path, b: Path) -> str:
@@ -387,7 +413,7 @@ def main() -> int:
         c.start_prefect()
         plan = [("bad", c.bad_inputs), ("two", c.two_runs), ("chunks", lambda: c.damaged_chunks(2)), ("disk", c.disk_full),
                 ("kill", lambda: c.kill_run(args.kill_trials)), ("train", lambda: c.kill_train(3)),
-                ("dask", lambda: c.dask_worker_killed(1)), ("load", c.server_load)]
+                ("dask", lambda: c.dask_worker_killed(2)), ("load", c.server_load)]
         for name, fn in plan:
             if only and name not in only:
                 continue
