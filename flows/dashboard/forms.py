@@ -40,7 +40,7 @@ class FormField:
     name: str
     """The input's name (a RunRequest field, or `backend.<step>`)."""
     label: str
-    kind: Literal["text", "number", "select", "checkbox", "checkboxes"]
+    kind: Literal["text", "number", "select", "checkbox", "checkboxes", "list"]
     help: str
     default: Any = None
     choices: tuple[str, ...] = ()
@@ -68,6 +68,9 @@ def model_field(name: str, f: FieldInfo, key: str | None = None) -> FormField:
         return FormField(key, label, "checkbox", help_, bool(default))
     if ann in (int, float):
         return FormField(key, label, "number", help_, default)
+    if get_origin(ann) is list:  # a text input of comma-separated values
+        shown = ", ".join(str(v) for v in default) if default else None
+        return FormField(key, label, "list", (help_ + " Comma-separated.").strip(), shown, required=f.is_required())
     return FormField(key, label, "text", help_, default, required=f.is_required())
 
 
@@ -84,6 +87,9 @@ def form_value(form: Any, f: FormField) -> Any:
     if f.kind == "checkbox":
         return f.name in form and form.get(f.name) not in ("", "off", "false")
     v = form.get(f.name)
+    if f.kind == "list":
+        items = [x.strip() for x in str(v or "").split(",") if x.strip()]
+        return items or None
     return str(v).strip() if v is not None and str(v).strip() != "" else None
 
 
@@ -107,7 +113,8 @@ def form_fields() -> list[FormField]:
                                      f"({', '.join(f'{s}: {d[stage]}' for s, d in DEFAULT_BACKENDS.items())}).",
                                      "", ("",) + tuple(backend_names(stage))))
         elif f.name == "actions":
-            out.append(FormField(f.name, f.label, "checkboxes", f.help, list(f.default), ACTIONS))
+            default = RunRequest.model_fields["actions"].get_default(call_default_factory=True)
+            out.append(FormField(f.name, f.label, "checkboxes", f.help.removesuffix(" Comma-separated."), list(default), ACTIONS))
         elif f.name == "robot":
             out.append(replace(f, help=f.help + " A URDF is a path relative to the data root.", suggestions=_builtin_robots()))
         elif f.name in PATH_FIELDS:

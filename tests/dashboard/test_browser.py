@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from embodiswap.storage.dataset import Dataset
+from embodiswap.tasks.dag import STEP_NAMES
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -188,7 +189,7 @@ def test_dashboard_in_a_browser(tmp_path, prefect_server, start_dashboard, brows
     assert len(thumbs) == 16  # 8 frames, source and composite
     for img in thumbs:  # each one a decoded JPEG from the app (decode() rejects a broken image)
         assert img.evaluate("i => i.decode().then(() => i.naturalWidth)") == 160, img.get_attribute("src")
-    assert page.locator("#steps tbody tr").count() == 12
+    assert page.locator("#steps tbody tr").count() == len(STEP_NAMES)  # one row per pipeline step
     page.frame_locator("#viewer").locator("canvas").first.wait_for(timeout=90_000)
     phase("viewer canvas")
     _shot(page, tmp_path, "6-clip")
