@@ -59,8 +59,6 @@ def load_policy(spec: str, task: str, device: str = "cpu"):
                        f"embodiswap train --action {task} --out FOLDER")
     if not (folder / "config.json").is_file():
         raise SimError(f"{folder} has no config.json: it is not a model folder made by embodiswap train")
-    import torch
-
     from embodiswap.flows.policy import load_trained, resolve_device
     from embodiswap.models.policy.deploy import ModelPolicy
     from embodiswap.storage.policy_data import PolicyRunDir
@@ -70,7 +68,6 @@ def load_policy(spec: str, task: str, device: str = "cpu"):
     if trained_on != task:
         raise SimError(f"{folder} was trained on action {trained_on!r}, not {task!r}: the paper trains one policy per action; "
                        f"pass a model trained with --action {task}")
-    torch.set_grad_enabled(False)
     return ModelPolicy(policy, name=str(folder), device=resolve_device(device))
 
 
