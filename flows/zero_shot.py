@@ -118,12 +118,9 @@ class ZeroShotSettings(BaseModel):
 
     @property
     def width_height(self) -> tuple[int, int]:
-        w, h = self.size.lower().split("x")
-        return int(w), int(h)
+        from embodiswap.storage.video import parse_size
 
-
-def _key(data: Any) -> str:
-    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return parse_size(self.size)
 
 
 def _say(msg: str) -> None:
@@ -169,11 +166,12 @@ class _Stage:
 def data_stage(s: ZeroShotSettings) -> dict:
     """Synthetic demonstrations of every action, composited with the robot (`embodiswap run`)."""
     from embodiswap.flows.commands.run import execute
+    from embodiswap.models.policy.trainer import run_key  # (imports torch: not at module load, for --help)
     from embodiswap.flows.requests import RunRequest
 
     args = {"out": str(s.data), "robot": s.robot, "source": "synthetic", "actions": s.actions, "clips": s.clips,
             "frames": str(s.frames), "size": s.size, "seed": s.seed}
-    stage = _Stage(s, "data", _key([ZERO_SHOT_VERSION, args]))
+    stage = _Stage(s, "data", run_key([ZERO_SHOT_VERSION, args]))
     if (done := stage.cached()) is not None and s.data.is_dir():
         return done
     _say(f"zero-shot: composites of {s.clips} synthetic demonstrations x {len(s.actions)} actions -> {s.data}")
@@ -190,13 +188,14 @@ def data_stage(s: ZeroShotSettings) -> dict:
 def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
     """One policy per action and variant: the recipe on composites or on the raw human frames."""
     from embodiswap.flows.policy import TrainRequest, train_flow
+    from embodiswap.models.policy.trainer import run_key  # (imports torch: not at module load, for --help)
     from embodiswap.models.policy.policy import TrainSettings
 
     out = s.model_dir(action, variant)
     req = TrainRequest(data=str(s.data), action=action, out=str(out), backbone=s.backbone, images=VARIANTS[variant],
                        inputs=s.inputs, held_out=s.held_out, threads=s.threads, device=s.device)
     settings = TrainSettings(epochs=s.epochs, batch_size=s.batch_size, lr=s.lr, train=s.train)
-    stage = _Stage(s, f"train-{action}-{variant}", _key([ZERO_SHOT_VERSION, req.model_dump(), settings.model_dump()]))
+    stage = _Stage(s, f"train-{action}-{variant}", run_key([ZERO_SHOT_VERSION, req.model_dump(), settings.model_dump()]))
     model = out / "model.pt"
     if (done := stage.cached()) is not None and model.is_file() and done.get("model_hash") == _file_hash(model):
         return done
@@ -210,8 +209,9 @@ def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
 def evaluate_stage(s: ZeroShotSettings, action: str, variant: str, model_hash: str) -> dict:
     """Held-out forecasting errors of one model beside the no-motion and train-mean baselines."""
     from embodiswap.flows.policy import evaluate_run
+    from embodiswap.models.policy.trainer import run_key  # (imports torch: not at module load, for --help)
 
-    stage = _Stage(s, f"evaluate-{action}-{variant}", _key([ZERO_SHOT_VERSION, model_hash]))
+    stage = _Stage(s, f"evaluate-{action}-{variant}", run_key([ZERO_SHOT_VERSION, model_hash]))
     if (done := stage.cached()) is not None:
         return done
     out = evaluate_run(str(s.data), str(s.model_dir(action, variant)), device=s.device)
@@ -227,9 +227,10 @@ def _trial_path(s: ZeroShotSettings, action: str, policy: str, seed: int, key: s
 def rollout_stage(s: ZeroShotSettings, action: str, policy: str, model_hash: str | None) -> dict:
     """`trials` closed-loop trials of one policy on one task; each trial cached on its own."""
     from embodiswap.flows.sim import rollout, wilson_interval
+    from embodiswap.models.policy.trainer import run_key  # (imports torch: not at module load, for --help)
 
     spec = policy if policy in BASELINES else str(s.model_dir(action, policy))
-    key = _key([ZERO_SHOT_VERSION, SIM_VERSION, action, policy, model_hash, s.robot, s.size, s.frames])
+    key = run_key([ZERO_SHOT_VERSION, SIM_VERSION, action, policy, model_hash, s.robot, s.size, s.frames])
     results = []
     first_new = None
     for k in range(s.trials):
