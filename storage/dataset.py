@@ -365,6 +365,153 @@ class _WritePlan:
     chunk_frames: int
 
 
+class ArrayWriter:
+    """Writes one time-first array piece by piece, in frame order (`Clip.array_writer`).
+
+    Attributes:
+        ref: after a successful close, the JSON reference `Clip.write_array` returns.
+        written: frames appended so far.
+    """
+
+    def __init__(self, clip: Clip, parts: list[str], shape: tuple[int, ...], dtype: np.dtype, spec: CodecSpec,
+                 chunk_frames: int, info: ClipAttrs, where: str) -> None:
+        self._clip, self._parts, self.shape, self.dtype = clip, parts, shape, dtype
+        self._spec, self._frames, self._info, self._where = spec, chunk_frames, info, where
+        self.name = "/".join(parts)
+        self._temp, self._final, self._array = clip._create_temp(parts, shape, dtype, spec, chunk_frames)
+        self._hash = hashlib.sha256(f"{dtype.str}{shape};".encode())
+        self._pending: list[np.ndarray] = []
+        self._pending_frames = 0
+        self._flushed = 0
+        self.written = 0
+        self.ref: dict[str, Any] | None = None
+        self._closed = False
+
+    def __enter__(self) -> ArrayWriter:
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
+    def append(self, data: np.ndarray) -> None:
+        """Add the next frames (n, ...) of the array; they are checked like `write_array`'s data."""
+        if self._closed:
+            raise DatasetError(f"{self._where}: the writer is closed")
+        data = np.asarray(data)
+        if data.dtype != self.dtype or data.shape[1:] != self.shape[1:]:
+            self.abort()
+            raise DatasetError(f"{self._where}: a piece of shape {data.shape} {data.dtype} does not fit the array "
+                               f"{self.shape} {self.dtype}")
+        if self.written + data.shape[0] > self.shape[0]:
+            self.abort()
+            raise DatasetError(f"{self._where}: {self.written + data.shape[0]} frames written, the array has {self.shape[0]}")
+        problem = schema.check_array(self.name, data, num_frames=data.shape[0], size_wh=tuple(self._info.size))
+        if problem:
+            self.abort()
+            raise DatasetError(f"{self._where}: {problem}")
+        if data.shape[0] == 0:
+            return
+        data = np.ascontiguousarray(data)
+        self._hash.update(data.reshape(-1).view(np.uint8).data)
+        self._pending.append(data)
+        self._pending_frames += data.shape[0]
+        self.written += data.shape[0]
+        self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        """Write every whole storage chunk that is pending (and, when ``final``, the rest)."""
+        c = self._frames
+        whole = (self._pending_frames // c) * c
+        n = self._pending_frames if final else whole
+        if n == 0:
+            return
+        block = self._pending[0] if len(self._pending) == 1 else np.concatenate(self._pending, axis=0)
+        try:
+            self._array[self._flushed : self._flushed + n] = block[:n]
+        except BaseException:
+            self.abort()
+            raise
+        rest = block[n:]
+        self._pending = [rest] if rest.shape[0] else []
+        self._pending_frames = rest.shape[0]
+        self._flushed += n
+
+    def close(self) -> dict[str, Any]:
+        """Write what is pending and move the array into place; every frame must be written."""
+        if self._closed:
+            return self.ref or {}
+        if self.written != self.shape[0]:
+            self.abort()
+            raise DatasetError(f"{self._where}: only {self.written} of {self.shape[0]} frames were written")
+        self._flush(final=True)
+        try:
+            self._clip._finish_temp(self._parts, self._temp, self._final)
+        except BaseException:
+            self.abort()
+            raise
+        self._closed = True
+        self.ref = {
+            "path": str(self._clip.dataset.path), "clip": self._clip.id, "name": self.name, "shape": list(self.shape),
+            "dtype": self.dtype.name, "codec": str(self._spec), "chunk_frames": self._frames,
+            "sha256": self._hash.hexdigest(),
+        }
+        return self.ref
+
+    def abort(self) -> None:
+        """Drop the temporary array; the array stored before (if any) stays as it was."""
+        if not self._closed:
+            self._closed = True
+            self._pending = []
+            shutil.rmtree(self._temp, ignore_errors=True)
+
+
+class FrameReader:
+    """A lazily read time-first array of a clip (`Clip.frames`): frames are read on indexing.
+
+    ``reader[t]`` reads the storage chunk frame ``t`` lies in and keeps it, so reading frames
+    in order decodes each chunk once; ``reader[a:b]`` reads that range. ``np.asarray(reader)``
+    reads everything (what a caller that needs the whole array gets).
+    """
+
+    def __init__(self, clip: Clip, name: str) -> None:
+        self._clip, self.name = clip, name
+        array = clip._open_array(name)
+        self.shape: tuple[int, ...] = tuple(array.shape)
+        self.dtype = array.dtype
+        self.ndim = len(self.shape)
+        self._chunk = int(array.chunks[0]) if self.ndim else 1
+        self._cached: tuple[int, np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, index):
+        if isinstance(index, (int, np.integer)):
+            t = int(index) + (self.shape[0] if index < 0 else 0)
+            if not 0 <= t < self.shape[0]:
+                raise IndexError(f"frame {index} of {self.name} ({self.shape[0]} frames)")
+            c = t // self._chunk
+            if self._cached is None or self._cached[0] != c:
+                self._cached = (c, self._clip.read_array(self.name, frames=slice(c * self._chunk, (c + 1) * self._chunk)))
+            return self._cached[1][t - c * self._chunk]
+        if isinstance(index, slice):
+            return self._clip.read_array(self.name, frames=index)
+        if isinstance(index, tuple) and index and isinstance(index[0], (int, np.integer, slice)):
+            return self[index[0]][index[1:]] if isinstance(index[0], (int, np.integer)) else self[index[0]][(slice(None), *index[1:])]
+        return np.asarray(self)[index]
+
+    def __array__(self, dtype=None, copy=None):
+        a = self._clip.read_array(self.name)
+        return a if dtype is None else a.astype(dtype)
+
+    def __iter__(self):
+        for t in range(self.shape[0]):
+            yield self[t]
+
+
 def _replace_folder(new: Path, final: Path) -> None:
     """Move ``new`` to ``final``; an old ``final`` is moved aside first, then removed."""
     if final.exists():
@@ -717,6 +864,70 @@ class Clip:
         plans = [self._plan(name, data, codec, None, info) for name, data in arrays.items()]
         return [self._commit(plan) for plan in plans]
 
+    def array_writer(self, name: str, shape: tuple[int, ...], dtype: Any, *, codec: str | None = None,
+                     chunk_frames: int | None = None) -> ArrayWriter:
+        """Write a time-first array in pieces of frames, in frame order, without holding it whole.
+
+        The same array as `write_array` of the whole: the same checks (per piece, plus the
+        declared shape against the clip), the same chunks and codec, the same ``sha256``
+        (computed as the frames arrive), and the same replacement: the frames go to a hidden
+        folder that is renamed into place only when every frame is written, so readers see the
+        old array or the new one. Pieces may have any length; whole storage chunks are encoded
+        at once (a JPEG chunk is never decoded and re-encoded).
+
+            with clip.array_writer("composite/rgb", (T, H, W, 3), np.uint8) as w:
+                for start in range(0, T, 8):
+                    w.append(frames_from(start))
+
+        Args:
+            name: path in the clip, e.g. ``"render/rgb"``.
+            shape: the whole array's shape, time first.
+            dtype: its dtype.
+            codec, chunk_frames: as in `write_array`.
+
+        Returns:
+            An `ArrayWriter`; use it as a context manager (an exception inside removes the
+            temporary array and keeps the old one). Its ``ref`` is `write_array`'s reference.
+        """
+        self.dataset._require_writable()
+        parts = _check_name(name, "array name")
+        name = "/".join(parts)
+        shape = tuple(int(n) for n in shape)
+        dtype = np.dtype(dtype)
+        where = f"clip {self.id!r} in {self.dataset.path}: cannot write {name}"
+        if len(shape) == 0 or dtype.kind not in "biuf":
+            raise DatasetError(f"{where}: need a time-first numeric or bool array, got {dtype} shape {shape}")
+        info = self.info
+        # the declared shape and dtype against the table: an empty piece of the same frame shape
+        problem = schema.check_array(name, np.empty((0, *shape[1:]), dtype), num_frames=0, size_wh=tuple(info.size))
+        fam = schema.family(name)
+        if problem is None and fam is not None and fam.shape and fam.shape[0] == "T" and shape[0] != info.num_frames:
+            problem = (f"{name} must have the clip's T={info.num_frames} frames; got shape {shape}")
+        if problem:
+            raise DatasetError(f"{where}: {problem}")
+        probe = np.empty((0, *shape[1:]), dtype)
+        spec = self._codec_for(probe, codec, where)
+        frames = default_chunk_frames(shape, dtype, spec) if chunk_frames is None else int(chunk_frames)
+        if frames < 1:
+            raise DatasetError(f"{where}: chunk_frames must be >= 1, got {chunk_frames}")
+        node = _read_node(self._dir.joinpath(*parts))
+        if node is not None and node.get("node_type") != "array":
+            raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
+        for i in range(1, len(parts)):
+            parent = _read_node(self._dir.joinpath(*parts[:i]))
+            if parent is not None and parent.get("node_type") == "array":
+                raise DatasetError(f"{where}: {'/'.join(parts[:i])} is an array, not a group")
+        return ArrayWriter(self, parts, shape, dtype, spec, frames, info, where)
+
+    def frames(self, name: str) -> FrameReader:
+        """A read-only, lazily read view of a time-first array: ``reader[t]`` or ``reader[a:b]``
+        reads only the storage chunks those frames lie in (the last chunk read is kept).
+
+        It has ``shape``, ``dtype``, ``ndim`` and ``len``, so code that indexes frames one at a
+        time works on it as on the array, holding one chunk instead of the clip.
+        """
+        return FrameReader(self, name)
+
     def read_arrays(self, prefix: str) -> dict[str, np.ndarray]:
         """All arrays under a group, e.g. ``read_arrays("annotations")``, by their full names."""
         parts = _check_name(prefix, "group name")
@@ -747,8 +958,9 @@ class Clip:
                 raise DatasetError(f"{where}: {'/'.join(parts[:i])} is an array, not a group")
         return _WritePlan(parts, data, spec, frames)
 
-    def _commit(self, plan: _WritePlan) -> dict[str, Any]:
-        parts, data, spec, frames = plan.parts, plan.data, plan.spec, plan.chunk_frames
+    def _create_temp(self, parts: list[str], shape: tuple[int, ...], dtype: np.dtype, spec: CodecSpec,
+                     frames: int) -> tuple[Path, Path, zarr.Array]:
+        """A new empty array in a hidden folder beside its place: (temp folder, final folder, array)."""
         name = "/".join(parts)
         final = self._dir.joinpath(*parts)
         for stale in final.parent.glob(f".{final.name}.*-*"):  # left by a writer that was killed
@@ -758,9 +970,9 @@ class Clip:
         try:
             array = zarr.create_array(
                 LocalStore(temp),
-                shape=data.shape,
-                dtype=data.dtype,
-                chunks=(min(frames, max(1, data.shape[0])), *data.shape[1:]),
+                shape=shape,
+                dtype=dtype,
+                chunks=(min(frames, max(1, shape[0])), *shape[1:]),
                 # "c.7.0.0.0" files in one folder: nested chunk folders made replacing an array 10x slower
                 chunk_key_encoding={"name": "default", "separator": "."},
                 # every chunk stored: zarr's check for all-fill-value chunks cost 5x the write of
@@ -768,14 +980,28 @@ class Clip:
                 config={"write_empty_chunks": True},
                 dimension_names=[d if isinstance(d, str) else None for d in fam.shape] if fam else None,
                 zarr_format=3,
-                **spec.zarr_codecs(data.dtype),
+                **spec.zarr_codecs(dtype),
             )
+        except BaseException:
+            shutil.rmtree(temp, ignore_errors=True)
+            raise
+        return temp, final, array
+
+    def _finish_temp(self, parts: list[str], temp: Path, final: Path) -> None:
+        """Move a completely written temp array into place (its parent groups made first)."""
+        # the parent groups only once the array is written: a failed write (disk full) adds nothing
+        for i in range(1, len(parts)):
+            if _read_node(self._dir.joinpath(*parts[:i])) is None:
+                _require_group(self.dataset._store, f"{self._zpath}/{'/'.join(parts[:i])}")
+        _replace_folder(temp, final)
+
+    def _commit(self, plan: _WritePlan) -> dict[str, Any]:
+        parts, data, spec, frames = plan.parts, plan.data, plan.spec, plan.chunk_frames
+        name = "/".join(parts)
+        temp, final, array = self._create_temp(parts, data.shape, data.dtype, spec, frames)
+        try:
             array[...] = data
-            # the parent groups only once the array is written: a failed write (disk full) adds nothing
-            for i in range(1, len(parts)):
-                if _read_node(self._dir.joinpath(*parts[:i])) is None:
-                    _require_group(self.dataset._store, f"{self._zpath}/{'/'.join(parts[:i])}")
-            _replace_folder(temp, final)
+            self._finish_temp(parts, temp, final)
         except BaseException:
             shutil.rmtree(temp, ignore_errors=True)
             raise

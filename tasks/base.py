@@ -93,11 +93,28 @@ def step_key(step: str, version: str, clip_hash: str, upstream: Mapping[str, str
     )
 
 
-class LazyArrays(Mapping):
-    """A read-only mapping of a clip's arrays under a prefix, read from storage on first access."""
+def is_per_frame(clip: Clip, name: str) -> bool:
+    """True for a time-first array of the clip (its first axis is the clip's frames): the
+    table's families whose first axis is T, and unknown names whose first axis has T entries."""
+    from embodiswap.storage import schema
 
-    def __init__(self, clip: Clip, prefix: str) -> None:
-        self._clip, self._prefix = clip, prefix.rstrip("/") + "/"
+    fam = schema.family(name)
+    if fam is not None:
+        return bool(fam.shape) and fam.shape[0] == "T"
+    shape = clip.array_info(name)["shape"]
+    return bool(shape) and shape[0] == clip.info.num_frames
+
+
+class LazyArrays(Mapping):
+    """A read-only mapping of a clip's arrays under a prefix, read from storage on first access.
+
+    With ``frames`` (a slice of the clip's frames), time-first arrays are read for those frames
+    only (arrays that are not per frame, e.g. a target point, whole): the annotations of one
+    chunk of the clip.
+    """
+
+    def __init__(self, clip: Clip, prefix: str, frames: slice | None = None) -> None:
+        self._clip, self._prefix, self._frames = clip, prefix.rstrip("/") + "/", frames
         self._names = [n[len(self._prefix):] for n in clip.array_names() if n.startswith(self._prefix)]
         self._cache: dict[str, np.ndarray] = {}
 
@@ -105,7 +122,9 @@ class LazyArrays(Mapping):
         if name not in self._names:
             raise KeyError(name)
         if name not in self._cache:
-            self._cache[name] = self._clip.read_array(self._prefix + name)
+            full = self._prefix + name
+            sel = self._frames if self._frames is not None and is_per_frame(self._clip, full) else None
+            self._cache[name] = self._clip.read_array(full, frames=sel)
         return self._cache[name]
 
     def __iter__(self) -> Iterator[str]:
@@ -136,13 +155,61 @@ class StepContext:
             annotations=LazyArrays(self.clip, "annotations"),
         )
 
-    def read(self, name: str) -> np.ndarray:
-        """One array of the clip, e.g. "hands/keypoints_3d"."""
-        return self.clip.read_array(name)
+    @property
+    def num_frames(self) -> int:
+        """T, the clip's frame count."""
+        return int(self.clip.info.num_frames)
+
+    @property
+    def chunk_frames(self) -> int:
+        """Frames a step handles at a time (`pipeline.chunk_frames`, part of no cache key)."""
+        return int(self.settings.pipeline.chunk_frames)
+
+    def chunks(self) -> list[slice]:
+        """The clip's frames in consecutive slices of `chunk_frames` (the last may be shorter)."""
+        T, n = self.num_frames, self.chunk_frames
+        return [slice(a, min(a + n, T)) for a in range(0, T, n)]
+
+    def frames_of(self, sel: slice) -> ClipFrames:
+        """The source frames ``sel`` of the clip with their ground truth, for a backend that
+        treats every frame on its own (the chunk's own `ClipFrames`)."""
+        info = self.clip.info
+        return ClipFrames(
+            clip_id=self.clip.id,
+            rgb=self.clip.read_array("source/rgb", frames=sel),
+            K=np.asarray(info.K, dtype=np.float64),
+            fps=float(info.fps),
+            hand=None if info.extra.get("hand_requested") == "auto" else info.hand,
+            annotations=LazyArrays(self.clip, "annotations", frames=sel),
+        )
+
+    @cached_property
+    def lazy_frames(self) -> ClipFrames:
+        """The whole clip's `ClipFrames` with ``rgb`` read frame by frame from storage as the
+        backend indexes or iterates it (`Clip.frames`), for a backend that tracks over the
+        clip: it sees every frame while one storage chunk at a time is in memory."""
+        info = self.clip.info
+        return ClipFrames(
+            clip_id=self.clip.id,
+            rgb=self.clip.frames("source/rgb"),  # type: ignore[arg-type]  (array-like: shape, [t], iteration)
+            K=np.asarray(info.K, dtype=np.float64),
+            fps=float(info.fps),
+            hand=None if info.extra.get("hand_requested") == "auto" else info.hand,
+            annotations=LazyArrays(self.clip, "annotations"),
+        )
+
+    def read(self, name: str, frames: slice | None = None) -> np.ndarray:
+        """One array of the clip, e.g. "hands/keypoints_3d" (``frames``: only those frames)."""
+        return self.clip.read_array(name, frames=frames)
 
     def write(self, name: str, data: np.ndarray) -> None:
         """Write one array of this step (its name must start with the step's group)."""
         self.clip.write_array(name, data)
+
+    def writer(self, name: str, frame_shape: tuple[int, ...], dtype: Any):
+        """A chunk-by-chunk writer of a time-first array of this step, (T, *frame_shape)
+        (`Clip.array_writer`): append the chunks in frame order inside ``with``."""
+        return self.clip.array_writer(name, (self.num_frames, *frame_shape), dtype)
 
 
 def one_line(exc: BaseException) -> str:

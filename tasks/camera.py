@@ -41,16 +41,17 @@ def compute(ctx: StepContext) -> dict:
     backend = load_backend("camera", name, **ctx.settings.camera.options)
     clip = ctx.clip
     depth = None
-    if name == "vo" and clip.has_array("depth/metric"):
-        d = ctx.read("depth/metric")
-        depth = d if np.isfinite(d).any() else None
+    if name == "vo" and clip.has_array("depth/metric"):  # any finite depth, looked for chunk by chunk
+        if any(np.isfinite(ctx.read("depth/metric", frames=sel)).any() for sel in ctx.chunks()):
+            depth = clip.frames("depth/metric")
+    # the backend tracks over the whole clip; its image inputs are read frame by frame as it goes
     inputs = CameraInputs(
-        actor_mask=ctx.read("segment/mask") if clip.has_array("segment/mask") else None,
+        actor_mask=clip.frames("segment/mask") if clip.has_array("segment/mask") else None,
         depth_m=depth,
         hands_camera_pose=ctx.read("hands/camera_pose") if clip.has_array("hands/camera_pose") else None,
     )
-    track = backend(ctx.frames, inputs)
-    T = ctx.frames.num_frames
+    track = backend(ctx.lazy_frames, inputs)
+    T = ctx.num_frames
     pose = np.asarray(track.T_world_camera, dtype=np.float64)
     if pose.shape != (T, 4, 4) or not np.isfinite(pose).all():
         raise ValueError(f"camera backend {name!r} returned poses of shape {pose.shape} (finite: {bool(np.isfinite(pose).all())}), "

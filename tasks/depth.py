@@ -6,6 +6,7 @@ import numpy as np
 
 from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
+from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "depth"
@@ -19,15 +20,30 @@ def settings_of(settings) -> dict:
 
 
 def compute(ctx: StepContext) -> dict:
-    backend = load_backend("depth", ctx.settings.depth.name, **ctx.settings.depth.options)
-    est = backend(ctx.frames, read_track(ctx))
-    T, H, W = ctx.frames.num_frames, ctx.frames.rgb.shape[1], ctx.frames.rgb.shape[2]
-    depth = np.asarray(est.depth_m, dtype=np.float32)
-    if depth.shape != (T, H, W):
-        raise ValueError(f"depth backend {ctx.settings.depth.name!r} returned shape {depth.shape}, expected {(T, H, W)}")
-    ctx.write("depth/metric", depth)
+    name = ctx.settings.depth.name
+    backend = load_backend("depth", name, **ctx.settings.depth.options)
+    track = read_track(ctx)
+    plan = plan_for("depth", name, backend)
+    T = ctx.num_frames
+    W, H = ctx.clip.info.size
+    occlusion = True
+    with ctx.writer("depth/metric", (H, W), np.float32) as w:
+        if plan.mode == "clip":  # e.g. the hand-anchored plane, interpolated over the whole clip (a broadcast view)
+            est = backend(ctx.lazy_frames, track)
+            calls = [(slice(0, T), slice(0, T), est)]
+        else:
+            calls = ((win, keep, backend(ctx.frames_of(win), slice_track(track, win)))
+                     for win, keep in windows(T, ctx.chunk_frames, plan))
+        for win, keep, est in calls:
+            n = win.stop - win.start
+            if np.shape(est.depth_m) != (n, H, W):
+                raise ValueError(f"depth backend {name!r} returned shape {np.shape(est.depth_m)}, expected {(n, H, W)}")
+            for sel in ctx.chunks():
+                if keep.start <= sel.start and sel.stop <= keep.stop:
+                    w.append(np.asarray(est.depth_m[local(sel, win)], dtype=np.float32))
+            occlusion = occlusion and bool(est.scene_occlusion)
     # Recorded on the clip so every consumer knows whether scene objects can hide the robot.
-    return {"depth_scene_occlusion": bool(est.scene_occlusion)}
+    return {"depth_scene_occlusion": occlusion}
 
 
 task = make_task(STEP, compute, OUTPUTS)

@@ -40,8 +40,10 @@ def read_track(ctx: StepContext) -> HandTrack:
 
 def compute(ctx: StepContext) -> dict:
     backend = load_backend("hands", ctx.settings.hands.name, **ctx.settings.hands.options)
-    track: HandTrack = backend(ctx.frames)
-    T = ctx.frames.num_frames
+    # a tracker looks at the whole clip (dominant hand, gaps, smoothing): it gets every frame
+    # through a lazy reader, one storage chunk in memory at a time; its outputs are small
+    track: HandTrack = backend(ctx.lazy_frames)
+    T = ctx.num_frames
     if track.keypoints_3d.shape != (T, 21, 3):
         raise ValueError(f"hands backend {ctx.settings.hands.name!r} returned keypoints_3d of shape {track.keypoints_3d.shape}, expected ({T}, 21, 3)")
     ctx.write("hands/keypoints_2d", np.asarray(track.keypoints_2d, np.float32))

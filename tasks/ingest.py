@@ -79,10 +79,9 @@ def compute(ctx: StepContext) -> dict:
     if kind == "synthetic":
         from embodiswap.storage.sources import synthetic
 
-        made = synthetic.generate_clip(src["action"], src["index"], synthetic.SynthSettings.model_validate(src["synth"]))
-        for name, data in made.arrays().items():
-            ctx.write(name, data)
-        return {"K": made.K.tolist(), "size": list(made.size), "num_frames": made.num_frames, "extra": made.extra}
+        settings = synthetic.SynthSettings.model_validate(src["synth"])
+        return write_synthetic(ctx, synthetic.iter_clip(src["action"], src["index"], settings, chunk_frames=ctx.chunk_frames),
+                               settings.frames)
     if kind == "video":
         from embodiswap.storage.sources import video_source
 
@@ -93,6 +92,28 @@ def compute(ctx: StepContext) -> dict:
 
         return video_source.write_range_arrays(ctx.clip, src)
     raise ValueError(f"unknown source kind {kind!r}")
+
+
+def write_synthetic(ctx: StepContext, chunks, num_frames: int) -> dict:
+    """Write a synthetic clip as it is rendered (`synthetic.iter_clip`): each per-frame array
+    chunk by chunk, the target point at the end; returns the clip attributes to record."""
+    from contextlib import ExitStack
+
+    from embodiswap.storage.sources import synthetic
+
+    with ExitStack() as stack:
+        writers: dict = {}
+        end = None
+        for item in chunks:
+            if isinstance(item, synthetic.ClipEnd):
+                end = item
+                continue
+            for name, data in item.arrays.items():
+                if name not in writers:
+                    writers[name] = stack.enter_context(ctx.clip.array_writer(name, (num_frames, *data.shape[1:]), data.dtype))
+                writers[name].append(data)
+    ctx.write("annotations/target_point", end.target_point)
+    return {"K": end.K.tolist(), "size": list(end.size), "num_frames": num_frames, "extra": end.extra}
 
 
 task = make_task(STEP, compute, OUTPUTS)

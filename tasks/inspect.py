@@ -13,6 +13,7 @@ A blueprint shows the source frame, the composite and the 3D scene side by side.
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -55,10 +56,6 @@ def blueprint():
     )
 
 
-def _read_optional(ctx: StepContext, name: str):
-    return ctx.read(name) if ctx.clip.has_array(name) else None
-
-
 def compute(ctx: StepContext) -> dict:
     import rerun as rr
 
@@ -75,17 +72,14 @@ def compute(ctx: StepContext) -> dict:
     rec = rr.RecordingStream("embodiswap", recording_id=clip.id)
     rec.save(str(path), default_blueprint=blueprint())
 
-    rgb = ctx.read("source/rgb")
-    mask = _read_optional(ctx, "segment/mask")
-    depth = _read_optional(ctx, "depth/metric")
+    # the images are read (and logged) chunk by chunk below; the per-frame vectors are small
+    has_mask, has_depth = clip.has_array("segment/mask"), clip.has_array("depth/metric")
     kp2 = ctx.read("hands/keypoints_2d")
     kp3 = ctx.read("hands/keypoints_3d")
     valid = ctx.read("hands/valid")
     T_world_camera = ctx.read("camera/pose")  # the camera step's poses (labels, upstream, needs them)
     gripper = ctx.read("retarget/gripper_pose")
     joints = ctx.read("ik/joints")
-    render_rgb = ctx.read("render/rgb")
-    comp = ctx.read("composite/rgb")
     label = ctx.read("labels/relative_pose")
     label_valid = ctx.read("labels/valid")
     aperture = ctx.read("retarget/aperture")
@@ -118,45 +112,63 @@ def compute(ctx: StepContext) -> dict:
     rec.log("world/robot_base", rr.Transform3D(translation=T_world_base[:3, 3], mat3x3=T_world_base[:3, :3],
                                                parent_frame="tf#/world", child_frame=root_frame), static=True)
 
-    q = s.jpeg_quality
-    for t in range(rgb.shape[0]):
-        rec.set_time("frame", sequence=t)
-        Tc = T_world_camera[t]
-        rec.log("world/camera", rr.Transform3D(translation=Tc[:3, 3], mat3x3=Tc[:3, :3]))
-        rec.log("world/camera/image/source", rr.Image(rgb[t]).compress(jpeg_quality=q))
-        rec.log("world/camera/image/composite", rr.Image(comp[t]).compress(jpeg_quality=q))
-        rec.log("world/camera/image/render", rr.Image(render_rgb[t]).compress(jpeg_quality=q))
-        if mask is not None:
-            rec.log("world/camera/image/mask", rr.SegmentationImage(mask[t].astype(np.uint8)))
-        if depth is not None:
-            d = np.where(np.isfinite(depth[t]), depth[t], 0.0).astype(np.float32)
-            rec.log("world/camera/image/depth", rr.DepthImage(d, meter=1.0))
-        if valid[t]:
-            rec.log("world/camera/image/keypoints", rr.Points2D(kp2[t], class_ids=0, keypoint_ids=np.arange(21), radii=2.0, show_labels=False))
-            kw = (Tc[:3, :3] @ kp3[t].T).T + Tc[:3, 3]
-            rec.log("world/hand", rr.Points3D(kw, class_ids=0, keypoint_ids=np.arange(21), radii=0.004, show_labels=False))
-            Tg = Tc @ gripper[t]
-            rec.log("world/gripper", rr.Transform3D(translation=Tg[:3, 3], mat3x3=Tg[:3, :3]), rr.TransformAxes3D(0.08))
-        else:
-            rec.log("world/camera/image/keypoints", rr.Clear(recursive=False))
-            rec.log("world/hand", rr.Clear(recursive=False))
-        if label_valid[t]:
-            Tg = Tc @ gripper[t]
-            future = Tg[:3, :3] @ label[t, :3] + Tg[:3, 3]
-            rec.log("world/label", rr.Arrows3D(origins=[Tg[:3, 3]], vectors=[future - Tg[:3, 3]], colors=[(255, 200, 0)], radii=0.003))
-        else:
-            rec.log("world/label", rr.Clear(recursive=False))
-        values = dict(zip(joint_names, joints[t]))
-        if np.isfinite(aperture[t]):
-            values.update(robot.gripper_joint_values(float(aperture[t])))
-        for name, value in values.items():
-            j = urdf_joints.get(name)
-            if j is not None:
-                rec.log("world/robot/transforms", j.compute_transform(float(value), clamp=False))
-        rec.log("diagnostics/hand_valid", rr.Scalars(float(valid[t])))
-        rec.log("diagnostics/label_valid", rr.Scalars(float(label_valid[t])))
-    rec.flush()
+    per_frame = SimpleNamespace(T_world_camera=T_world_camera, q=s.jpeg_quality, valid=valid, kp2=kp2, kp3=kp3, gripper=gripper,
+                                label_valid=label_valid, label=label, joint_names=joint_names, joints=joints, aperture=aperture,
+                                robot=robot, urdf_joints=urdf_joints)
+    for sel in ctx.chunks():
+        images = {"rgb": ctx.read("source/rgb", frames=sel), "comp": ctx.read("composite/rgb", frames=sel),
+                  "render": ctx.read("render/rgb", frames=sel),
+                  "mask": ctx.read("segment/mask", frames=sel) if has_mask else None,
+                  "depth": ctx.read("depth/metric", frames=sel) if has_depth else None}
+        for t in range(sel.start, sel.stop):
+            _log_frame(rec, t, t - sel.start, images, per_frame)
+        rec.flush()  # the recording grows on disk chunk by chunk
     return {"recording": str(path)}
+
+
+def _log_frame(rec, t: int, i: int, images: dict, v: SimpleNamespace) -> None:
+    """Log frame ``t`` of the clip to the recording: its images are ``images[...][i]`` (the
+    chunk read for it), its poses, keypoints, joints and labels ``v``'s whole-clip vectors."""
+    import rerun as rr
+
+    T_world_camera, q, valid, kp2, kp3 = v.T_world_camera, v.q, v.valid, v.kp2, v.kp3
+    gripper, label_valid, label, joints, aperture, robot = v.gripper, v.label_valid, v.label, v.joints, v.aperture, v.robot
+    rgb, comp, render_rgb, mask, depth = images["rgb"], images["comp"], images["render"], images["mask"], images["depth"]
+    rec.set_time("frame", sequence=t)
+    Tc = T_world_camera[t]
+    rec.log("world/camera", rr.Transform3D(translation=Tc[:3, 3], mat3x3=Tc[:3, :3]))
+    rec.log("world/camera/image/source", rr.Image(rgb[i]).compress(jpeg_quality=q))
+    rec.log("world/camera/image/composite", rr.Image(comp[i]).compress(jpeg_quality=q))
+    rec.log("world/camera/image/render", rr.Image(render_rgb[i]).compress(jpeg_quality=q))
+    if mask is not None:
+        rec.log("world/camera/image/mask", rr.SegmentationImage(mask[i].astype(np.uint8)))
+    if depth is not None:
+        d = np.where(np.isfinite(depth[i]), depth[i], 0.0).astype(np.float32)
+        rec.log("world/camera/image/depth", rr.DepthImage(d, meter=1.0))
+    if valid[t]:
+        rec.log("world/camera/image/keypoints", rr.Points2D(kp2[t], class_ids=0, keypoint_ids=np.arange(21), radii=2.0, show_labels=False))
+        kw = (Tc[:3, :3] @ kp3[t].T).T + Tc[:3, 3]
+        rec.log("world/hand", rr.Points3D(kw, class_ids=0, keypoint_ids=np.arange(21), radii=0.004, show_labels=False))
+        Tg = Tc @ gripper[t]
+        rec.log("world/gripper", rr.Transform3D(translation=Tg[:3, 3], mat3x3=Tg[:3, :3]), rr.TransformAxes3D(0.08))
+    else:
+        rec.log("world/camera/image/keypoints", rr.Clear(recursive=False))
+        rec.log("world/hand", rr.Clear(recursive=False))
+    if label_valid[t]:
+        Tg = Tc @ gripper[t]
+        future = Tg[:3, :3] @ label[t, :3] + Tg[:3, 3]
+        rec.log("world/label", rr.Arrows3D(origins=[Tg[:3, 3]], vectors=[future - Tg[:3, 3]], colors=[(255, 200, 0)], radii=0.003))
+    else:
+        rec.log("world/label", rr.Clear(recursive=False))
+    values = dict(zip(v.joint_names, joints[t]))
+    if np.isfinite(aperture[t]):
+        values.update(robot.gripper_joint_values(float(aperture[t])))
+    for name, value in values.items():
+        j = v.urdf_joints.get(name)
+        if j is not None:
+            rec.log("world/robot/transforms", j.compute_transform(float(value), clamp=False))
+    rec.log("diagnostics/hand_valid", rr.Scalars(float(valid[t])))
+    rec.log("diagnostics/label_valid", rr.Scalars(float(label_valid[t])))
 
 
 task = make_task(STEP, compute, OUTPUTS)

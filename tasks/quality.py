@@ -73,6 +73,26 @@ def coverage_stats(robot_mask: np.ndarray, actor_mask: np.ndarray, frames: np.nd
             "robot_actor_area_ratio": round(float(np.median(area / act[idx])), 4), "coverage_frames": int(use.sum())}
 
 
+def frame_overlaps(robot_mask: np.ndarray, actor_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frame pixel counts of a chunk: actor area, robot-actor overlap, robot area, each (n,)."""
+    n = len(actor_mask)
+    act = actor_mask.reshape(n, -1).sum(axis=1)
+    inter = np.logical_and(robot_mask, actor_mask).reshape(n, -1).sum(axis=1)
+    area = robot_mask.reshape(n, -1).sum(axis=1)
+    return act, inter, area
+
+
+def coverage_from_counts(act: np.ndarray, inter: np.ndarray, area: np.ndarray, frames: np.ndarray) -> dict:
+    """`coverage_stats` from the per-frame counts of `frame_overlaps` (the clip read chunk by chunk)."""
+    use = np.asarray(frames, bool) & (act > 0)
+    if not use.any():
+        return {"robot_actor_coverage": None, "robot_actor_area_ratio": None, "coverage_frames": 0}
+    idx = np.flatnonzero(use)
+    a = act[idx].astype(np.float64)
+    return {"robot_actor_coverage": round(float(np.median(inter[idx].astype(np.float64) / a)), 4),
+            "robot_actor_area_ratio": round(float(np.median(area[idx].astype(np.float64) / a)), 4), "coverage_frames": int(use.sum())}
+
+
 def camera_errors(T_world_camera_est: np.ndarray, T_world_camera_true: np.ndarray) -> dict:
     """Camera motion error: each frame's pose relative to the first, estimated against true.
 
@@ -92,8 +112,10 @@ def compute(ctx: StepContext) -> dict:
     from embodiswap.tasks.labels import compute_labels, lookahead_frames
 
     clip = ctx.clip
-    actor = ctx.read("segment/dominant_mask") if clip.has_array("segment/dominant_mask") else ctx.read("segment/mask")
-    cover = coverage_stats(ctx.read("render/mask"), actor, ctx.read("ik/valid"))
+    actor_name = "segment/dominant_mask" if clip.has_array("segment/dominant_mask") else "segment/mask"
+    counts = [frame_overlaps(ctx.read("render/mask", frames=sel), ctx.read(actor_name, frames=sel)) for sel in ctx.chunks()]
+    act, inter, area = (np.concatenate([c[i] for c in counts]) if counts else np.zeros(0, np.int64) for i in range(3))
+    cover = coverage_from_counts(act, inter, area, ctx.read("ik/valid"))
     if not clip.has_array("annotations/keypoints_3d"):
         return {"quality": cover}
     info = clip.info
@@ -112,11 +134,16 @@ def compute(ctx: StepContext) -> dict:
         "gripper_pos_err_mm": _stat(dt * 1000), "gripper_rot_err_deg": _stat(dr),
     }
 
-    gt_mask = ctx.read("annotations/mask")
-    if clip.has_array("annotations/background_rgb"):
-        bg_true = ctx.read("annotations/background_rgb")
-        bg_est = ctx.read("inpaint/rgb")
-        out["inpaint_psnr_db"] = round(psnr(bg_est[gt_mask], bg_true[gt_mask]), 2) if gt_mask.any() else None
+    if clip.has_array("annotations/background_rgb"):  # PSNR inside the true mask, summed chunk by chunk
+        sq, n = 0.0, 0
+        for sel in ctx.chunks():
+            gt_mask = ctx.read("annotations/mask", frames=sel)
+            if gt_mask.any():
+                d = ctx.read("inpaint/rgb", frames=sel)[gt_mask].astype(np.float64) - \
+                    ctx.read("annotations/background_rgb", frames=sel)[gt_mask].astype(np.float64)
+                sq, n = sq + float(np.sum(d * d)), n + d.size
+        mse = sq / n if n else 0.0
+        out["inpaint_psnr_db"] = (float("inf") if mse == 0 else round(float(10 * np.log10(255.0**2 / mse)), 2)) if n else None
 
     # Labels from the true poses, through the same code path.
     T_world_camera_true = ctx.read("annotations/camera_pose")
@@ -153,15 +180,15 @@ def _mask_iou_at_true_pose(ctx: StepContext, robot, T_camera_gripper_true: np.nd
     T_world_camera_true = ctx.read("annotations/camera_pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"])
     q = _joints_at_true_pose(ctx, robot, T_camera_gripper_true, T_world_camera_true, T_world_base)[idx]
-    masks = ctx.read("render/mask")
     W, H = info.size
     renderer = RobotRenderer(robot, PinholeCamera(np.asarray(info.K), W, H), renderer=ctx.settings.render.renderer)
     ious = []
     try:
         for j, t in enumerate(idx):
             _, _, m_true = renderer.render(q[j], float(aperture_true[t]), T_world_base, T_world_camera_true[t])
-            union = np.logical_or(m_true, masks[t]).sum()
-            ious.append(1.0 if union == 0 else np.logical_and(m_true, masks[t]).sum() / union)
+            m_est = ctx.read("render/mask", frames=slice(int(t), int(t) + 1))[0]
+            union = np.logical_or(m_true, m_est).sum()
+            ious.append(1.0 if union == 0 else np.logical_and(m_true, m_est).sum() / union)
     finally:
         renderer.close()
     return round(float(np.mean(ious)), 4)

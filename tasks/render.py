@@ -39,19 +39,22 @@ def compute(ctx: StepContext) -> dict:
     aperture = hold_nearest(ctx.read("retarget/aperture"), default=robot.gripper.aperture_range_m[1])
     T_world_camera = ctx.read("camera/pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"], dtype=np.float64)
-    T = joints.shape[0]
-    rgb = np.zeros((T, H, W, 3), np.uint8)
-    depth = np.zeros((T, H, W), np.float32)
-    mask = np.zeros((T, H, W), bool)
     renderer = RobotRenderer(robot, camera, renderer=ctx.settings.render.renderer)
-    try:
-        for t in range(T):
-            rgb[t], depth[t], mask[t] = renderer.render(joints[t], float(aperture[t]), T_world_base, T_world_camera[t])
+    try:  # chunk by chunk: the joints and poses are small, the images are written as they are drawn
+        with ctx.writer("render/rgb", (H, W, 3), np.uint8) as w_rgb, ctx.writer("render/depth", (H, W), np.float32) as w_depth, \
+                ctx.writer("render/mask", (H, W), bool) as w_mask:
+            for sel in ctx.chunks():
+                n = sel.stop - sel.start
+                rgb = np.zeros((n, H, W, 3), np.uint8)
+                depth = np.zeros((n, H, W), np.float32)
+                mask = np.zeros((n, H, W), bool)
+                for i, t in enumerate(range(sel.start, sel.stop)):
+                    rgb[i], depth[i], mask[i] = renderer.render(joints[t], float(aperture[t]), T_world_base, T_world_camera[t])
+                w_rgb.append(rgb)
+                w_depth.append(depth)
+                w_mask.append(mask)
     finally:
         renderer.close()
-    ctx.write("render/rgb", rgb)
-    ctx.write("render/depth", depth)
-    ctx.write("render/mask", mask)
     return {"render_renderer": renderer.renderer_name}
 
 

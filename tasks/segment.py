@@ -11,6 +11,7 @@ import numpy as np
 
 from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
+from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
@@ -24,19 +25,32 @@ def settings_of(settings) -> dict:
 
 
 def compute(ctx: StepContext) -> dict:
-    backend = load_backend("segment", ctx.settings.segment.name, **ctx.settings.segment.options)
+    name = ctx.settings.segment.name
+    backend = load_backend("segment", name, **ctx.settings.segment.options)
     track = read_track(ctx)
-    if hasattr(backend, "split_masks"):
-        mask, dominant = backend.split_masks(ctx.frames, track)
-    else:
-        mask = dominant = backend(ctx.frames, track)
-    mask, dominant = np.asarray(mask, dtype=bool), np.asarray(dominant, dtype=bool)
-    T, H, W = ctx.frames.num_frames, ctx.frames.rgb.shape[1], ctx.frames.rgb.shape[2]
-    if mask.shape != (T, H, W) or dominant.shape != (T, H, W):
-        raise ValueError(f"segment backend {ctx.settings.segment.name!r} returned a mask of shape {mask.shape}, expected {(T, H, W)}")
-    ctx.write("segment/mask", mask)
-    ctx.write("segment/dominant_mask", dominant & mask)
-    return {"segment_other_hand_frames": int(np.any(mask & ~dominant, axis=(1, 2)).sum())}
+    plan = plan_for("segment", name, backend)
+    W, H = ctx.clip.info.size
+    other_frames = 0
+    with ctx.writer("segment/mask", (H, W), bool) as w_mask, ctx.writer("segment/dominant_mask", (H, W), bool) as w_dom:
+        # chunk by chunk (with a window's context frames); a whole-clip backend gets lazy frames once
+        calls = [(slice(0, ctx.num_frames), slice(0, ctx.num_frames))] if plan.mode == "clip" else windows(ctx.num_frames, ctx.chunk_frames, plan)
+        for win, keep in calls:
+            frames = ctx.lazy_frames if plan.mode == "clip" else ctx.frames_of(win)
+            part = track if plan.mode == "clip" else slice_track(track, win)
+            if hasattr(backend, "split_masks"):
+                mask, dominant = backend.split_masks(frames, part)
+            else:
+                mask = dominant = backend(frames, part)
+            n = win.stop - win.start
+            if np.shape(mask) != (n, H, W) or np.shape(dominant) != (n, H, W):
+                raise ValueError(f"segment backend {name!r} returned a mask of shape {np.shape(mask)}, expected {(n, H, W)}")
+            for sel in (ctx.chunks() if plan.mode == "clip" else [keep]):  # write in chunks of frames
+                at = local(sel, win)
+                m, d = np.asarray(mask[at], dtype=bool), np.asarray(dominant[at], dtype=bool)
+                w_mask.append(m)
+                w_dom.append(d & m)
+                other_frames += int(np.any(m & ~d, axis=(1, 2)).sum())
+    return {"segment_other_hand_frames": other_frames}
 
 
 task = make_task(STEP, compute, OUTPUTS)

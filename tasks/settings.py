@@ -65,8 +65,15 @@ class InspectSettings(_Settings):
     """JPEG quality of the images in the recording."""
 
 
+class StreamSettings(_Settings):
+    """How the steps go through a clip; changes no result, so it is part of no cache key."""
+
+    chunk_frames: int = Field(default=8, ge=1, le=4096)
+    """Frames each step reads, processes and writes at a time (memory grows with it, not with the clip)."""
+
+
 class PipelineSettings(_Settings):
-    """Everything that decides the pipeline's outputs, step by step."""
+    """Everything that decides the pipeline's outputs, step by step (`pipeline` only how they are made)."""
 
     robot: str = "ur10_2f85"
     """Built-in robot name or a path to a URDF."""
@@ -86,6 +93,8 @@ class PipelineSettings(_Settings):
     render: RenderSettings = RenderSettings()
     labels: LabelSettings = LabelSettings()
     inspect: InspectSettings = InspectSettings()
+    pipeline: StreamSettings = StreamSettings()
+    """Chunking of every step along time (`pipeline.chunk_frames`); in no step's key."""
 
     @field_validator("segment", "hands", "depth", "inpaint", "camera")
     @classmethod

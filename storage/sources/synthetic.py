@@ -301,8 +301,42 @@ def _elbow(T_world_hand: np.ndarray, shoulder: np.ndarray, l_fore: float) -> np.
     return wrist - d * l_fore
 
 
+FRAME_ARRAYS = ARRAY_NAMES[:-1]
+"""The per-frame arrays of a clip (all but the target point), in the order chunks carry them."""
+
+
+@dataclass(frozen=True)
+class ClipChunk:
+    """Frames ``start`` .. ``start + n - 1`` of a clip being rendered (`iter_clip`).
+
+    Attributes:
+        start: the first frame's index.
+        arrays: the per-frame arrays of these frames by dataset name (`FRAME_ARRAYS`), each (n, ...).
+    """
+
+    start: int
+    arrays: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class ClipEnd:
+    """What `iter_clip` knows once every frame is drawn: the clip's small, whole-clip parts."""
+
+    clip_id: str
+    action: str
+    hand: str
+    fps: float
+    K: np.ndarray
+    size: tuple[int, int]
+    target_point: np.ndarray
+    keypoint_surface_offset_m: np.ndarray
+    progress: dict[str, np.ndarray]
+    object_poses: dict[str, np.ndarray]
+    extra: dict[str, Any]
+
+
 def generate_clip(action: str, index: int, settings: SynthSettings) -> SyntheticClip:
-    """Script, render and annotate one clip.
+    """Script, render and annotate one clip, all in memory (`iter_clip` streams it instead).
 
     Args:
         action: one of open, close, pour, cut, place.
@@ -315,17 +349,50 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
     Raises:
         KeyError: an unknown action (the message lists the known ones).
     """
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in FRAME_ARRAYS}
+    end = None
+    for item in iter_clip(action, index, settings, chunk_frames=max(1, settings.frames)):
+        if isinstance(item, ClipChunk):
+            for n, a in item.arrays.items():
+                parts[n].append(a)
+        else:
+            end = item
+    whole = {n: (v[0] if len(v) == 1 else np.concatenate(v)) for n, v in parts.items()}
+    return SyntheticClip(
+        clip_id=end.clip_id, action=end.action, hand=end.hand, fps=end.fps, K=end.K, size=end.size,
+        rgb=whole["source/rgb"], mask=whole["annotations/mask"], depth_m=whole["annotations/depth"],
+        background_rgb=whole["annotations/background_rgb"], background_depth_m=whole["annotations/background_depth"],
+        keypoints_2d=whole["annotations/keypoints_2d"], keypoints_3d=whole["annotations/keypoints_3d"],
+        keypoint_visible=whole["annotations/keypoint_visible"], hand_valid=whole["annotations/hand_valid"],
+        T_world_camera=whole["annotations/camera_pose"], target_point=end.target_point,
+        keypoint_surface_offset_m=end.keypoint_surface_offset_m, progress=end.progress,
+        object_poses=end.object_poses, extra=end.extra,
+    )
+
+
+def iter_clip(action: str, index: int, settings: SynthSettings, chunk_frames: int = 8):
+    """Script, render and annotate one clip chunk by chunk: the same clip as `generate_clip`,
+    byte for byte, holding only ``chunk_frames`` frames of images at a time.
+
+    Yields:
+        A `ClipChunk` per ``chunk_frames`` frames, in order, then one `ClipEnd`.
+
+    Raises:
+        KeyError: an unknown action (the message lists the known ones).
+    """
     if action not in ACTIONS:
         raise KeyError(f"unknown synthetic action {action!r}; known: {', '.join(ACTIONS)}")
     pb = pybullet()
     W, H = settings.width_height
     T_frames = settings.frames
+    n_chunk = max(1, int(chunk_frames))
     camera = egocentric_camera(W, H)
     rng = _rng(settings, action, index)
     side = settings.hand
     sign = 1.0 if side == "right" else -1.0
     shape = sample_hand_shape(rng, side)
     lighting = sample_lighting(rng)
+    offsets = shape.surface_offset_m
     with quiet_fds():
         client = pb.connect(pb.DIRECT)
     try:
@@ -343,49 +410,63 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
         light = lighting if sign > 0 else lighting.mirrored()
         render_kw = light.render_kwargs()
 
-        rgb = np.zeros((T_frames, H, W, 3), np.uint8)
-        bg_rgb = np.zeros_like(rgb)
-        depth = np.zeros((T_frames, H, W), np.float32)
-        bg_depth = np.zeros_like(depth)
-        mask = np.zeros((T_frames, H, W), bool)
-        kp_world = np.zeros((T_frames, NUM_KEYPOINTS, 3))
-        T_wc = np.zeros((T_frames, 4, 4))
         progress: dict[str, list[float]] = {}
         poses: dict[str, list[np.ndarray]] = {}
         hand_ids = np.array(hand.body_ids)
-        for t in range(T_frames):
-            u = t / (T_frames - 1)
-            st = act.state(u)
-            for body, T in st.poses:
-                b.place(body, T)
-                name = act.prop_names.get(body, f"body{body}")
-                poses.setdefault(name, []).append(T if sign > 0 else mirror_pose(T))
-            for k, v in st.progress.items():
-                progress.setdefault(k, []).append(v)
-            wrist = st.T_world_hand[:3, 3]
-            elbow = _elbow(st.T_world_hand, head.eye0 + shoulder_offset, l_fore)
-            T_cam = head.pose(t / settings.fps, wrist)
-            T_hand = st.T_world_hand
-            if sign < 0:
-                T_hand, elbow = mirror_pose(T_hand, M_HAND), M_WORLD @ elbow
-                T_cam = mirror_pose(T_cam, np.diag([-1.0, 1.0, 1.0]))
-            kp_world[t] = hand.set_pose(st.angles, T_hand, elbow)
-            T_wc[t] = T_cam
-            rgb[t], depth[t], seg = render(client, camera, T_cam, **render_kw)
-            mask[t] = np.isin(seg, hand_ids)
-            hand.hide()
-            bg_rgb[t], bg_depth[t] = render_background(
-                client, camera, T_cam, rgb[t], depth[t], mask[t], render_kw, exact=settings.exact_background
-            )
+        for a in range(0, T_frames, n_chunk):
+            n = min(n_chunk, T_frames - a)
+            rgb = np.zeros((n, H, W, 3), np.uint8)
+            bg_rgb = np.zeros_like(rgb)
+            depth = np.zeros((n, H, W), np.float32)
+            bg_depth = np.zeros_like(depth)
+            mask = np.zeros((n, H, W), bool)
+            kp_world = np.zeros((n, NUM_KEYPOINTS, 3))
+            T_wc = np.zeros((n, 4, 4))
+            for i, t in enumerate(range(a, a + n)):
+                u = t / (T_frames - 1)
+                st = act.state(u)
+                for body, T in st.poses:
+                    b.place(body, T)
+                    name = act.prop_names.get(body, f"body{body}")
+                    poses.setdefault(name, []).append(T if sign > 0 else mirror_pose(T))
+                for k, v in st.progress.items():
+                    progress.setdefault(k, []).append(v)
+                wrist = st.T_world_hand[:3, 3]
+                elbow = _elbow(st.T_world_hand, head.eye0 + shoulder_offset, l_fore)
+                T_cam = head.pose(t / settings.fps, wrist)
+                T_hand = st.T_world_hand
+                if sign < 0:
+                    T_hand, elbow = mirror_pose(T_hand, M_HAND), M_WORLD @ elbow
+                    T_cam = mirror_pose(T_cam, np.diag([-1.0, 1.0, 1.0]))
+                kp_world[i] = hand.set_pose(st.angles, T_hand, elbow)
+                T_wc[i] = T_cam
+                rgb[i], depth[i], seg = render(client, camera, T_cam, **render_kw)
+                mask[i] = np.isin(seg, hand_ids)
+                hand.hide()
+                bg_rgb[i], bg_depth[i] = render_background(
+                    client, camera, T_cam, rgb[i], depth[i], mask[i], render_kw, exact=settings.exact_background
+                )
+            # the annotations of each frame depend on that frame alone
+            T_cw = np.linalg.inv(T_wc)
+            kp_cam = np.einsum("tij,tkj->tki", T_cw[:, :3, :3], kp_world) + T_cw[:, None, :3, 3]
+            kp_2d = camera.project(kp_cam)
+            visible, in_view = keypoint_visibility(kp_2d, kp_cam, depth, mask, offsets, camera.near_m)
+            hand_valid = (in_view.sum(axis=1) >= MIN_KEYPOINTS_IN_VIEW) & mask.any(axis=(1, 2))
+            yield ClipChunk(a, {
+                "source/rgb": rgb,
+                "annotations/mask": mask,
+                "annotations/depth": depth,
+                "annotations/background_rgb": bg_rgb,
+                "annotations/background_depth": bg_depth,
+                "annotations/keypoints_2d": kp_2d.astype(np.float32),
+                "annotations/keypoints_3d": kp_cam.astype(np.float32),
+                "annotations/keypoint_visible": visible,
+                "annotations/hand_valid": hand_valid,
+                "annotations/camera_pose": T_wc,
+            })
     finally:
         pb.disconnect(client)
 
-    T_cw = np.linalg.inv(T_wc)
-    kp_cam = np.einsum("tij,tkj->tki", T_cw[:, :3, :3], kp_world) + T_cw[:, None, :3, 3]
-    kp_2d = camera.project(kp_cam)
-    offsets = shape.surface_offset_m
-    visible, in_view = keypoint_visibility(kp_2d, kp_cam, depth, mask, offsets, camera.near_m)
-    hand_valid = (in_view.sum(axis=1) >= MIN_KEYPOINTS_IN_VIEW) & mask.any(axis=(1, 2))
     target = act.target_point if act.target_point is not None else _default_target(act)
     target = np.asarray(target, dtype=np.float64) * (np.diag(M_WORLD) if sign < 0 else 1.0)
     extra = {
@@ -409,23 +490,13 @@ def generate_clip(action: str, index: int, settings: SynthSettings) -> Synthetic
         "lighting": {k: (list(v) if isinstance(v, tuple) else v) for k, v in light.__dict__.items()},
         "target_point_kind": TARGET_KIND[action],
     }
-    return SyntheticClip(
+    yield ClipEnd(
         clip_id=clip_id(action, index, settings),
         action=action,
         hand=side,
         fps=float(settings.fps),
         K=camera.K.copy(),
         size=(W, H),
-        rgb=rgb,
-        mask=mask,
-        depth_m=depth,
-        background_rgb=bg_rgb,
-        background_depth_m=bg_depth,
-        keypoints_2d=kp_2d.astype(np.float32),
-        keypoints_3d=kp_cam.astype(np.float32),
-        keypoint_visible=visible,
-        hand_valid=hand_valid,
-        T_world_camera=T_wc,
         target_point=target,
         keypoint_surface_offset_m=offsets,
         progress={k: np.asarray(v, dtype=np.float64) for k, v in progress.items()},
