@@ -31,6 +31,9 @@ def backproject(uv: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> np.ndarra
     return np.stack([x, y, depth_m], axis=-1)
 
 
+PALM_KNUCKLES = (INDEX_MCP, MIDDLE_MCP, 13, PINKY_MCP)
+
+
 def solve_translation(world: np.ndarray, uv: np.ndarray, K: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
     """Translation t (3,) such that K (R @ world_i + t) projects onto uv_i, in least squares.
 
@@ -341,3 +344,67 @@ def consistent_orientation(R: np.ndarray, valid: np.ndarray, flip_deg: float = 7
             keep[run] = True
             first = run[0]
     return keep
+
+
+# ----------------------------------------------------------------------------- depth along a track
+
+
+def smooth_hand_depth(z: np.ndarray, valid: np.ndarray, sigma_frames: float, median_frames: int = 5) -> np.ndarray:
+    """Temporal smoothing of the hand's distance along a track, keeping its shape in depth.
+
+    The hand's depth is the least certain part of a monocular lift (it comes from the apparent
+    size of the hand, which the 2D keypoints' noise and the detector's shape changes make jump
+    from frame to frame), while a hand moves a few centimetres a frame at most. The palm's
+    depth (median of wrist and knuckles) is filtered in log space within each run of valid
+    frames, first by a running median of `median_frames` (outliers) then by a Gaussian of
+    `sigma_frames`; every keypoint's depth is scaled by the same per-frame factor.
+
+    Args:
+        z: (T, 21) keypoint depths, metres.
+        valid: (T,) bool.
+        sigma_frames: Gaussian width, frames (0: no Gaussian).
+        median_frames: running-median window, frames (1 or less: none).
+
+    Returns:
+        (T, 21) depths.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    palm = np.median(z[:, [WRIST, *PALM_KNUCKLES]], axis=1)
+    ok = valid & np.isfinite(palm) & (palm > 1e-3)
+    if not ok.any():
+        return z
+    log_z = np.log(np.where(ok, palm, 1.0))
+    out = log_z.copy()
+    half = max(0, int(median_frames) // 2)
+    if half:
+        run = np.cumsum(~ok)
+        for t in np.flatnonzero(ok):
+            lo, hi = max(0, t - half), min(len(ok), t + half + 1)
+            sel = np.arange(lo, hi)
+            sel = sel[ok[sel] & (run[sel] == run[t])]
+            out[t] = np.median(log_z[sel])
+    if sigma_frames > 0:
+        out = smooth_valid(out, ok, sigma_frames)
+    factor = np.where(ok, np.exp(out - log_z), 1.0)
+    return z * factor[:, None]
+
+
+def smooth_valid(x: np.ndarray, valid: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing along time (axis 0) that averages only valid frames of the same run."""
+    T = len(x)
+    radius = max(1, int(round(3 * sigma)))
+    offsets = np.arange(-radius, radius + 1)
+    weights = np.exp(-0.5 * (offsets / sigma) ** 2)
+    run = np.cumsum(~valid)  # frames of one valid run share a value
+    out = x.copy()
+    for t in np.flatnonzero(valid):
+        acc = np.zeros_like(x[t])
+        total = 0.0
+        for o, w in zip(offsets, weights):
+            s = t + o
+            if 0 <= s < T and valid[s] and run[s] == run[t]:
+                acc += w * x[s]
+                total += w
+        out[t] = acc / total
+    return out

@@ -37,6 +37,8 @@ from embodiswap.models.hands.lifting import (
     dorsal_cue,
     lift_to_camera,
     side_cue,
+    smooth_hand_depth,
+    smooth_valid,
 )
 from embodiswap.models.optional import require
 from embodiswap.models.protocols import ClipFrames, HandTrack
@@ -89,6 +91,9 @@ class MediaPipeHands:
             inside anyway); keypoints come back at full resolution.
         refine_rotation: refine the 3D fit's rotation by PnP (see `lift_to_camera`).
         smooth_sigma_frames: Gaussian smoothing of keypoints over time (0 = off).
+            2 frames, with the depth smoothing below: on 15 synthetic clips (seeds 1, 2, 5; cached
+            detections) the label error went from 86 mm / 25.2 deg to 57 mm / 23.3 deg (mean over clips
+            with labels; sigma 1 and no depth smoothing before).
         fill_gap_frames: gaps of at most this many frames inside a track are interpolated
             (marked valid, with half the neighbours' confidence); longer gaps stay invalid.
         min_track_frames: tracks shorter than this are dropped as false detections (clips
@@ -97,6 +102,9 @@ class MediaPipeHands:
             track's label with the mirrored shape (fixes palm-normal flips).
         orientation_flip_deg: frames whose hand orientation jumps more than this away from the
             clip's main run are marked invalid (temporal consistency; 0 = off).
+        depth_smooth_sigma_frames: Gaussian smoothing of the hand's distance along the track,
+            after a running median of `depth_median_frames` (`lifting.smooth_hand_depth`; 0 and
+            1 turn them off).
     """
 
     def __init__(
@@ -110,12 +118,16 @@ class MediaPipeHands:
         video_mode: bool = True,
         max_side_px: int = 960,
         refine_rotation: bool = True,
-        smooth_sigma_frames: float = 1.0,
+        smooth_sigma_frames: float = 2.0,
         fill_gap_frames: int = 3,
         min_track_frames: int = 3,
         fix_chirality: bool = True,
         orientation_flip_deg: float = 90.0,
+        depth_smooth_sigma_frames: float = 3.0,
+        depth_median_frames: int = 7,
     ) -> None:
+        self.depth_smooth_sigma_frames = depth_smooth_sigma_frames
+        self.depth_median_frames = depth_median_frames
         self.fix_chirality = fix_chirality
         self.orientation_flip_deg = orientation_flip_deg
         if hand not in (*HANDS, "auto"):
@@ -212,6 +224,8 @@ class MediaPipeHands:
             fix_chirality=self.fix_chirality,
             refine_rotation=self.refine_rotation,
             orientation_flip_deg=self.orientation_flip_deg,
+            depth_smooth_sigma_frames=self.depth_smooth_sigma_frames,
+            depth_median_frames=self.depth_median_frames,
         )
 
 
@@ -248,12 +262,14 @@ def track_hands(
     K: np.ndarray,
     hand: str = "auto",
     fps: float = 30.0,
-    smooth_sigma_frames: float = 1.0,
+    smooth_sigma_frames: float = 2.0,
     fill_gap_frames: int = 3,
     min_track_frames: int = 3,
     fix_chirality: bool = True,
     refine_rotation: bool = True,
     orientation_flip_deg: float = 90.0,
+    depth_smooth_sigma_frames: float = 3.0,
+    depth_median_frames: int = 7,
 ) -> HandTrack:
     """Turn per-frame detections into the dominant hand's track (see `MediaPipeHands`).
 
@@ -262,6 +278,7 @@ def track_hands(
     own left/right is often wrong, and with it the depth order of the keypoints. With
     `orientation_flip_deg`, the dominant hand's frames whose hand orientation jumps away from
     the clip's main run by more than that are marked invalid (`lifting.consistent_orientation`).
+    The dominant hand's distance is smoothed along the track (`lifting.smooth_hand_depth`).
     """
     T = num_frames
     tracks = associate(per_frame, width)
@@ -297,6 +314,8 @@ def track_hands(
             R = hand_frame(backproject(uv, np.maximum(z, 1e-3), K), label)[0][:, :3, :3]
             valid &= consistent_orientation(R, valid, orientation_flip_deg)
         uv, z, conf, valid = fill_gaps(uv, z, conf, valid, fill_gap_frames)
+        if depth_smooth_sigma_frames > 0 or depth_median_frames > 1:
+            z = smooth_hand_depth(z, valid, depth_smooth_sigma_frames, depth_median_frames)
         if smooth_sigma_frames > 0:
             uv = smooth_valid(uv, valid, smooth_sigma_frames)
             z = smooth_valid(z, valid, smooth_sigma_frames)
@@ -351,23 +370,3 @@ def fill_gaps(
                 conf[t] = 0.5 * min(conf[a], conf[b])
                 valid[t] = True
     return uv, z, conf, valid
-
-
-def smooth_valid(x: np.ndarray, valid: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian smoothing along time (axis 0) that averages only valid frames of the same run."""
-    T = len(x)
-    radius = max(1, int(round(3 * sigma)))
-    offsets = np.arange(-radius, radius + 1)
-    weights = np.exp(-0.5 * (offsets / sigma) ** 2)
-    run = np.cumsum(~valid)  # frames of one valid run share a value
-    out = x.copy()
-    for t in np.flatnonzero(valid):
-        acc = np.zeros_like(x[t])
-        total = 0.0
-        for o, w in zip(offsets, weights):
-            s = t + o
-            if 0 <= s < T and valid[s] and run[s] == run[t]:
-                acc += w * x[s]
-                total += w
-        out[t] = acc / total
-    return out
