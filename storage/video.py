@@ -103,7 +103,7 @@ def read_video(
     *,
     folder_fps: float = 30.0,
 ) -> tuple[np.ndarray, float]:
-    """Decode a clip into RGB frames.
+    """Decode a clip into RGB frames (all in memory; `iter_video` streams them).
 
     Args:
         path: a video file (mp4, mov, mkv, ...: whatever PyAV reads), a directory of images
@@ -119,6 +119,30 @@ def read_video(
     Raises:
         SourceError: missing file, unreadable or truncated video, no frames selected.
     """
+    fps, it = iter_video(path, frames, size, folder_fps=folder_fps)
+    return np.stack(list(it)), fps
+
+
+def iter_video(
+    path: str | Path,
+    frames: slice | None = None,
+    size: tuple[int, int] | None = None,
+    *,
+    folder_fps: float = 30.0,
+):
+    """The frames `read_video` returns, one (H, W, 3) uint8 RGB frame at a time.
+
+    A video with a start frame is seeked to the keyframe at or before it and decoded from
+    there, so only the clip's frames (and one group of pictures before them) are decoded.
+
+    Returns:
+        (fps, iterator of frames): the frame rate of the returned frames, and the frames. The
+        iterator raises `SourceError` where `read_video` would (no frames selected, frames of
+        different sizes without ``size``, a truncated video).
+
+    Raises:
+        SourceError: missing file, unreadable video.
+    """
     path = Path(path)
     step = (frames.step or 1) if frames is not None else 1
     if not path.exists():
@@ -128,22 +152,50 @@ def read_video(
         if not files:
             raise SourceError(path, f"folder has no images ({', '.join(IMAGE_SUFFIXES)})", "point --video at a video file or a folder of frames")
         files = files[frames] if frames is not None else files
-        rgb = [read_image(f) for f in files]
+        raw = (read_image(f) for f in files)
         fps = folder_fps / step
     elif path.suffix.lower() in IMAGE_SUFFIXES:
-        rgb = [read_image(path)] if frames is None or list(range(1))[frames] else []
+        raw = iter([read_image(path)] if frames is None or list(range(1))[frames] else [])
         fps = folder_fps
     else:
-        rgb, fps = _decode_av(path, frames)
-    if not rgb:
-        raise SourceError(path, f"no frames selected ({frames})", "choose a frames range inside the clip")
-    shapes = {f.shape for f in rgb}
-    if len(shapes) > 1 and size is None:
-        raise SourceError(path, f"frames have different sizes {sorted(shapes)}", "pass --size WxH to resize them to one size")
-    return np.stack([_resize(f, size) for f in rgb]), float(fps)
+        fps, raw = _open_av(path, frames)
+
+    def frames_out():
+        first = None
+        for f in raw:
+            if first is None:
+                first = f.shape
+            elif f.shape != first and size is None:
+                raise SourceError(path, f"frames have different sizes [{first}, {f.shape}]", "pass --size WxH to resize them to one size")
+            yield _resize(f, size)
+        if first is None:
+            raise SourceError(path, f"no frames selected ({frames})", "choose a frames range inside the clip")
+
+    return float(fps), frames_out()
 
 
-def _decode_av(path: Path, frames: slice | None) -> tuple[list[np.ndarray], float]:
+def _open_av(path: Path, frames: slice | None):
+    """(fps of the kept frames, generator of the kept frames) of a video file."""
+    import av
+
+    try:
+        with av.open(str(path)) as probe:
+            if not probe.streams.video:
+                raise SourceError(path, "has no video stream", "point --video at a file with a video track")
+            s = probe.streams.video[0]
+            rate = float(s.average_rate or s.guessed_rate or 30.0)
+    except (av.error.FFmpegError, OSError) as exc:
+        raise SourceError(
+            path,
+            f"cannot be opened as a video ({exc}); the file is damaged, truncated (an incomplete download or copy) or not a video",
+            "re-download or re-copy the file, or re-encode it with ffmpeg",
+        ) from exc
+    step = (frames.step or 1) if frames is not None else 1
+    return rate / step, _decode_av(path, frames)
+
+
+def _decode_av(path: Path, frames: slice | None):
+    """The kept frames of a video, decoded one by one (from a seek to the start frame's keyframe)."""
     import av
 
     try:
@@ -159,20 +211,30 @@ def _decode_av(path: Path, frames: slice | None) -> tuple[list[np.ndarray], floa
             raise SourceError(path, "has no video stream", "point --video at a file with a video track")
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
-        rate = float(stream.average_rate or stream.guessed_rate or 30.0)
+        rate = stream.average_rate or stream.guessed_rate
         expected = stream.frames or None
         start = (frames.start or 0) if frames is not None else 0
         stop = frames.stop if frames is not None else None
         step = (frames.step or 1) if frames is not None else 1
-        out: list[np.ndarray] = []
+        tb, t0 = stream.time_base, stream.start_time or 0
+        # a start frame: seek to the keyframe at or before it and count frames by their time
+        # stamps from there (from the file's start, frames are counted as they decode)
+        seek = start > 0 and rate is not None and tb is not None
+        if seek:
+            container.seek(t0 + int(math.floor(start / rate / tb)), stream=stream, backward=True, any_frame=False)
         index = -1
         try:
             for frame in container.decode(stream):
-                index += 1
+                if seek:
+                    if frame.pts is None:
+                        continue
+                    index = int(round(float((frame.pts - t0) * tb * rate)))
+                else:
+                    index += 1
                 if stop is not None and index >= stop:
                     break
                 if index >= start and (index - start) % step == 0:
-                    out.append(frame.to_ndarray(format="rgb24"))
+                    yield frame.to_ndarray(format="rgb24")
         except av.error.FFmpegError as exc:
             raise SourceError(path, f"decoding failed after frame {index} ({exc}); the file is damaged or truncated", "re-download or re-encode the video") from exc
     decoded = index + 1
@@ -184,7 +246,6 @@ def _decode_av(path: Path, frames: slice | None) -> tuple[list[np.ndarray], floa
             f"the header says {expected} frames but only {decoded} decode; the file is truncated or damaged",
             "re-download or re-encode the video, or select frames before the damage with --frame-range 0:N (or --frames N)",
         )
-    return out, rate / step
 
 
 # ----------------------------------------------------------------------------- frame ranges
@@ -240,17 +301,40 @@ def read_frame_range(
         SourceError: missing file, an empty or negative range, a range past the video's end
             (the message gives the video's frame count), an unreadable video or frame.
     """
+    stats: dict = {}
+    rgb = np.stack(list(iter_frame_range(path, start, stop, size, frame_files=frame_files, folder_fps=folder_fps, stats=stats)))
+    return FrameRange(rgb=rgb, fps=stats["fps"], source_size=stats["source_size"], decoded=stats["decoded"])
+
+
+def iter_frame_range(
+    path: str | Path,
+    start: int,
+    stop: int,
+    size: tuple[int, int] | None = None,
+    *,
+    frame_files: Sequence[str | Path] | None = None,
+    folder_fps: float | None = None,
+    stats: dict | None = None,
+):
+    """`read_frame_range`'s frames one at a time (a generator): the clip is never whole in memory.
+
+    ``stats`` (a dict) receives ``fps``, ``source_size`` and ``decoded`` (see `FrameRange`) as
+    they become known; all three are there once the generator is exhausted. Raises what
+    `read_frame_range` raises, as the frames are read.
+    """
     path = Path(path)
+    stats = {} if stats is None else stats
     if stop <= start or start < 0:
         raise SourceError(path, f"frame range {start}..{stop} is empty or negative", "give a start frame before the stop frame, counted from 0")
     if not path.exists():
         raise SourceError(path, "video file or frames folder does not exist", "check the dataset root and the video id")
     if path.is_dir():
-        return _read_folder_range(path, start, stop, size, frame_files, folder_fps)
-    return _decode_av_range(path, start, stop, size)
+        yield from _read_folder_range(path, start, stop, size, frame_files, folder_fps, stats)
+    else:
+        yield from _decode_av_range(path, start, stop, size, stats)
 
 
-def _read_folder_range(path: Path, start: int, stop: int, size, frame_files, folder_fps) -> FrameRange:
+def _read_folder_range(path: Path, start: int, stop: int, size, frame_files, folder_fps, stats: dict):
     if folder_fps is None:
         raise SourceError(path, "a folder of frames has no frame rate of its own", "give the frame rate (EPIC: --video-info EPIC_100_video_info.csv)")
     if frame_files is None:
@@ -259,23 +343,25 @@ def _read_folder_range(path: Path, start: int, stop: int, size, frame_files, fol
             raise SourceError(path, f"frames {start}..{stop - 1} asked for, but the folder has only {len(files)} frames",
                               "check the clip's frame range against the folder")
         frame_files = files[start:stop]
-    out = []
-    for f in frame_files:
+    stats["fps"] = float(folder_fps)
+    first = None
+    for n, f in enumerate(frame_files):
         f = Path(f)
         if not f.is_file():
             raise SourceError(f, f"frame file is missing (frames {start}..{stop - 1} of {path.name} asked for; "
                               "a row past the end of the video, or an incomplete extraction)",
                               "check the clip's frame range, or extract the frames again")
         frame = read_image(f)
-        if not out:
-            h0, w0 = frame.shape[:2]
-        out.append(_resize(frame, size))
-    if size is None and len({f.shape for f in out}) > 1:
-        raise SourceError(path, "the frames have different sizes", "give a frame size (--size WxH)")
-    return FrameRange(rgb=np.stack(out), fps=float(folder_fps), source_size=(int(w0), int(h0)), decoded=len(out))
+        if first is None:
+            first = frame.shape
+            stats["source_size"] = (int(frame.shape[1]), int(frame.shape[0]))
+        elif size is None and frame.shape != first:
+            raise SourceError(path, "the frames have different sizes", "give a frame size (--size WxH)")
+        stats["decoded"] = n + 1
+        yield _resize(frame, size)
 
 
-def _decode_av_range(path: Path, start: int, stop: int, size) -> FrameRange:
+def _decode_av_range(path: Path, start: int, stop: int, size, stats: dict):
     import av
 
     try:
@@ -294,6 +380,7 @@ def _decode_av_range(path: Path, start: int, stop: int, size) -> FrameRange:
         tb = stream.time_base
         t0 = stream.start_time or 0
         source_size = (stream.codec_context.width, stream.codec_context.height)
+        stats.update(fps=float(rate), source_size=source_size, decoded=0)
         total = stream.frames or (int(round(float(stream.duration * tb) * float(rate))) if stream.duration else None)
         if total and start >= total:
             raise SourceError(path, f"frames {start}..{stop - 1} asked for, but the video has {total} frames "
@@ -302,11 +389,10 @@ def _decode_av_range(path: Path, start: int, stop: int, size) -> FrameRange:
         target = t0 + int(math.floor(start / rate / tb))
         if start > 0:
             container.seek(target, stream=stream, backward=True, any_frame=False)
-        out: list[np.ndarray] = []
-        decoded = 0
+        kept = 0
         try:
             for frame in container.decode(stream):
-                decoded += 1
+                stats["decoded"] += 1
                 if frame.pts is None:
                     continue
                 index = int(round(float((frame.pts - t0) * tb * rate)))
@@ -314,15 +400,15 @@ def _decode_av_range(path: Path, start: int, stop: int, size) -> FrameRange:
                     continue
                 if index >= stop:
                     break
-                out.append(_resize(frame.to_ndarray(format="rgb24"), size))
+                kept += 1
+                yield _resize(frame.to_ndarray(format="rgb24"), size)
         except av.error.FFmpegError as exc:
-            raise SourceError(path, f"decoding failed near frame {start + len(out)} ({exc}); the file is damaged or truncated",
+            raise SourceError(path, f"decoding failed near frame {start + kept} ({exc}); the file is damaged or truncated",
                               "re-download or re-encode the video") from exc
-    if len(out) < stop - start:
-        have = start + len(out)
+    if kept < stop - start:
+        have = start + kept
         raise SourceError(path, f"frames {start}..{stop - 1} asked for, but the video ends at frame {have - 1 if have else 0} "
                           f"({total or have} frames)", "check the row's frame range against the video (a row past its end)")
-    return FrameRange(rgb=np.stack(out), fps=float(rate), source_size=source_size, decoded=decoded)
 
 
 # ----------------------------------------------------------------------------- intrinsics

@@ -70,11 +70,14 @@ def compute(ctx: StepContext) -> dict:
     src = ctx.job.source
     kind = src["kind"]
     if kind == "dataset":
-        rgb = ctx.read("source/rgb")  # reads every chunk: a corrupt array fails here, alone
-        if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.dtype != np.uint8:
-            raise ValueError(f"source/rgb has shape {rgb.shape} {rgb.dtype}; expected (T, H, W, 3) uint8")
-        if rgb.shape[0] != ctx.clip.info.num_frames:
-            raise ValueError(f"source/rgb has {rgb.shape[0]} frames but the clip says {ctx.clip.info.num_frames}")
+        info = ctx.clip.array_info("source/rgb")
+        shape, dtype = tuple(info["shape"]), info["dtype"]
+        if len(shape) != 4 or shape[-1] != 3 or dtype != "uint8":
+            raise ValueError(f"source/rgb has shape {shape} {dtype}; expected (T, H, W, 3) uint8")
+        if shape[0] != ctx.clip.info.num_frames:
+            raise ValueError(f"source/rgb has {shape[0]} frames but the clip says {ctx.clip.info.num_frames}")
+        for sel in ctx.chunks():  # reads every chunk, one at a time: a corrupt array fails here, alone
+            ctx.read("source/rgb", frames=sel)
         return {}
     if kind == "synthetic":
         from embodiswap.storage.sources import synthetic
@@ -85,12 +88,12 @@ def compute(ctx: StepContext) -> dict:
     if kind == "video":
         from embodiswap.storage.sources import video_source
 
-        video_source.write_clip_arrays(ctx.clip, src)
+        video_source.write_clip_arrays(ctx.clip, src, chunk_frames=ctx.chunk_frames)
         return {}
     if kind == "range":
         from embodiswap.storage.sources import video_source
 
-        return video_source.write_range_arrays(ctx.clip, src)
+        return video_source.write_range_arrays(ctx.clip, src, chunk_frames=ctx.chunk_frames)
     raise ValueError(f"unknown source kind {kind!r}")
 
 

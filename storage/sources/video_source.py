@@ -85,18 +85,90 @@ def clip_entry(video: str, *, intrinsics: str | None, fov_deg: float | None, fra
     return {"clip_id": clip_id_for(path), "source": source, "attrs": attrs.model_dump(mode="json")}
 
 
-def write_clip_arrays(clip: Clip, source: dict[str, Any]) -> None:
-    """Decode the video and write `source/rgb`; the clip's size, K and frame count follow the frames."""
+DEFAULT_CHUNK_FRAMES = 8
+"""Frames decoded and written at a time when the caller does not say (`pipeline.chunk_frames`)."""
+
+
+class _FrameCount(Exception):
+    """The video decoded to another number of frames than the clip expected (`count` decoded)."""
+
+    def __init__(self, count: int) -> None:
+        super().__init__(count)
+        self.count = count
+
+
+def stream_rgb(clip: Clip, frames, num_frames: int, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+               attrs=None) -> tuple[int, int, int]:
+    """Write decoded frames into `source/rgb` chunk by chunk, never holding the clip.
+
+    Args:
+        clip: the clip to write.
+        frames: an iterator of (H, W, 3) uint8 frames.
+        num_frames: how many frames it is expected to give (the clip's T while writing).
+        chunk_frames: frames appended at a time.
+        attrs: called with (W, H) before anything is written; returns more clip attributes to
+            set with the size and T (K for that size, fps).
+
+    Returns:
+        (T, H, W) written.
+
+    Raises:
+        _FrameCount: the iterator gave another number of frames (all of them were read; the
+            old `source/rgb`, if any, is untouched). Whatever the iterator raises.
+    """
+    it = iter(frames)
+    first = next(it, None)
+    if first is None:
+        raise _FrameCount(0)
+    H, W = first.shape[:2]
+    extra = attrs(W, H) if attrs is not None else {}
+    clip.update_attrs(size=[W, H], num_frames=int(num_frames), **extra)
+    count = 1
+    with clip.array_writer("source/rgb", (num_frames, H, W, 3), np.uint8) as w:
+        batch = [first]
+        for frame in it:
+            count += 1
+            if count > num_frames:  # more frames than expected: count them all, write nothing
+                count += sum(1 for _ in it)
+                raise _FrameCount(count)
+            batch.append(frame)
+            if len(batch) >= chunk_frames:
+                w.append(np.stack(batch))
+                batch = []
+        if count != num_frames:
+            raise _FrameCount(count)
+        if batch:
+            w.append(np.stack(batch))
+    return num_frames, H, W
+
+
+def write_clip_arrays(clip: Clip, source: dict[str, Any], chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> None:
+    """Decode the video (from a seek to its first frame) and write `source/rgb` chunk by chunk;
+    the clip's size, K and frame count follow the frames."""
     sl = vio.parse_frames(source.get("frames"))
     size = tuple(source["size"]) if source.get("size") else None
-    rgb, fps = vio.read_video(source["path"], sl, size)
-    T, H, W = rgb.shape[:3]
     src_size = tuple(source["source_size"]) if source.get("source_size") else None
-    K = vio.read_intrinsics(source.get("intrinsics"), width=W, height=H,
-                            fov_deg=source.get("fov_deg") or (None if source.get("intrinsics") else 90.0), source_size=src_size)
-    # The probe's frame count can differ from what decodes (a short last GOP): the frames decide.
-    clip.update_attrs(K=np.asarray(K).tolist(), size=[W, H], num_frames=int(T), fps=float(fps))
-    clip.write_array("source/rgb", rgb)
+    fps_box: dict = {}
+
+    def attrs(W: int, H: int) -> dict:
+        K = vio.read_intrinsics(source.get("intrinsics"), width=W, height=H,
+                                fov_deg=source.get("fov_deg") or (None if source.get("intrinsics") else 90.0), source_size=src_size)
+        return {"K": np.asarray(K).tolist(), "fps": float(fps_box["fps"])}
+
+    expected = int(clip.info.num_frames)
+    for _ in range(2):
+        fps, frames = vio.iter_video(source["path"], sl, size)
+        fps_box["fps"] = fps
+        try:
+            stream_rgb(clip, frames, expected, chunk_frames, attrs)
+            return
+        except _FrameCount as exc:
+            # The probe's frame count can differ from what decodes (a short last GOP): the frames
+            # decide, so the clip is decoded again with the count it has
+            if exc.count == 0:
+                raise vio.SourceError(source["path"], f"no frames selected ({sl})", "choose a frames range inside the clip") from None
+            expected = exc.count
+    raise vio.SourceError(source["path"], "decodes to a different number of frames each time", "re-encode the video")
 
 
 # ----------------------------------------------------------------------------- frame ranges of long videos
@@ -198,8 +270,8 @@ def error_entry(clip_id: str, problem: str, fix: str, *, action: str, hand: str,
             "attrs": attrs.model_dump(mode="json")}
 
 
-def write_range_arrays(clip: Clip, source: dict[str, Any]) -> dict[str, Any]:
-    """Decode only the clip's frames (a seek) and write `source/rgb`; returns what it cost.
+def write_range_arrays(clip: Clip, source: dict[str, Any], chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> dict[str, Any]:
+    """Decode only the clip's frames (a seek) and write `source/rgb` chunk by chunk; returns what it cost.
 
     Raises:
         SourceError: the clip's recorded source error, or what decoding found (missing file,
@@ -209,11 +281,16 @@ def write_range_arrays(clip: Clip, source: dict[str, Any]) -> dict[str, Any]:
         raise vio.SourceError(None, source["error"]["problem"], source["error"]["fix"])
     size = tuple(source["size"]) if source.get("size") else None
     files = range_frame_files(source) if source["layout"] == "frames" else None
-    got = vio.read_frame_range(source["path"], int(source["start"]), int(source["stop"]), size, frame_files=files,
-                               folder_fps=source.get("fps"))
-    T, H, W = got.rgb.shape[:3]
-    K = vio.scale_intrinsics(np.asarray(source["K"], dtype=np.float64), tuple(source["K_size"]), (W, H))
-    fps = float(source.get("fps") or got.fps)
-    clip.update_attrs(K=K.tolist(), size=[W, H], num_frames=int(T), fps=fps)
-    clip.write_array("source/rgb", got.rgb)
-    return {"ingest_decoded_frames": got.decoded}
+    start, stop = int(source["start"]), int(source["stop"])
+    stats: dict = {}
+    frames = vio.iter_frame_range(source["path"], start, stop, size, frame_files=files, folder_fps=source.get("fps"), stats=stats)
+
+    def attrs(W: int, H: int) -> dict:
+        K = vio.scale_intrinsics(np.asarray(source["K"], dtype=np.float64), tuple(source["K_size"]), (W, H))
+        return {"K": K.tolist(), "fps": float(source.get("fps") or stats["fps"])}
+
+    try:  # the range's frames are exactly stop - start, or the reader raises
+        stream_rgb(clip, frames, stop - start, chunk_frames, attrs)
+    except _FrameCount as exc:  # pragma: no cover - iter_frame_range gives stop - start frames or raises
+        raise vio.SourceError(source["path"], f"frames {start}..{stop - 1} decoded to {exc.count} frames", "re-encode the video") from None
+    return {"ingest_decoded_frames": stats["decoded"]}
