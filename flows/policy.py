@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from embodiswap.models.policy.augment import AugmentSettings
 from embodiswap.models.policy.backbones import BACKBONES, TABLE_I
@@ -75,6 +75,10 @@ class TrainRequest(BaseModel):
     """V-JEPA: which encoder of the checkpoint file (the context encoder the predictor was trained with, by default)."""
     inputs: Literal["paper", "none", "all"] = "paper"
     """Extra probe inputs: the paper's per-action proprioception/location table, none (placeholders, as in the backbone comparison), or all (proprioception for every action, place included; location as the paper's table)."""
+    location_frame: Literal["camera", "gripper"] = "camera"
+    """The frame of the probe's location token: camera (the paper's l_0, as stored) or gripper (the same point in the current gripper frame, the frame of the label's translation)."""
+    location_unit_m: float = Field(1.0, gt=0.0)
+    """The probe's location token reads the point in units of this many metres (0.1: decimetres; see models.policy.probe.ActionInputs)."""
     probe_dim: int = 384
     """Width of the attention probe."""
     held_out: float = 0.2
@@ -100,7 +104,7 @@ def probe_inputs(req: TrainRequest) -> ActionInputs:
     """The probe's extra inputs for the request."""
     if req.inputs == "none":
         return NO_EXTRA_INPUTS
-    paper = action_inputs(req.action)
+    paper = action_inputs(req.action).model_copy(update={"location_frame": req.location_frame, "location_unit_m": req.location_unit_m})
     return paper.model_copy(update={"proprio": InputMode.USE}) if req.inputs == "all" else paper
 
 
@@ -375,7 +379,7 @@ def evaluate_run(data: str, model_dir: str, batch_size: int = 32, device: str = 
         f"Training clips: {len(split['train'])}, {len(train_labels)} frames (the train-mean baseline's labels).",
         f"Rotation: '6D L1' is the mean absolute error over the 6 rotation numbers (unitless, the paper's likely metric); "
         f"'deg' is the mean geodesic angle. Model: {loaded['loaded']}, epoch {loaded['epoch']}, train {info['train']}, "
-        f"proprio {info['proprio']}, location {info['location']}; backbone weights: "
+        f"proprio {info['proprio']}, location {info['location']} ({info.get('location_frame', 'camera')} frame); backbone weights: "
         f"{'pretrained (' + str(info['weights']) + ')' if info['pretrained'] else 'random weights'}; data: "
         f"{'synthetic' if synthetic else 'real'}.",
     ])

@@ -71,6 +71,10 @@ class ZeroShotSettings(BaseModel):
     """What is trained: predictor+probe (the paper's robot recipe; the encoder is frozen) or probe."""
     inputs: str = "all"
     """Probe inputs: all (proprioception for every action, place included), paper (the paper's table: none for place), none."""
+    location_frame: str = "gripper"
+    """The probe's location token (place, pour): in the current gripper frame, the frame of the label's translation (camera: the paper's l_0 as stored)."""
+    location_unit_m: float = 0.1
+    """Units of the location token, metres (0.1: decimetres, so the point's variation is not lost beside the layer's bias)."""
     held_out: float = 0.2
     """Fraction of each action's clips held out of training for the forecasting errors."""
     threads: int = 1
@@ -193,7 +197,8 @@ def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
 
     out = s.model_dir(action, variant)
     req = TrainRequest(data=str(s.data), action=action, out=str(out), backbone=s.backbone, images=VARIANTS[variant],
-                       inputs=s.inputs, held_out=s.held_out, threads=s.threads, device=s.device)
+                       inputs=s.inputs, location_frame=s.location_frame,
+                       location_unit_m=s.location_unit_m, held_out=s.held_out, threads=s.threads, device=s.device)
     settings = TrainSettings(epochs=s.epochs, batch_size=s.batch_size, lr=s.lr, train=s.train)
     stage = _Stage(s, f"train-{action}-{variant}", run_key([ZERO_SHOT_VERSION, req.model_dump(), settings.model_dump()]))
     model = out / "model.pt"

@@ -120,6 +120,7 @@ class Policy(nn.Module):
             "train": self.train_part,
             "proprio": self.inputs.proprio.value,
             "location": self.inputs.location.value,
+            "location_frame": self.inputs.location_frame,
             "parameters": total,
             "trainable_parameters": trainable,
         }

@@ -18,6 +18,7 @@ policy learns to tolerate an estimate instead of memorising one fixed noise draw
 from __future__ import annotations
 
 from enum import Enum
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -44,6 +45,16 @@ class ActionInputs(BaseModel):
         location: "use" the action location, a "placeholder", or a "noisy" one.
         location_noise_m: standard deviation of the noise added to each location coordinate in
             training, metres (only with location = "noisy").
+        location_frame: the frame the location token is given in: "camera" (as the dataset stores
+            it, the paper's l_0) or "gripper" (the same point in the current gripper frame,
+            inv(p_0) @ l_0, computed from the proprioception even when its own token is a
+            placeholder). The label's translation is in the current gripper frame, so a target in
+            that frame maps almost linearly onto it; from the camera frame the probe has to learn
+            the rotation by the gripper pose itself.
+        location_unit_m: the location token reads the point in units of this many metres (0.1:
+            decimetres). The linear layer's default initialisation gives its bias about 0.6 and
+            each weight about 0.6, so a point of 0.2 m moves the token by a fifth of its bias and
+            the probe is slow to see it; in decimetres the point's own variation leads.
     """
 
     model_config = ConfigDict(frozen=True)
@@ -51,6 +62,8 @@ class ActionInputs(BaseModel):
     proprio: InputMode = Field(InputMode.USE, description="'use' the gripper pose or a 'placeholder'")
     location: InputMode = Field(InputMode.USE, description="'use', 'placeholder' or 'noisy' location")
     location_noise_m: float = Field(0.02, ge=0.0, description="training noise on the location, std in metres (noisy mode)")
+    location_frame: Literal["camera", "gripper"] = Field("camera", description="location token in the camera frame or the current gripper frame")
+    location_unit_m: float = Field(1.0, gt=0.0, description="the location token reads the point in units of this many metres")
 
     def model_post_init(self, __context) -> None:
         if self.proprio is InputMode.NOISY:
@@ -171,7 +184,7 @@ class AttentionProbe(nn.Module):
         Args:
             tokens: (B, N, token_dim) backbone tokens.
             proprio: (B, 4, 4) current gripper pose in the camera frame (metres); may be None when
-                `inputs.proprio` is "placeholder".
+                `inputs.proprio` is "placeholder" and the location is not taken in the gripper frame.
             location: (B, 3) action location in the camera frame (metres); may be None when
                 `inputs.location` is "placeholder".
             inputs: the action's input modes.
@@ -182,7 +195,7 @@ class AttentionProbe(nn.Module):
         b = tokens.shape[0]
         x = self.token_proj(tokens) + self.type_embed[0]  # (B, N, dim)
         p = self._proprio_token(proprio, inputs, b, x) + self.type_embed[1]  # (B, 1, dim)
-        loc = self._location_token(location, inputs, b, x) + self.type_embed[2]  # (B, 1, dim)
+        loc = self._location_token(location, inputs, b, x, proprio) + self.type_embed[2]  # (B, 1, dim)
         extra = torch.cat([p, loc], dim=1)  # (B, 2, dim)
         q = self.queries.expand(b, -1, -1)  # (B, Q, dim)
         kv = torch.cat([x, extra], dim=1)  # (B, N + 2, dim)
@@ -205,7 +218,7 @@ class AttentionProbe(nn.Module):
         flat = proprio.reshape(b, 16)[:, : self.settings.proprio_numbers].to(like.dtype)
         return self.proprio_proj(flat).unsqueeze(1)
 
-    def _location_token(self, location, inputs: ActionInputs, b: int, like: torch.Tensor) -> torch.Tensor:
+    def _location_token(self, location, inputs: ActionInputs, b: int, like: torch.Tensor, proprio=None) -> torch.Tensor:
         if inputs.location is InputMode.PLACEHOLDER:
             return self.location_placeholder.expand(b, -1, -1).to(like.dtype)
         if location is None:
@@ -213,6 +226,14 @@ class AttentionProbe(nn.Module):
         location = location.to(like.dtype)
         if inputs.location is InputMode.NOISY and self.training:
             location = location + inputs.location_noise_m * torch.randn_like(location)
+        if inputs.location_frame == "gripper":
+            if proprio is None:
+                raise ValueError("the probe takes the location in the gripper frame but got no proprioception (pass proprio (B, 4, 4))")
+            T = proprio.to(like.dtype)
+            # inv(T) @ l for a rigid T: R^T (l - t), batched: (B, 3)
+            location = torch.einsum("bji,bj->bi", T[:, :3, :3], location - T[:, :3, 3])
+        if inputs.location_unit_m != 1.0:
+            location = location / inputs.location_unit_m
         return self.location_proj(location).unsqueeze(1)
 
 

@@ -33,7 +33,7 @@ from embodiswap.robots.geometry import invert_pose, make_T, matrix_from_quat, qu
 from embodiswap.robots.sim.actions import Action
 from embodiswap.robots.sim.scene import HIDDEN, TABLE_Z
 
-SIM_VERSION = "3"
+SIM_VERSION = "4"
 """Changes whenever a task's physics, controller or criterion would give another outcome (cached rollouts rerun)."""
 
 SIM_DT = 1.0 / 240.0
@@ -87,8 +87,24 @@ class SimTask:
     def __init__(self, act: Action, builder, rng: np.random.Generator) -> None:
         self.act, self.b, self.rng = act, builder, rng
         self.pb, self.client = builder.pb, builder.client
+        first = self.pb.getNumBodies(physicsClientId=self.client)
         self.table = self._static_box((1.6, 0.8, 0.02), make_T(t=[0.0, 0.3, TABLE_Z - 0.02]))
         self.build()
+        self._hide_from_camera(first)
+
+    def _hide_from_camera(self, first: int) -> None:
+        """Make the bodies this task added (collision shapes only) invisible to the renderer.
+
+        PyBullet draws a body without a visual shape from its collision shapes, with a default
+        checker texture; the camera would see a checkered table, disc, vessel or cup over the
+        scene's own flat-coloured visuals, which the demonstrations (rendered without these
+        bodies) never show. An alpha of 0 makes TinyRenderer skip them.
+        """
+        pb, c = self.pb, self.client
+        for i in range(first, pb.getNumBodies(physicsClientId=c)):
+            body = pb.getBodyUniqueId(i, physicsClientId=c)
+            for link in range(-1, pb.getNumJoints(body, physicsClientId=c)):
+                pb.changeVisualShape(body, link, rgbaColor=[1.0, 1.0, 1.0, 0.0], physicsClientId=c)
 
     # -- helpers -----------------------------------------------------------------------------
 

@@ -46,6 +46,35 @@ def test_paper_input_table():
         ActionInputs(proprio="noisy")
 
 
+def test_location_in_the_gripper_frame():
+    """location_frame="gripper" feeds inv(p_0) @ l_0 (in location_unit_m units): the same output
+    as a camera-frame probe fed that point by hand, and it follows the gripper's pose even when
+    the proprioception token itself is a placeholder."""
+    from embodiswap.robots.geometry import make_T, rot_axis
+
+    b = batch()
+    for k in range(4):  # proper rotations, so inv(T) is R^T (l - t)
+        b["proprio"][k] = torch.as_tensor(make_T(rot_axis(np.array([1.0, 2.0, k + 0.5]), 0.3 + k), [0.1 * k, -0.2, 0.5]),
+                                          dtype=torch.float32)
+    grip = ActionInputs(proprio="placeholder", location="use", location_frame="gripper", location_unit_m=0.1)
+    cam = ActionInputs(proprio="placeholder", location="use")
+    torch.manual_seed(0)
+    p_grip = build_policy("vjepa-tiny", grip, allow_random=True, probe=SMALL_PROBE).eval()
+    torch.manual_seed(0)
+    p_cam = build_policy("vjepa-tiny", cam, allow_random=True, probe=SMALL_PROBE).eval()
+    T = b["proprio"].double()
+    by_hand = torch.einsum("bij,bj->bi", torch.linalg.inv(T), torch.cat([b["location"].double(), torch.ones(4, 1, dtype=torch.float64)], 1))
+    with torch.no_grad():
+        out = p_grip(b["frames"], b["proprio"], b["location"])
+        ref = p_cam(b["frames"], b["proprio"], (by_hand[:, :3] / 0.1).float())
+        moved = b["proprio"].clone()
+        moved[:, :3, 3] += 0.05
+        assert not torch.allclose(p_grip(b["frames"], moved, b["location"]), out), "the gripper pose must move the location token"
+    torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="gripper frame"):
+        p_grip(b["frames"], None, b["location"])
+
+
 @pytest.mark.parametrize("action", ["open", "pour", "place"])
 def test_input_modes(action):
     torch.manual_seed(0)
