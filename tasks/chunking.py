@@ -9,10 +9,15 @@ at a time. How a backend is fed depends on how far in time it looks (its reach):
   (GrabCut's majority vote over a frame's two neighbours: 1; temporal inpainting's sources
   within ``max_offset_frames``: 60): the backend is called on the chunk plus ``reach`` frames
   of context on each side, and only the chunk's frames are kept. Windows span at least
-  ``reach`` frames of their own, so the context at most doubles the work. GrabCut is exact;
-  temporal inpainting fills each frame from the same source frames, but the homography of a
-  pair may be computed in the other direction (and inverted) than in a whole-clip call, a
-  floating-point difference that moves a few filled pixels by a grey level or so.
+  ``reach`` frames of their own, so the context at most triples the work (and a clip that fits
+  in one window, at most ``chunk + 2 reach`` frames, is one call). GrabCut is exact but for
+  its own run-to-run spread (its k-means starts from OpenCV's global RNG, so two whole-clip
+  calls differ in a few pixels too). Temporal inpainting fills each frame from the same
+  source frames, but the homography of a pair may be solved the other way round (and
+  inverted) than in a whole-clip call, which can move a filled pixel by a grey level or so.
+  The stated tolerances are tested in tests/tasks/test_stream_chunks.py. A window holds at
+  most ``chunk + 2 reach`` frames: bounded, but for temporal inpainting at 1080p (reach 60)
+  that is up to 180 frames.
 - ``"clip"``: the backend tracks over the whole clip (MediaPipe's tracker and its dominant-hand
   decision, visual odometry, the hand-anchored depth plane interpolated between hand frames):
   it gets the whole clip through lazy readers (`Clip.frames`), so it sees every frame while
@@ -58,8 +63,11 @@ def plan_for(stage: str, name: str, backend: Any = None) -> Plan:
 def windows(T: int, chunk_frames: int, plan: Plan) -> list[tuple[slice, slice]]:
     """(input frames, output frames) of each call: consecutive output chunks of at least
     ``chunk_frames`` (and, for a window plan, at least ``reach``) frames, each read with
-    ``reach`` frames of context on both sides (clipped to the clip)."""
+    ``reach`` frames of context on both sides (clipped to the clip); one call for the whole clip
+    when it is no longer than one window."""
     step = max(1, chunk_frames, plan.reach if plan.mode == "window" else 0)
+    if plan.mode == "window" and T <= step + 2 * plan.reach:  # one window holds the clip: no context to repeat
+        return [(slice(0, T), slice(0, T))]
     out = []
     for a in range(0, T, step):
         b = min(a + step, T)

@@ -95,6 +95,9 @@ def test_windows_cover_every_frame_once_with_context():
     for plan in (Plan("frame"), Plan("window", 1), Plan("window", 5)):
         for n in (1, 4, 7, 30):
             got = windows(T, n, plan)
+            if plan.mode == "window" and T <= max(n, plan.reach) + 2 * plan.reach:
+                assert got == [(slice(0, T), slice(0, T))]
+                continue
             kept = np.concatenate([np.arange(k.start, k.stop) for _, k in got])
             assert kept.tolist() == list(range(T))
             for win, keep in got:
@@ -106,3 +109,49 @@ def test_chunk_frames_is_a_validated_setting():
     with pytest.raises(ValueError):
         PipelineSettings.model_validate({"pipeline": {"chunk_frames": 0}})
     assert PipelineSettings.model_validate({"pipeline": {"chunk_frames": 3}}).pipeline.chunk_frames == 3
+
+
+def rerun_step(ds: Dataset, cid: str, step: str, tmp: Path, chunk_frames: int, **backend) -> np.ndarray:
+    """One step of a copy of a finished dataset, again with another backend and chunk size."""
+    import shutil
+
+    copy = tmp / f"{step}-{chunk_frames}.zarr"
+    shutil.copytree(ds.path, copy)
+    settings = PipelineSettings.model_validate({**PipelineSettings().model_dump(), step: backend,
+                                                "pipeline": {"chunk_frames": chunk_frames}})
+    mod = step_module(step)
+    job = StepJob(dataset=str(copy), clip_id=cid, step=step, key=f"{step}-test-{chunk_frames}",
+                  settings=settings.model_dump(mode="json"))
+    run_step(job, mod.compute, mod.OUTPUTS)
+    return Dataset.open(copy).clip(cid)
+
+
+def test_grabcut_windows_match_within_its_own_run_to_run_spread(runs, tmp_path):
+    """GrabCut votes over a frame's two neighbours: chunks get one frame of context on each
+    side. GrabCut itself is not repeatable to the pixel (its k-means starts from OpenCV's global
+    RNG, so two whole-clip calls in one process differ in a few pixels), so the stated tolerance
+    is that of two whole-clip calls: IoU of every frame's mask at least 0.98."""
+    ds4, cid, _ = runs[4]
+    whole = rerun_step(ds4, cid, "segment", tmp_path, FRAMES, name="grabcut")
+    for n in (4, 7):
+        part = rerun_step(ds4, cid, "segment", tmp_path, n, name="grabcut")
+        for name in ("segment/mask", "segment/dominant_mask"):
+            a, b = part.read_array(name), whole.read_array(name)
+            inter, union = (a & b).sum(axis=(1, 2)), (a | b).sum(axis=(1, 2))
+            iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+            assert iou.min() >= 0.98, (name, n, iou.round(3).tolist())
+
+
+def test_temporal_inpainting_windows_match_within_a_grey_level(runs, tmp_path):
+    """Temporal inpainting fills a frame from frames at most `max_offset_frames` away (2 here, so
+    12 frames make several windows): each chunk gets that many frames of context on each side.
+    It fills from the same frames; a pair's homography may be solved the other way round and
+    inverted, so a filled pixel may move by a grey level or so: the stated tolerance is at most
+    0.1% of the pixels off by more than 2 grey levels, none by more than 64."""
+    ds4, cid, _ = runs[4]
+    opts = {"name": "temporal", "options": {"max_offset_frames": 2}}
+    whole = rerun_step(ds4, cid, "inpaint", tmp_path, FRAMES, **opts).read_array("inpaint/rgb").astype(np.int16)
+    for n in (4, 7):
+        part = rerun_step(ds4, cid, "inpaint", tmp_path, n, **opts).read_array("inpaint/rgb").astype(np.int16)
+        diff = np.abs(part - whole)
+        assert diff.max() <= 64 and (diff > 2).mean() <= 1e-3, (n, int(diff.max()), float((diff > 2).mean()))
