@@ -55,8 +55,10 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-MAX_CLIP_RAW_BYTES = 8 * 2**30
-"""A clip's source frames are decoded whole into memory: more than 8 GiB of raw RGB is refused."""
+MAX_CLIP_RAW_BYTES = 64 * 2**30
+"""The steps stream a clip in chunks of frames (`pipeline.chunk_frames`), so memory no longer
+bounds its length; more than 64 GiB of raw RGB (about 10,000 frames at 1080p) is refused as a
+likely mistake in --frames or --size (the dataset would take hours and tens of GB of disk)."""
 
 
 class RunInputError(ValueError):
