@@ -31,11 +31,12 @@ def contact_sheet(dataset: str | Path, out_png: str | Path, *, frames_per_clip: 
             continue
         T = clip.info.num_frames
         idx = np.linspace(0, T - 1, min(frames_per_clip, T)).round().astype(int)
+        valid_frames = clip.read_array("composite/valid") if clip.has_array("composite/valid") else np.zeros(T, bool)
         tiles = []
-        for t in idx:
+        for t in idx:  # one frame of each array at a time: a tile never needs the clip's images
             src = clip.read_array("source/rgb", frames=slice(t, t + 1))[0]
             comp = clip.read_array("composite/rgb", frames=slice(t, t + 1))[0] if clip.has_array("composite/rgb") else np.zeros_like(src)
-            valid = bool(clip.read_array("composite/valid")[t]) if clip.has_array("composite/valid") else False
+            valid = bool(valid_frames[t])
             h = int(round(src.shape[0] * tile_width / src.shape[1]))
             a = _label(cv2.resize(src, (tile_width, h), interpolation=cv2.INTER_AREA), f"{cid} t={t}")
             b = _label(cv2.resize(comp, (tile_width, h), interpolation=cv2.INTER_AREA), "composite" + ("" if valid else " (invalid)"))

@@ -142,18 +142,11 @@ class StepContext:
     settings: PipelineSettings
     job: StepJob
 
-    @cached_property
+    @property
     def frames(self) -> ClipFrames:
-        """The clip's source frames, intrinsics and ground truth (read lazily) for backends."""
-        info = self.clip.info
-        return ClipFrames(
-            clip_id=self.clip.id,
-            rgb=self.clip.read_array("source/rgb"),
-            K=np.asarray(info.K, dtype=np.float64),
-            fps=float(info.fps),
-            hand=None if info.extra.get("hand_requested") == "auto" else info.hand,
-            annotations=LazyArrays(self.clip, "annotations"),
-        )
+        """The clip's source frames, intrinsics and ground truth for backends: `lazy_frames`
+        (read frame by frame as a backend goes; a step reads chunks with `frames_of`)."""
+        return self.lazy_frames
 
     @property
     def num_frames(self) -> int:
