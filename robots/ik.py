@@ -11,7 +11,9 @@
   restart rounds stop early for a pose far out of reach (`GIVE_UP_POSITION_M`).
 - Joint limits always hold. Every frame gets its position error (m) and orientation error
   (geodesic angle, rad). A frame over a bound, or whose joints jump more than
-  `max_joint_step_rad` from the previous valid frame, is marked invalid with the reason; its
+  `max_joint_step_rad` from the previous valid frame (plus the target's own rotation since that
+  frame: a wrist joint follows a hand that turns 20 degrees in a frame, which is no flip), is
+  marked invalid with the reason; its
   joints are the best attempt, so a renderer can still show it.
 """
 
@@ -55,8 +57,12 @@ def pose_error(T: np.ndarray, T_target: np.ndarray) -> np.ndarray:
     """(..., 2) [position error m, geodesic orientation error rad] between poses (..., 4, 4)."""
     dp = np.linalg.norm(T[..., :3, 3] - T_target[..., :3, 3], axis=-1)
     R = np.swapaxes(T[..., :3, :3], -1, -2) @ T_target[..., :3, :3]
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    return np.stack([dp, np.arccos(cos)], axis=-1)
+    # atan2(sin, cos) rather than arccos(cos): exact to rounding near 0, where the bounds are
+    # (arccos turns a 1e-16 change of the cosine into 1e-9 rad at a 1e-7 rad error)
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    sin = 0.5 * np.linalg.norm(np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                                         R[..., 1, 0] - R[..., 0, 1]], axis=-1), axis=-1)
+    return np.stack([dp, np.arctan2(sin, cos)], axis=-1)
 
 
 @contextmanager
@@ -80,6 +86,100 @@ def torch_threads(n: int = 1):
 GIVE_UP_POSITION_M = 0.05
 """A pose whose best batched solution still misses by more than this is taken as out of reach:
 no further restart rounds are spent on it (the frame is marked invalid with its error)."""
+
+
+class NumpyChain:
+    """Forward kinematics and the geometric Jacobian of the arm chain in numpy (product of exponentials).
+
+    IK calls these thousands of times on one to a few configurations at a time, where
+    pytorch-kinematics' per-call overhead dominates (about 1 ms a call on this 2-core machine
+    against tens of microseconds here). Built from the robot's pytorch-kinematics chain at
+    q = 0: each joint's screw axis in the base frame and the tool pose M, so that
+    T_base_tool(q) = exp([S_0] q_0) ... exp([S_J-1] q_J-1) M; results match the chain's own to
+    rounding (tests/robots/test_ik_numpy_chain.py).
+    """
+
+    def __init__(self, robot: Robot):
+        import torch
+
+        chain = robot.chain
+        J = robot.dof
+        with torch.no_grad():
+            frames = chain.forward_kinematics(torch.zeros(1, J, dtype=torch.float64), end_only=False)
+        self.M = frames[robot.tool_link].get_matrix().numpy()[0].astype(np.float64)
+        self.w = np.zeros((J, 3))  # unit rotation axis (revolute), base frame at q = 0
+        self.p = np.zeros((J, 3))  # a point on it
+        self.v = np.zeros((J, 3))  # translation axis (prismatic)
+        self.revolute = np.zeros(J, dtype=bool)
+        for i, joint in enumerate(robot.arm_joints):
+            W = frames[joint.child].get_matrix().numpy()[0]
+            axis = chain.find_frame(joint.child).joint.axis.detach().cpu().numpy().astype(np.float64)
+            a = W[:3, :3] @ (axis / np.linalg.norm(axis))
+            self.revolute[i] = joint.type != "prismatic"
+            if self.revolute[i]:
+                self.w[i], self.p[i] = a, W[:3, 3]
+            else:
+                self.v[i] = a
+        w = self.w
+        zero = np.zeros(J)
+        self._K = np.stack([np.stack([zero, -w[:, 2], w[:, 1]], -1), np.stack([w[:, 2], zero, -w[:, 0]], -1),
+                            np.stack([-w[:, 1], w[:, 0], zero], -1)], axis=1)  # (J, 3, 3) cross-product matrices
+        self._KK = self._K @ self._K
+
+    def _exp(self, i: int, q: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) the motion of joint i by q (N,), in the base frame at q = 0."""
+        N = len(q)
+        E = np.tile(np.eye(4), (N, 1, 1))
+        if self.revolute[i]:
+            K, KK = self._K[i], self._KK[i]
+            s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
+            R = np.eye(3) + s * K + (1.0 - c) * KK  # Rodrigues
+            E[:, :3, :3] = R
+            E[:, :3, 3] = self.p[i] - R @ self.p[i]  # rotation about the axis through p
+        else:
+            E[:, :3, 3] = q[:, None] * self.v[i]
+        return E
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tool (N, 4, 4) for joints q (N, J)."""
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        P = np.tile(np.eye(4), (len(q), 1, 1))
+        for i in range(q.shape[1]):
+            P = P @ self._exp(i, q[:, i])
+        return P @ self.M
+
+    def fk_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tool poses (N, 4, 4) and geometric Jacobians (N, 6, J): rows 0-2 the tool origin's
+        linear velocity, rows 3-5 the angular velocity, both in the base frame."""
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        N, J = q.shape
+        P = np.tile(np.eye(4), (N, 1, 1))
+        w_now = np.zeros((N, J, 3))
+        p_now = np.zeros((N, J, 3))
+        v_now = np.zeros((N, J, 3))
+        for i in range(J):
+            R, t = P[:, :3, :3], P[:, :3, 3]
+            if self.revolute[i]:
+                w_now[:, i] = R @ self.w[i]
+                p_now[:, i] = R @ self.p[i] + t
+            else:
+                v_now[:, i] = R @ self.v[i]
+            P = P @ self._exp(i, q[:, i])
+        T = P @ self.M
+        Jac = np.zeros((N, 6, J))
+        lin = np.cross(w_now, T[:, None, :3, 3] - p_now)
+        Jac[:, :3] = np.swapaxes(np.where(self.revolute[None, :, None], lin, v_now), 1, 2)
+        Jac[:, 3:] = np.swapaxes(np.where(self.revolute[None, :, None], w_now, 0.0), 1, 2)
+        return T, Jac
+
+
+def numpy_chain(robot: Robot) -> NumpyChain:
+    """The robot's `NumpyChain`, built once and kept on the robot."""
+    c = robot.__dict__.get("_numpy_chain")
+    if c is None:
+        c = NumpyChain(robot)
+        robot.__dict__["_numpy_chain"] = c
+    return c
 
 
 def _wrap_near(q: np.ndarray, ref: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -169,8 +269,7 @@ def _solver(robot: Robot) -> _Solver:
 
 def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, settings: IKSettings) -> np.ndarray:
     """Damped least-squares steps (batched) from q (N, J) towards T_target (N, 4, 4), within limits."""
-    import torch
-
+    chain = numpy_chain(robot)
     q = np.array(q, dtype=np.float64, copy=True)
     lim = robot.joint_limits
     tol = np.array([settings.max_position_error_m, settings.max_orientation_error_rad]) * 0.05
@@ -179,10 +278,7 @@ def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, s
         idx = np.flatnonzero(active)
         if not len(idx):
             break
-        qt = torch.from_numpy(q[idx])
-        with torch.no_grad():
-            J = robot.chain.jacobian(qt).numpy()  # (n, 6, J)
-            T = robot.chain.forward_kinematics(qt).get_matrix().numpy()
+        T, J = chain.fk_jacobian(q[idx])  # (n, 4, 4), (n, 6, J)
         err = pose_error(T, T_target[idx])
         done = (err[:, 0] < tol[0]) & (err[:, 1] < tol[1])
         active[idx[done]] = False
@@ -266,7 +362,7 @@ def solve_poses(
         sol = ik.solve(pk.Transform3d(matrix=torch.from_numpy(T_target[todo])))
         cand = np.clip(sol.solutions.numpy(), lim[:, 0], lim[:, 1])  # (n, M, J)
         with torch.no_grad():
-            Tc = robot.fk(cand.reshape(-1, J)).reshape(len(todo), M, 4, 4)
+            Tc = numpy_chain(robot).fk(cand.reshape(-1, J)).reshape(len(todo), M, 4, 4)
         err = np.nan_to_num(pose_error(Tc, T_target[todo][:, None]), nan=np.inf)
         ok = np.all(err <= bound, axis=-1)
         score = err[..., 0] / bound[0] + err[..., 1] / bound[1]
@@ -281,7 +377,7 @@ def solve_poses(
         pick = np.argmin(score, axis=1)
         q = cand[np.arange(len(todo)), pick]
         q = refine(robot, q, T_target[todo], settings.refine_iterations, settings)
-        e = pose_error(robot.fk(q), T_target[todo])
+        e = pose_error(numpy_chain(robot).fk(q), T_target[todo])
         better = (e[:, 0] / bound[0] + e[:, 1] / bound[1]) < (best_e[todo, 0] / bound[0] + best_e[todo, 1] / bound[1])
         best_q[todo[better]], best_e[todo[better]] = q[better], e[better]
         todo = todo[~np.all(best_e[todo] <= bound, axis=-1)]
@@ -312,7 +408,7 @@ def ik_solutions(robot: Robot, T_base_tool: np.ndarray, starts: int = 64, settin
     )
     cand = np.clip(ik.solve(pk.Transform3d(matrix=torch.from_numpy(T))).solutions.numpy()[0], lim[:, 0], lim[:, 1])
     cand = refine(robot, cand, np.repeat(T, starts, axis=0), settings.refine_iterations, settings)
-    err = np.nan_to_num(pose_error(robot.fk(cand), T), nan=np.inf)
+    err = np.nan_to_num(pose_error(numpy_chain(robot).fk(cand), T), nan=np.inf)
     cand = cand[np.all(err <= bound, axis=-1)]
     out: list[np.ndarray] = []
     for q in cand:
@@ -320,17 +416,30 @@ def ik_solutions(robot: Robot, T_base_tool: np.ndarray, starts: int = 64, settin
             out.append(q)
     return np.array(out).reshape(-1, robot.dof)
 
+def joint_step_bound(settings: IKSettings, T_prev: np.ndarray, T_now: np.ndarray) -> float:
+    """Largest joint change (rad) allowed between two valid frames with targets T_prev, T_now (4, 4).
+
+    `max_joint_step_rad` plus the geodesic angle the target turned between them: the joints
+    must move at least about that much to follow it (a turn about the tool axis is all one
+    wrist joint's), while a flip to another IK branch moves joints by about pi. Without the
+    allowance a hand that turns quickly (13-24 degrees between frames on the kitchen clip)
+    was marked a flip.
+    """
+    return float(settings.max_joint_step_rad + pose_error(T_now, T_prev)[1])
+
+
 def _polish_around(robot: Robot, q_prev: np.ndarray, T_target: np.ndarray, settings: IKSettings,
-                   rng: np.random.Generator, starts: int = 8, spread_rad: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+                   rng: np.random.Generator, starts: int = 8, spread_rad: float = 0.15,
+                   max_step_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The best of `starts` damped least-squares polishes from around q_prev (J,), within a joint
     step of it if any is; returns joints (J,) and error (2,)."""
     lim = robot.joint_limits
     q0 = np.clip(q_prev[None] + rng.normal(0.0, spread_rad, size=(starts, robot.dof)), lim[:, 0], lim[:, 1])
     q0[0] = q_prev
     q = refine(robot, q0, np.repeat(T_target[None], starts, axis=0), 2 * settings.refine_iterations, settings)
-    e = pose_error(robot.fk(q), T_target[None])
+    e = pose_error(numpy_chain(robot).fk(q), T_target[None])
     bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
-    near = np.max(np.abs(q - q_prev), axis=1) <= settings.max_joint_step_rad
+    near = np.max(np.abs(q - q_prev), axis=1) <= (settings.max_joint_step_rad if max_step_rad is None else max_step_rad)
     score = e[:, 0] / bound[0] + e[:, 1] / bound[1] + np.where(np.all(e <= bound, axis=1) & near, 0.0, 1e6)
     k = int(np.argmin(score))
     return q[k], e[k]
@@ -371,6 +480,7 @@ def solve_trajectory(
     ok = np.zeros(n, dtype=bool)
     reason, method = [""] * n, [""] * n
     q_prev: np.ndarray | None = None  # last valid solution
+    t_prev = -1  # its frame
     tracking = False
     seed0 = None if q_init is None else np.asarray(q_init, dtype=np.float64).reshape(1, J)
     rng = np.random.default_rng(settings.seed)
@@ -381,6 +491,7 @@ def solve_trajectory(
             tracking = False
             continue
         q = None
+        step = settings.max_joint_step_rad if q_prev is None else joint_step_bound(settings, T_target[t_prev], T_target[t])
         if q_prev is not None:
             # track from the last good frame, also after frames without a target or a lost frame:
             # the hand has not gone far, and batched restarts cost a hundred times more
@@ -395,14 +506,14 @@ def solve_trajectory(
                     q, e = q3, e3
             if np.any(e > bound):
                 q = refine(robot, q[None], T_target[t][None], settings.refine_iterations, settings)[0]
-                e = pose_error(robot.fk(q)[0], T_target[t])
-            if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad):
+                e = pose_error(numpy_chain(robot).fk(q)[0], T_target[t])
+            if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= step):
                 # a longer polish from the last good frame first: cheap, and it stays on its branch
                 q2 = refine(robot, q_prev[None], T_target[t][None], 2 * settings.refine_iterations, settings)[0]
-                e2 = pose_error(robot.fk(q2)[0], T_target[t])
-                if np.all(e2 <= bound) and np.max(np.abs(q2 - q_prev)) <= settings.max_joint_step_rad:
+                e2 = pose_error(numpy_chain(robot).fk(q2)[0], T_target[t])
+                if np.all(e2 <= bound) and np.max(np.abs(q2 - q_prev)) <= step:
                     q, e = q2, e2
-            if np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= settings.max_joint_step_rad:
+            if np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= step:
                 method[t] = "track"
             elif batch_fallback:
                 q = None  # tracking lost: re-solve with restarts, seeded with the last good frame
@@ -411,7 +522,7 @@ def solve_trajectory(
         if q is None and tracking:
             # right after a valid frame only a solution near it can be valid (a far one is a
             # flip) and the polish from it has failed: polish from a few starts around it
-            q, e = _polish_around(robot, q_prev, T_target[t], settings, rng)
+            q, e = _polish_around(robot, q_prev, T_target[t], settings, rng, max_step_rad=step)
             method[t] = "restarts near"
         if q is None:
             seed = q_prev[None] if q_prev is not None else seed0
@@ -422,12 +533,12 @@ def solve_trajectory(
         if np.any(e > bound):
             reason[t] = (f"IK error {e[0] * 1000:.2f} mm / {np.rad2deg(e[1]):.2f} deg over the bound "
                          f"{bound[0] * 1000:.2f} mm / {settings.max_orientation_error_deg:.2f} deg (target unreachable?)")
-        elif q_prev is not None and (tracking or method[t] == "track") and np.max(np.abs(q - q_prev)) > settings.max_joint_step_rad:
+        elif q_prev is not None and (tracking or method[t] == "track") and np.max(np.abs(q - q_prev)) > step:
             k = int(np.argmax(np.abs(q - q_prev)))
             reason[t] = (f"joint {robot.joint_names[k]!r} jumps {abs(q[k] - q_prev[k]):.3f} from the previous frame "
-                         f"(bound {settings.max_joint_step_rad}): a flip")
+                         f"(bound {step:.3f}: {settings.max_joint_step_rad} + the target's turn): a flip")
         if reason[t]:
             tracking = False
         else:
-            ok[t], q_prev, tracking = True, q, True
+            ok[t], q_prev, t_prev, tracking = True, q, t, True
     return IKResult(joints=joints, error=error, valid=ok, reason=reason, method=method)

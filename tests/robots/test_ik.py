@@ -61,14 +61,34 @@ def test_unreachable_and_missing_frames_are_marked(robots):
 
 
 def test_joint_jump_is_a_flip(robots):
-    """A target that needs a far configuration from the previous frame is refused, with the joint named."""
+    """A target that needs a far configuration from the previous frame is refused, with the joint named:
+    the tool moves 15 cm without turning, so the target's turn allows nothing beyond the bound."""
     robot = robots("ur10_2f85")
     settings = robot.spec.ik.model_copy(update={"max_joint_step_rad": 0.05})
     q0 = robot.sample_joints(1, np.random.default_rng(1), shrink=0.5)[0]
-    q = np.stack([q0, q0 + 0.01, q0 + 0.51])  # then every joint moves 0.5 rad in one frame
-    res = solve_trajectory(robot, robot.fk(q), settings=settings)
+    targets = robot.fk(np.stack([q0, q0 + 0.01, q0 + 0.01]))
+    targets[2, :3, 3] += targets[2, :3, :3] @ np.array([0.0, 0.15, 0.0])
+    res = solve_trajectory(robot, targets, settings=settings)
     assert res.valid[:2].all()
     assert not res.valid[2] and "jumps" in res.reason[2] and "a flip" in res.reason[2]
+    assert np.all(res.error[2] <= BOUND)  # reached, but too far from the previous joints
+
+
+def test_a_wrist_turning_with_the_hand_is_no_flip(robots):
+    """The tool turns 0.5 rad about its own axis in one frame (a hand turning fast): the last wrist
+    joint follows by about that much, over `max_joint_step_rad` (0.35) but explained by the
+    target's own turn, so the frame stays valid; other joints barely move."""
+    from embodiswap.robots.geometry import rot_axis
+
+    robot = robots("ur10_2f85")
+    q0 = robot.sample_joints(1, np.random.default_rng(2), shrink=0.5)[0]
+    targets = robot.fk(np.stack([q0, q0 + 0.01]))
+    turned = targets[1].copy()
+    turned[:3, :3] = turned[:3, :3] @ rot_axis([0.0, 0.0, 1.0], 0.5)  # the tool's z axis: the last joint's
+    res = solve_trajectory(robot, np.concatenate([targets, turned[None]]))
+    assert res.valid.all(), res.reason
+    dq = np.abs(res.joints[2] - res.joints[1])
+    assert dq.max() > robot.spec.ik.max_joint_step_rad and np.argmax(dq) == robot.dof - 1
 
 
 def test_base_link_below_the_root(fixtures, tmp_path):
