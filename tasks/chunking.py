@@ -4,7 +4,7 @@ A step never holds a whole clip of images: it reads, processes and writes `chunk
 at a time. How a backend is fed depends on how far in time it looks (its reach):
 
 - ``"frame"``: each output frame depends on its own input frame only (the ground-truth
-  readers, OpenCV and LaMa inpainting): the backend is called on each chunk alone. Exact.
+  readers, OpenCV, LaMa and OmniEraser inpainting): the backend is called on each chunk alone. Exact.
 - ``"window"``: each output frame depends on input frames at most ``reach`` frames away
   (GrabCut's majority vote over a frame's two neighbours: 1; temporal inpainting's sources
   within ``max_offset_frames``: 60): the backend is called on the chunk plus ``reach`` frames
@@ -39,7 +39,7 @@ import numpy as np
 REACH: dict[str, dict[str, tuple[str, Any]]] = {
     "segment": {"annotations": ("frame", 0), "grabcut": ("window", 1)},
     "depth": {"annotations": ("frame", 0)},
-    "inpaint": {"annotations": ("frame", 0), "opencv": ("frame", 0), "lama": ("frame", 0),
+    "inpaint": {"annotations": ("frame", 0), "opencv": ("frame", 0), "lama": ("frame", 0), "omnieraser": ("frame", 0),
                 "temporal": ("window", "max_offset_frames")},
 }
 
