@@ -10,9 +10,10 @@ Open it only through `Dataset.create` and `Dataset.open`. Writing follows one pr
 a crash at any moment leaves nothing that looks done but is not:
 
 1. optionally ``clip.mark_step(step, key=..., status="running")``;
-2. ``clip.write_array(...)`` for each output array: each array is written whole into a hidden
-   folder beside its place and renamed into place when complete, so readers see the old array
-   or the new one, never a half-written one;
+2. ``clip.write_array(...)`` for each output array (or ``clip.array_writer(...)``, which takes
+   it in pieces of frames, in order, so a long clip is never whole in memory): each array is
+   written into a hidden folder beside its place and renamed into place when complete, so
+   readers see the old array or the new one, never a half-written one;
 3. ``clip.mark_step(step, key=...)`` only after all the step's arrays are written. A step is done
    when its marker says ``done`` with the expected key; anything else must be redone.
 
