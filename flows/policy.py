@@ -188,6 +188,13 @@ def read_clips(data: str, ids: list[str], frames: bool = True, images: str = "co
     return [read_labelled_clip(ds, c, frames=frames, images=images) for c in ids]
 
 
+def label_lookahead_s(clips: list[LabelledClip]) -> float | None:
+    """The labels' look-ahead in seconds (a deployed policy steps at this period), or None when
+    the clips disagree or record none (a mixed dataset: the deployment must be told)."""
+    values = {round(c.lookahead_frames / c.fps, 4) for c in clips if c.lookahead_frames > 0 and c.fps > 0}
+    return values.pop() if len(values) == 1 else None
+
+
 def make_frames(policy: Policy, clips: list[LabelledClip], train: bool, seed: int) -> PolicyFrames:
     """The torch Dataset for a policy's backbone (its input size and kind)."""
     info = policy.backbone.info
@@ -255,6 +262,7 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
 
     train_clips = read_clips(req.data, split["train"], images=req.images)
     held_clips = read_clips(req.data, split["held_out"], images=req.images)
+    config["lookahead_s"] = label_lookahead_s(train_clips + held_clips)
     train_ds = make_frames(policy, train_clips, train=True, seed=settings.seed)
     held_ds = make_frames(policy, held_clips, train=False, seed=settings.seed)
     if len(train_ds) == 0:

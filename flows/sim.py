@@ -68,7 +68,8 @@ def load_policy(spec: str, task: str, device: str = "cpu"):
     if trained_on != task:
         raise SimError(f"{folder} was trained on action {trained_on!r}, not {task!r}: the paper trains one policy per action; "
                        f"pass a model trained with --action {task}")
-    return ModelPolicy(policy, name=str(folder), device=resolve_device(device))
+    dt = config.get("lookahead_s")
+    return ModelPolicy(policy, name=str(folder), device=resolve_device(device), control_dt_s=float(dt) if dt else None)
 
 
 def _recording(path: Path, task: str, policy: str, seed: int, episode):
@@ -140,7 +141,9 @@ def rollout(task: str, policy: str, trials: int = 5, seed: int = 0, max_steps: i
     pol = load_policy(policy, task, device)
     arm = load_robot(robot)
     noise = 0.02 if task == "pour" else 0.0  # the paper's noisy pour location (the labels step's default)
-    settings = EpisodeSettings(size=tuple(size), fps=fps, demo_frames=demo_frames, control_dt_s=control_dt_s(task),
+    # one step spans the look-ahead the model's labels had (its dataset's), else the labels' default
+    dt = getattr(pol, "control_dt_s", None) or control_dt_s(task)
+    settings = EpisodeSettings(size=tuple(size), fps=fps, demo_frames=demo_frames, control_dt_s=dt,
                                location_noise_m=noise)
     frames_all: list[np.ndarray] = []
     results = []

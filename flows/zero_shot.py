@@ -61,7 +61,7 @@ class ZeroShotSettings(BaseModel):
     """The robot the composites show and the simulation drives."""
     backbone: str = "vjepa-tiny"
     """Policy backbone (vjepa-tiny: the V-JEPA architecture at CPU size, random weights)."""
-    epochs: int = 15
+    epochs: int = 30
     """Training epochs per model."""
     batch_size: int = 16
     """Training batch size."""

@@ -45,6 +45,7 @@ class LabelledClip:
             dataset stores a placeholder; see `location_kind`).
         lookahead_frames: the label's look-ahead k in frames.
         location_kind: what `location` holds ("placeholder", "target", "target + noise 0.02 m").
+        fps: the clip's frame rate (the look-ahead in seconds is lookahead_frames / fps).
     """
 
     clip_id: str
@@ -58,6 +59,7 @@ class LabelledClip:
     location: np.ndarray
     lookahead_frames: int
     location_kind: str
+    fps: float = 30.0
 
     @property
     def synthetic(self) -> bool:
@@ -161,6 +163,7 @@ def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True, imag
         location=np.asarray(clip.read_array("labels/location"), dtype=np.float32)[index],
         lookahead_frames=int(attrs.get("labels_lookahead_frames", 0)),
         location_kind=str(attrs.get("labels_location", "placeholder")),
+        fps=float(info.fps),
     )
 
 

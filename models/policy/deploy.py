@@ -24,12 +24,15 @@ class ModelPolicy:
         policy: the trained policy (put in eval mode here).
         name: shown in reports (e.g. the model folder).
         device: where it runs.
-        clip_frames: for video backbones, how many past frames the input holds (0: one frame).
+        control_dt_s: the look-ahead of the labels it learned, seconds: one predicted relative pose
+            spans this long, so the loop steps at this period (None: the caller's default).
     """
 
-    def __init__(self, policy: Policy, name: str = "model", device: str | torch.device = "cpu") -> None:
+    def __init__(self, policy: Policy, name: str = "model", device: str | torch.device = "cpu",
+                 control_dt_s: float | None = None) -> None:
         self.policy = policy.to(device).eval()
         self.name = name
+        self.control_dt_s = control_dt_s
         self.device = torch.device(device)
         info = policy.backbone.info
         if info.input == "features":

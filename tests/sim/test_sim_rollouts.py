@@ -66,6 +66,39 @@ def test_episode_observation_matches_training_inputs(robot):
         ep.close()
 
 
+@pytest.mark.parametrize("task", ["place", "pour"])
+def test_collision_bodies_are_not_drawn(robot, task):
+    """The task's collision-only bodies (table, disc, vessel, cup, pieces) never reach the camera:
+    PyBullet would draw them from their collision shapes with a checker texture over the scene's
+    own visuals, a look the demonstrations never have."""
+    from embodiswap.robots.camera import render
+
+    ep = _episode(robot, task, 3)
+    try:
+        _, _, seg = render(ep.client, ep.camera, ep.T_world_camera(), **ep.lighting)
+        t = ep.task
+        hidden = {t.table, getattr(t, "disc", -2), getattr(t, "vessel", -2), getattr(t, "cup", -2), *getattr(t, "pieces", [])}
+        seen = set(np.unique(seg).tolist())
+        assert not (seen & hidden), f"collision-only bodies drawn: {seen & hidden}"
+        assert len(seen - {-1}) >= 2  # the scene's own visuals are still there
+    finally:
+        ep.close()
+
+
+def test_label_lookahead_of_the_training_clips():
+    """A model records its labels' look-ahead, in seconds, so the closed loop steps at that period."""
+    from embodiswap.flows.policy import label_lookahead_s
+    from embodiswap.storage.policy_data import LabelledClip
+
+    def clip(k, fps):
+        z = np.zeros((0, 3))
+        return LabelledClip("c", "place", "synthetic", np.eye(3), z, z, z, z, z, k, "target", fps)
+
+    assert label_lookahead_s([clip(12, 30.0), clip(24, 60.0)]) == pytest.approx(0.4)
+    assert label_lookahead_s([clip(12, 30.0), clip(6, 30.0)]) is None  # mixed: the caller must choose
+    assert label_lookahead_s([]) is None
+
+
 def test_sim_cli_list_and_rollout(tmp_path):
     exe = [sys.executable, "-m", "embodiswap.flows.cli"]
     out = subprocess.run(exe + ["sim", "list", "--json"], capture_output=True, text=True, timeout=120)

@@ -29,6 +29,8 @@ def test_zero_shot_runs_and_resumes(tmp_path):
     assert "random weights" in (out / "table.md").read_text()
     models = {p: p.stat().st_mtime_ns for p in (out / "models").glob("*/model.pt")}
     assert len(models) == 2
+    for model in models:  # the labels' look-ahead (open: 0.2 s) travels with the model to the closed loop
+        assert json.loads((model.parent / "config.json").read_text())["lookahead_s"] == pytest.approx(0.2)
     trials = sorted((out / "rollouts").rglob("*.json"))
     assert len(trials) == 4
     # a second run with more trials: the models stay, the old trials stay, only the new ones run
