@@ -267,20 +267,35 @@ def _solver(robot: Robot) -> _Solver:
     return s
 
 
+STALL_ITERATIONS = 5
+STALL_GAIN = 0.05
+"""`refine` gives a row up when `STALL_ITERATIONS` steps lowered its error by less than this share."""
+
+
 def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, settings: IKSettings) -> np.ndarray:
-    """Damped least-squares steps (batched) from q (N, J) towards T_target (N, 4, 4), within limits."""
+    """Damped least-squares steps (batched) from q (N, J) towards T_target (N, 4, 4), within limits.
+
+    A row stops when it is within 5% of the error bounds, or when `STALL_ITERATIONS` steps
+    brought its (bound-scaled) error down by less than `STALL_GAIN` (a target out of reach, or
+    a start held at a joint limit: more steps do not bring it in).
+    """
     chain = numpy_chain(robot)
     q = np.array(q, dtype=np.float64, copy=True)
     lim = robot.joint_limits
     tol = np.array([settings.max_position_error_m, settings.max_orientation_error_rad]) * 0.05
     active = np.ones(len(q), dtype=bool)
-    for _ in range(iterations):
+    ref_score = np.full(len(q), np.inf)  # each row's error STALL_ITERATIONS steps ago
+    for it in range(iterations):
         idx = np.flatnonzero(active)
         if not len(idx):
             break
         T, J = chain.fk_jacobian(q[idx])  # (n, 4, 4), (n, 6, J)
         err = pose_error(T, T_target[idx])
         done = (err[:, 0] < tol[0]) & (err[:, 1] < tol[1])
+        if it % STALL_ITERATIONS == 0:
+            score = err[:, 0] / tol[0] + err[:, 1] / tol[1]
+            done |= score > (1.0 - STALL_GAIN) * ref_score[idx]
+            ref_score[idx] = score
         active[idx[done]] = False
         idx, J, T = idx[~done], J[~done], T[~done]
         if not len(idx):

@@ -122,3 +122,26 @@ def test_base_link_below_the_root(fixtures, tmp_path):
         ma = a.render(q[0], 0.0, np.eye(4), T_cam)[2]
         mb = b.render(q[0], 0.0, on_base.T_root_base, T_cam)[2]  # base placed where the URDF puts it
     assert ma.sum() > 100 and np.array_equal(ma, mb)
+
+
+def test_refine_gives_up_on_a_target_out_of_reach(robots):
+    """The polish stops a row whose error no longer falls (a target 3 m away) after a few steps,
+    while a reachable target next to it is still polished to the bounds."""
+    from embodiswap.robots.ik import numpy_chain, refine
+
+    robot = robots("ur10_2f85")
+    q0 = robot.sample_joints(2, np.random.default_rng(5), shrink=0.5)
+    targets = robot.fk(q0 + 0.05)
+    targets[1, :3, 3] += 3.0  # far out of reach
+    chain = numpy_chain(robot)
+    calls = []
+    real = chain.fk_jacobian
+    chain.fk_jacobian = lambda q: (calls.append(len(q)), real(q))[1]
+    try:
+        q = refine(robot, q0, targets, 200, robot.spec.ik)
+    finally:
+        del chain.fk_jacobian
+    err = pose_error(robot.fk(q), targets)
+    assert np.all(err[0] <= BOUND) and err[1, 0] > 1.0
+    assert sum(n == 2 for n in calls) <= 15  # the far row was dropped after a few steps, not 200
+    assert len(calls) < 60
