@@ -5,8 +5,10 @@ is measured on its own inputs where the chain would mix errors, and on the real 
 
 - hands "mediapipe" (hand="auto", the clip's hand not given): detection rate over the frames
   where the hand is in view, 2D keypoint error (all 21 keypoints, and the visible ones), 3D
-  error in the camera frame and wrist-aligned, the dominant hand's side. Baseline: the raw
-  detector (best detection per frame, no tracking, smoothing or gap filling).
+  error in the camera frame and wrist-aligned, the dominant hand's side, and the error of the
+  palm centre's motion over `MOTION_FRAMES` frames (what a relative-pose label measures).
+  Baseline: the raw detector (best detection per frame, no tracking, smoothing or gap
+  filling); for the motion also the tracking without the depth smoothing (keypoint sigma 1).
 - segment "grabcut": mask IoU seeded by the true keypoints and by MediaPipe's. Baseline: the
   seed region alone (hull, bones and forearm band, without GrabCut).
 - inpaint "temporal" against "opencv" (the baseline): PSNR inside the true mask against the
@@ -37,6 +39,15 @@ ACTIONS = os.environ.get("EMBODISWAP_BENCH_PERCEPTION_ACTIONS", "open,close,pour
 LEFT = [a for a in os.environ.get("EMBODISWAP_BENCH_PERCEPTION_LEFT", "open,pour").split(",") if a]
 FRAMES = int(os.environ.get("EMBODISWAP_BENCH_PERCEPTION_FRAMES", 24))
 SIZE = "640x480"
+MOTION_FRAMES = 6
+PALM = [0, 5, 9, 13, 17]
+
+
+def motion_errors_mm(xyz: np.ndarray, valid: np.ndarray, true_xyz: np.ndarray, true_valid: np.ndarray, k: int = MOTION_FRAMES) -> np.ndarray:
+    """|estimated - true| palm-centre displacement from t to t+k (mm) where all four are valid."""
+    p, q = xyz[:, PALM].mean(1), true_xyz[:, PALM].mean(1)
+    ok = valid[:-k] & valid[k:] & true_valid[:-k] & true_valid[k:]
+    return 1000 * np.linalg.norm((p[k:] - p[:-k]) - (q[k:] - q[:-k]), axis=-1)[ok]
 
 
 def psnr(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
@@ -106,6 +117,11 @@ def test_bench_perception_on_synthetic_ground_truth():
         track = track_hands(per_frame, num_frames=T, width=c.size[0], K=c.K, fps=c.fps)
         tot.add("hands_ms", 1000 * (t_detect + time.perf_counter() - t0) / T)
         raw_uv, raw_xyz, raw_valid = raw_track(per_frame, T)
+        plain = track_hands(per_frame, num_frames=T, width=c.size[0], K=c.K, fps=c.fps, smooth_sigma_frames=1.0,
+                            depth_smooth_sigma_frames=0.0, depth_median_frames=1)
+        tot.add("motion_mm", motion_errors_mm(track.keypoints_3d, track.valid, c.keypoints_3d, gv))
+        tot.add("motion_mm_plain", motion_errors_mm(plain.keypoints_3d, plain.valid, c.keypoints_3d, gv))
+        tot.add("motion_mm_raw", motion_errors_mm(raw_xyz, raw_valid, c.keypoints_3d, gv))
 
         both = track.valid & gv
         e2 = np.linalg.norm(track.keypoints_2d[both] - c.keypoints_2d[both], axis=-1)
@@ -172,6 +188,9 @@ def test_bench_perception_on_synthetic_ground_truth():
     print(f"| hands | mediapipe | 2D keypoint error, median, visible keypoints (px) | {tot.median('px_vis'):.1f} | | |")
     print(f"| hands | mediapipe | 3D keypoint error, median, camera frame (mm) | {tot.median('mm'):.0f} | raw detector {tot.median('raw_mm'):.0f} | {tot.median('mm') / tot.median('raw_mm'):.2f}x |")
     print(f"| hands | mediapipe | 3D keypoint error, median, wrist-aligned (mm) | {tot.median('mm_rel'):.0f} | | |")
+    print(f"| hands | mediapipe | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm'):.0f} | "
+          f"raw detector {tot.median('motion_mm_raw'):.0f}, without depth smoothing {tot.median('motion_mm_plain'):.0f} | "
+          f"{tot.median('motion_mm') / tot.median('motion_mm_plain'):.2f}x |")
     print(f"| hands | mediapipe | dominant hand side correct (clips) | {tot.total('side_ok'):.0f}/{len(clips)} | | |")
     print(f"| hands | mediapipe | ms/frame | {tot.mean('hands_ms'):.0f} | | |")
     print(f"| segment | grabcut | mask IoU, true keypoints | {tot.mean('iou_gt'):.3f} | seeds alone {tot.mean('iou_seeds'):.3f} | {tot.mean('iou_gt') / tot.mean('iou_seeds'):.2f}x |")
