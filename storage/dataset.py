@@ -508,6 +508,16 @@ class FrameReader:
         a = self._clip.read_array(self.name)
         return a if dtype is None else a.astype(dtype)
 
+    def __getattr__(self, attr: str):
+        """Any other array method or attribute (``copy``, ``any``, ``astype``, ...) is the whole
+        array's, read once: code that needs the whole clip still works, it just holds it."""
+        if attr.startswith("_"):
+            raise AttributeError(attr)
+        whole = self.__dict__.get("_whole")
+        if whole is None:
+            whole = self.__dict__["_whole"] = np.asarray(self)
+        return getattr(whole, attr)
+
     def __iter__(self):
         for t in range(self.shape[0]):
             yield self[t]

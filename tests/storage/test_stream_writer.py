@@ -77,6 +77,7 @@ def test_frame_reader_reads_frames_lazily(tmp_path, make_attrs, make_rgb):
     assert np.array_equal(np.stack(list(r)), rgb) and np.array_equal(np.asarray(r), rgb)
     with pytest.raises(IndexError):
         r[T]
+    assert np.array_equal(r.copy(), rgb) and r.any() and r.astype(np.int16).dtype == np.int16  # other methods: the whole array
 
 
 def test_video_frames_from_a_seek_are_the_frames_decoded_from_the_start(tmp_path, make_rgb):
