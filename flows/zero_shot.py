@@ -188,6 +188,20 @@ def data_stage(s: ZeroShotSettings) -> dict:
     return stage.save(result)
 
 
+_BOOKKEEPING = ("restart", "threads", "device", "data", "out")
+
+
+def _holds_other_run(out: Path, request: dict, settings: dict) -> bool:
+    """Whether a model folder holds a training run whose request or recipe differ from these."""
+    try:
+        config = json.loads((out / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    def same(d):
+        return {k: v for k, v in d.items() if k not in _BOOKKEEPING}
+    return same(config.get("request", {})) != same(request) or config.get("settings") != settings
+
+
 @task(name="zero-shot-train", cache_policy=NO_CACHE, persist_result=False)
 def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
     """One policy per action and variant: the recipe on composites or on the raw human frames."""
@@ -204,6 +218,11 @@ def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
     model = out / "model.pt"
     if (done := stage.cached()) is not None and model.is_file() and done.get("model_hash") == _file_hash(model):
         return done
+    if _holds_other_run(out, req.model_dump(), settings.model_dump()):
+        # the experiment's own folder, trained with settings this run changed (epochs, inputs, ...):
+        # start that model again; a run with the same settings resumes its checkpoint instead
+        _say(f"zero-shot: {out} was trained with other settings; training it again")
+        req = req.model_copy(update={"restart": True})
     _say(f"zero-shot: training {action} on {variant} frames -> {out}")
     summary = train_flow(request=req.model_dump(), settings=settings.model_dump())
     return stage.save({"model_dir": str(out), "model_hash": _file_hash(model),

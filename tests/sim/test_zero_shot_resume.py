@@ -40,3 +40,7 @@ def test_zero_shot_runs_and_resumes(tmp_path):
     assert len(after) == 8 and set(trials) <= set(after)
     assert second["scripted"]["open"]["trials"] == 2
     assert second["forecasting"] == first["forecasting"]
+    # another recipe in the same folder retrains its models (the folder is the experiment's own)
+    _run(out, "--trials", "1", "--epochs", "2")
+    assert all(p.stat().st_mtime_ns != t for p, t in models.items())
+    assert all(json.loads((p.parent / "config.json").read_text())["settings"]["epochs"] == 2 for p in models)
