@@ -26,6 +26,12 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    from the camera, below the tool in the image, its forearm running from the wrist towards the
    acting hand's shoulder as a human forearm does, few invalid frames). Pass it on:
    `solve_trajectory(..., q_init=placement.q_start)`; tracking keeps that branch.
+6. With the clip's intrinsics K (and best with its actor mask), the look cost also scores the
+   image: the robot's silhouette (each visual mesh's convex hull, projected and filled on a
+   GRID_WIDTH-cell image) against the human arm (the mask, or an arm modelled from the hand
+   pose towards the shoulder), IMAGE_WEIGHT x (1 - Dice), which falls both when the arm is left
+   uncovered and when the robot is much larger than it (links near the camera). With
+   BASE_CANDIDATES > 1 the best-reaching base positions nearest p0 compete on the same cost.
 
 A user-given `settings.T_world_base` skips the search (its margin is still reported).
 """
@@ -131,6 +137,9 @@ def place_base(
     verify_ik: bool = True,
     *,
     hand: str | None = None,
+    K: np.ndarray | None = None,
+    image_size: tuple[int, int] | None = None,
+    actor_mask: np.ndarray | None = None,
 ) -> Placement:
     """Choose the base pose for a clip (see the module docstring for the procedure).
 
@@ -142,6 +151,13 @@ def place_base(
         settings: placement settings (default: the robot's spec).
         verify_ik: check the winner with batched IK on up to 40 frames, and choose `q_start`.
         hand: "right" or "left", the acting hand: the base starts on that side, like its shoulder.
+        K: (3, 3) the clip's intrinsics, pixels. With it the start configuration (and, with
+            BASE_CANDIDATES > 1, the base) is also scored on the image: how the robot's projected
+            silhouette overlaps the human arm (`image_cost`). Without it, no image term.
+        image_size: (width, height) of the clip's frames, pixels (default: 2 cx by 2 cy).
+        actor_mask: (T, H, W) bool the arm the robot replaces (e.g. `segment/dominant_mask`),
+            scored against with K; without it the arm is modelled from the hand poses
+            (`human_arm_masks`), a weaker guide.
 
     Returns:
         Placement with the base pose, margin and report.
@@ -179,7 +195,7 @@ def place_base(
         step = settings.search_radius_m / 2
         offs = np.arange(-2, 3) * step
         yaws = np.arange(8) * (np.pi / 4)
-        best, best_key = None, None
+        scored = []
         n_cand = 0
         for da in offs:
             for ds in offs:
@@ -195,9 +211,18 @@ def place_base(
                         m = float(margins_for(T).min()) if len(targets) else 0.0
                         # Meeting the wanted margin matters first, then nearness to the start.
                         key = (round(min(m, settings.margin_m), 4), -dist, -min(yaw, 2 * np.pi - yaw), m)
-                        if best_key is None or key > best_key:
-                            best, best_key = (T, origin, yaw, dist), key
-        T_best, origin, yaw, dist = best
+                        scored.append((key, n_cand, (T, origin, yaw, dist)))
+        scored.sort(key=lambda x: (x[0], -x[1]), reverse=True)
+        # the best few positions that reach as well as the best one (each with its best yaw): the
+        # start configuration's look cost chooses among them below
+        shortlist, seen = [], set()
+        for key, _, cand in scored:
+            if key[0] < scored[0][0][0] or len(shortlist) >= BASE_CANDIDATES:
+                break
+            if tuple(cand[1].round(6)) not in seen:
+                seen.add(tuple(cand[1].round(6)))
+                shortlist.append(cand)
+        T_best, origin, yaw, dist = shortlist[0]
         report.update(source="search", start=p0.round(4).tolist(), forward=f.round(4).tolist(),
                       offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1), candidates=n_cand)
     margins = np.full(len(T_tool), np.nan)
@@ -209,18 +234,50 @@ def place_base(
     if verify_ik and len(targets):
         from embodiswap.robots.ik import solve_poses
 
+        bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
+        from embodiswap.robots.ik import solve_trajectory
+
+        bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
+        # the image term needs the clip's camera: without K the arm's place in the image is a guess
+        view = image_view(K, image_size, actor_mask) if K is not None else None
+        chosen = None
+        if report.get("source") == "search" and len(shortlist) > 1:
+            # the base too is chosen by how its best arm configuration looks (and covers the arm)
+            tried = []
+            for T_c, origin_c, yaw_c, dist_c in shortlist:
+                r = _rank_starts(robot, T_c, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
+                cost_c = np.inf if r is None else r[1]["cost"] + BASE_OFFSET_WEIGHT * dist_c
+                tried.append((cost_c, r, (T_c, origin_c, yaw_c, dist_c)))
+            _, chosen, (T_best, origin, yaw, dist) = min(tried, key=lambda x: x[0])
+            report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1),
+                          bases_tried=[round(float(c), 4) for c, _, _ in tried])
+            margins[ok] = margins_for(T_best)
+            margin = float(np.nanmin(margins))
+        else:
+            chosen = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
         pick = np.unique(np.linspace(0, len(targets) - 1, min(40, len(targets))).round().astype(int))
         _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[pick])
-        bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
         checked, solved = len(pick), int(np.all(err <= bound, axis=1).sum())
-        q_start, start_info, trajectory = start_configuration(robot, T_best, T_tool, ok, T_cam, settings, return_trajectory=True,
-                                                              hand=hand)
-        report.update(start_configuration=start_info)
+        if chosen is None:
+            report.update(start_configuration={"solutions": 0})
+        else:
+            q_start, start_info, _ = chosen
+            trajectory = solve_trajectory(robot, np.linalg.inv(T_best) @ T_tool, ok, q_init=q_start)
+            report.update(start_configuration=start_info)
     report.update(margin_m=round(margin, 4), wanted_margin_m=settings.margin_m, ik_checked=checked, ik_solved=solved,
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
                      report=report, q_start=q_start, trajectory=trajectory)
 
+
+START_CANDIDATES = 4
+"""First-frame IK solutions (the best-looking ones) tracked through the clip and compared."""
+BASE_CANDIDATES = 1
+"""Base positions (the best-reaching ones nearest the human-like start) whose best arm look is
+compared; each costs one more start-configuration search (about 1 s). On the three real clips of
+the README, 3 or 6 (with the image term) gave no better coverage than 1 at 2-3x the time."""
+BASE_OFFSET_WEIGHT = 0.2
+"""Look cost per metre a base candidate stands from the human-like start (ties go to the nearest)."""
 
 SHOULDER_IN_CAMERA_M = np.array([0.2, 0.35, -0.1])
 """Where a right shoulder is in an egocentric camera's frame (x right, y down, z forward), metres;
@@ -229,8 +286,220 @@ FOREARM_WEIGHT = 1.0
 """Weight of the forearm-direction term of `arm_look_cost` (1 - cos of the angle: 0 to 2)."""
 
 
+IMAGE_WEIGHT = 3.0
+"""Weight of the image term of `arm_look_cost`: 1 - the Dice overlap of the robot's silhouette and
+the human arm, 0 (the robot is exactly where the arm was) to 1 (no overlap). Dice = 2 |R & A| /
+(|R| + |A|) = 2 c / (1 + a) for coverage c and area ratio a: it falls both when the robot leaves
+the arm uncovered and when it is much larger than the arm (a link near the camera)."""
+IMAGE_FRAMES = 10
+"""Frames of a candidate trajectory whose silhouettes are scored (spread over the clip)."""
+GRID_WIDTH = 160
+"""Width in cells of the low-resolution image the coverage is measured on."""
+HAND_RADIUS_M = 0.07
+"""Radius of the modelled human hand around the palm centre (no actor mask given)."""
+FOREARM_RADIUS_M = 0.045
+"""Radius of the modelled human forearm, from the palm centre towards the shoulder."""
+NEAR_M = 0.03
+"""Near plane of the silhouettes, metres in front of the camera (parts are clipped there)."""
+DEFAULT_HFOV_DEG = 90.0
+"""Horizontal field of view assumed when the caller gives no intrinsics (4:3 image)."""
+
+
+@dataclass(frozen=True)
+class Silhouette:
+    """The robot's visual geometry as convex parts (one per visual), each fixed to a link of the IK chain.
+
+    Links off the chain (e.g. gripper fingers) go to their nearest chain ancestor, at rest.
+
+    Attributes:
+        anchors: chain link of each part (a link of `robot.chain`'s forward kinematics).
+        points: each part's convex-hull vertices (n_i, 3) in its anchor link's frame, metres
+            (links off the chain, e.g. gripper fingers, at the rest configuration).
+    """
+
+    anchors: tuple[str, ...]
+    points: tuple[np.ndarray, ...]
+
+
+def silhouette_model(robot: Robot, max_points: int = 48) -> Silhouette | None:
+    """The convex parts of `robot`'s visual meshes (cached on the robot); None without meshes."""
+    if "_silhouette" in robot.__dict__:
+        return robot.__dict__["_silhouette"]
+    model = None
+    try:
+        import torch
+        import yourdfpy
+
+        urdf = yourdfpy.URDF.load(str(robot.urdf.path), load_meshes=True, build_collision_scene_graph=False,
+                                  load_collision_meshes=False)
+        scene = urdf.scene
+        with torch.no_grad():
+            chain_links = set(robot.chain.forward_kinematics(torch.zeros(1, robot.dof, dtype=torch.float64), end_only=False))
+        parents = scene.graph.transforms.parents
+        T_root_chainbase = scene.graph.get(robot.base_link)[0]
+        from scipy.spatial import ConvexHull
+
+        parts: dict[str, list[np.ndarray]] = {}
+        for node in scene.graph.nodes_geometry:
+            T_root_geom, geom_name = scene.graph.get(node)
+            anchor = parents.get(node)
+            while anchor is not None and anchor not in chain_links:
+                anchor = parents.get(anchor)
+            anchor = anchor or robot.base_link  # above the chain (a pedestal): fixed to the base
+            v = np.asarray(scene.geometry[geom_name].convex_hull.vertices, dtype=np.float64)
+            T_anchor_geom = np.linalg.inv(scene.graph.get(anchor)[0] if anchor != robot.base_link else T_root_chainbase) @ T_root_geom
+            parts.setdefault(anchor, []).append(v @ T_anchor_geom[:3, :3].T + T_anchor_geom[:3, 3])
+        anchors, points = [], []
+        for anchor, vs in parts.items():
+            for v in vs:  # each visual's convex hull (one hull per link would swell an L-shaped link)
+                v = v[ConvexHull(v).vertices] if len(v) >= 4 else v
+                if len(v) > max_points:
+                    v = v[np.linspace(0, len(v) - 1, max_points).round().astype(int)]
+                anchors.append(anchor)
+                points.append(v)
+        if points:
+            model = Silhouette(tuple(anchors), tuple(points))
+    except Exception:  # no meshes (or unreadable ones): the look cost goes without the image term
+        model = None
+    robot.__dict__["_silhouette"] = model
+    return model
+
+
+@dataclass(frozen=True)
+class ImageView:
+    """The low-resolution image the robot's coverage of the human arm is scored on.
+
+    Attributes:
+        K: (3, 3) intrinsics scaled to the grid.
+        size: (width, height) of the grid, cells.
+        actor: (T, h, w) bool actor mask of the clip on the grid (the arm the robot replaces), or
+            None: then the arm is modelled from the hand pose and the acting side's shoulder.
+    """
+
+    K: np.ndarray
+    size: tuple[int, int]
+    actor: np.ndarray | None = None
+
+
+def image_view(K: np.ndarray | None = None, image_size: tuple[int, int] | None = None,
+               actor_mask: np.ndarray | None = None, width: int = GRID_WIDTH) -> ImageView:
+    """An `ImageView` from the clip's intrinsics (3, 3), (width, height) pixels and (T, H, W) mask.
+
+    Without `K` a pinhole camera of DEFAULT_HFOV_DEG over a 4:3 image is assumed; without
+    `image_size` the image is 2 cx by 2 cy.
+    """
+    import cv2
+
+    if K is None:
+        f = 320.0 / np.tan(np.deg2rad(DEFAULT_HFOV_DEG) / 2)
+        K, image_size = np.array([[f, 0, 320.0], [0, f, 240.0], [0, 0, 1]]), image_size or (640, 480)
+    K = np.asarray(K, dtype=np.float64)
+    if image_size is None:
+        image_size = (int(round(2 * K[0, 2])), int(round(2 * K[1, 2])))
+    W, H = int(image_size[0]), int(image_size[1])
+    s = width / W
+    w, h = width, max(1, int(round(H * s)))
+    Kg = np.diag([s, h / H, 1.0]) @ K
+    actor = None
+    if actor_mask is not None:
+        m = np.asarray(actor_mask)
+        actor = np.stack([cv2.resize(f.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) >= 0.5 for f in m])
+    return ImageView(Kg, (w, h), actor)
+
+
+def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return (p[..., :2] / p[..., 2:3]) * K[[0, 1], [0, 1]] + K[:2, 2]
+
+
+def robot_masks(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
+                view: ImageView) -> np.ndarray | None:
+    """(N, h, w) bool robot silhouettes on the view's grid for joints q (N, J) and cameras (N, 4, 4) or (4, 4).
+
+    Each convex part is filled as the convex hull of its projected vertices, clipped at NEAR_M in
+    front of the camera (a link passing the camera fills much of the image). None without meshes.
+    """
+    import cv2
+    import torch
+
+    model = silhouette_model(robot)
+    if model is None:
+        return None
+    q = np.atleast_2d(q)
+    with torch.no_grad():
+        frames = robot.chain.forward_kinematics(torch.from_numpy(q), end_only=False)
+    T_camera_world = np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64))
+    T_camera_base = np.broadcast_to(T_camera_world @ T_world_base, (len(q), 4, 4))
+    mats = {a: T_camera_base @ frames[a].get_matrix().numpy() for a in set(model.anchors)}
+    w, h = view.size
+    out = np.zeros((len(q), h, w), np.uint8)
+    for anchor, v in zip(model.anchors, model.points):
+        T = mats[anchor]
+        p = np.einsum("kij,nj->kni", T[:, :3, :3], v) + T[:, None, :3, 3]  # (N, n, 3) camera frame
+        for k in range(len(q)):
+            z = p[k, :, 2]
+            if np.all(z < NEAR_M):
+                continue  # behind the camera
+            pk = p[k]
+            if np.any(z < NEAR_M):  # clip the convex part at the near plane: its front vertices and
+                front, back = pk[z >= NEAR_M], pk[z < NEAR_M]  # where front-back segments cross it
+                t = (NEAR_M - front[:, None, 2]) / (back[None, :, 2] - front[:, None, 2])
+                cut = front[:, None] + t[..., None] * (back[None] - front[:, None])
+                pk = np.concatenate([front, cut.reshape(-1, 3)])
+            uv = np.clip(_project(view.K, pk), -1e5, 1e5)
+            hull = cv2.convexHull(np.round(uv * 4).astype(np.int32))
+            cv2.fillConvexPoly(out[k], hull, 1, lineType=cv2.LINE_8, shift=2)
+    return out.astype(bool)
+
+
+def human_arm_masks(T_camera_hand: np.ndarray, hand: str | None, view: ImageView) -> np.ndarray:
+    """(N, h, w) bool modelled human arm for hand poses (N, 4, 4) in the camera frame.
+
+    The hand is a disk of HAND_RADIUS_M around the palm centre and the forearm a band of
+    FOREARM_RADIUS_M from it towards the acting side's shoulder (`SHOULDER_IN_CAMERA_M`), drawn
+    until it nears the camera plane; both with the radius projected at their depth.
+    """
+    import cv2
+
+    w, h = view.size
+    f = float(view.K[0, 0])
+    shoulder = SHOULDER_IN_CAMERA_M * np.array([-1.0 if hand == "left" else 1.0, 1.0, 1.0])
+    out = np.zeros((len(T_camera_hand), h, w), np.uint8)
+    for k, T in enumerate(np.asarray(T_camera_hand)):
+        c = T[:3, 3]
+        if not np.all(np.isfinite(c)) or c[2] < NEAR_M:
+            continue
+        u = _project(view.K, c)
+        cv2.circle(out[k], (int(round(u[0])), int(round(u[1]))), max(1, int(round(f * HAND_RADIUS_M / c[2]))), 1, -1)
+        stop = 1.0 if shoulder[2] > NEAR_M + 0.02 else (c[2] - NEAR_M - 0.02) / (c[2] - shoulder[2])
+        for a, b in zip(np.linspace(0, stop, 12)[:-1], np.linspace(0, stop, 12)[1:]):
+            pa, pb = c + a * (shoulder - c), c + b * (shoulder - c)
+            ua, ub = np.clip(_project(view.K, pa), -1e4, 1e4), np.clip(_project(view.K, pb), -1e4, 1e4)
+            thick = int(np.clip(round(2 * f * FOREARM_RADIUS_M / ((pa[2] + pb[2]) / 2)), 1, 4 * w))
+            cv2.line(out[k], tuple(int(x) for x in ua.round()), tuple(int(x) for x in ub.round()), 1, thick)
+    return out.astype(bool)
+
+
+def coverage_terms(robot_mask: np.ndarray, actor_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage |robot & actor| / |actor| and area ratio |robot| / |actor| of (N, h, w) masks, each (N,).
+
+    Frames with an empty actor get coverage 1 and ratio 0 (nothing to cover)."""
+    act = actor_mask.reshape(len(actor_mask), -1).sum(axis=1).astype(np.float64)
+    inter = np.logical_and(robot_mask, actor_mask).reshape(len(actor_mask), -1).sum(axis=1)
+    area = robot_mask.reshape(len(robot_mask), -1).sum(axis=1)
+    ok = act > 0
+    cov = np.where(ok, inter / np.maximum(act, 1), 1.0)
+    ratio = np.where(ok, area / np.maximum(act, 1), 0.0)
+    return cov, ratio
+
+
+def image_cost(coverage: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """The image term of the look cost, IMAGE_WEIGHT x (1 - Dice), Dice = 2 coverage / (1 + ratio)."""
+    return IMAGE_WEIGHT * (1.0 - 2.0 * coverage / (1.0 + ratio))
+
+
 def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
-                  clearance_m: float, hand: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  clearance_m: float, hand: str | None = None, *, view: ImageView | None = None,
+                  actor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How unlike a human arm configurations (K, J) look from cameras (K, 4, 4) or one (4, 4).
 
     The arm is the polyline through its joint origins, sampled 8 times per segment. Cost =
@@ -239,7 +508,9 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
     ("right"/"left"), + FOREARM_WEIGHT x (1 - cos) of the angle between the robot's forearm
     (wrist point -> elbow, the links around the middle joint of the arm) and the human forearm
     (wrist -> that side's shoulder, `SHOULDER_IN_CAMERA_M`), so the robot's forearm enters the
-    image where the human one does.
+    image where the human one does. With `view` and `actor` ((K, h, w) or (h, w) bool masks of the
+    human arm on the view's grid), + `image_cost` of the robot's projected silhouette: the share of
+    the arm it leaves uncovered and its area beyond the arm's (links near the camera are large).
 
     Returns:
         cost (K,) and the smallest distance of the arm to the camera (K,), metres.
@@ -268,32 +539,67 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
         d_human = shoulder - wrist
         cos = np.sum(d_robot * d_human, axis=-1) / (np.linalg.norm(d_robot, axis=-1) * np.linalg.norm(d_human, axis=-1) + 1e-9)
         cost = cost + FOREARM_WEIGHT * (1.0 - cos)
+    if view is not None and actor is not None:
+        masks = robot_masks(robot, q, T_world_base, T_world_camera, view)
+        if masks is not None:
+            cov, ratio = coverage_terms(masks, np.broadcast_to(actor, masks.shape))
+            cost = cost + image_cost(cov, ratio)
     return cost, dist.min(axis=1)
 
 
 def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
                         T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int = 4,
-                        return_trajectory: bool = False, hand: str | None = None):
+                        return_trajectory: bool = False, hand: str | None = None, view: ImageView | None = None):
     """The first-frame IK solution whose tracked trajectory looks most like a human arm.
 
     The `candidates` best-looking solutions of the first valid frame are each tracked through
     the clip (quickly: no batched re-solves where tracking is lost); the winner has the lowest
     mean look cost over up to 20 frames, with each invalid frame costing 10, and is then
-    solved in full (the trajectory returned with `return_trajectory`).
+    solved in full (the trajectory returned with `return_trajectory`). With `view` the look cost
+    includes how the robot's silhouette covers the human arm (`view.actor`, or the arm modelled
+    from the target hand poses when the view has no mask); the report gives the winner's median
+    coverage and area ratio on that grid.
 
     Returns:
         (q_start or None, report dict), and the winner's IKResult too with `return_trajectory`.
     """
+    from embodiswap.robots.ik import solve_trajectory
+
+    ranked = _rank_starts(robot, T_world_base, T_world_tool, valid, T_world_camera, settings, candidates, hand, view)
+    if ranked is None:
+        return (None, {"solutions": 0}, None) if return_trajectory else (None, {"solutions": 0})
+    q, info, res = ranked
+    if return_trajectory:
+        res = solve_trajectory(robot, np.linalg.inv(T_world_base) @ T_world_tool, valid, q_init=q)
+        return q, info, res
+    return q, info
+
+
+def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
+                 T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int, hand: str | None,
+                 view: ImageView | None):
+    """`start_configuration`'s choice without the final full solve: (q, info, quick IKResult) or None."""
     from embodiswap.robots.ik import ik_solutions, solve_trajectory
 
     frames = np.flatnonzero(valid)
     sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]])
     if not len(sols):
-        return (None, {"solutions": 0}, None) if return_trajectory else (None, {"solutions": 0})
-    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m, hand)
+        return None
+    look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
+    img = look[np.unique(np.linspace(0, len(look) - 1, min(IMAGE_FRAMES, len(look))).round().astype(int))]
+    actor = None
+    if view is not None:
+        if view.actor is not None:
+            actor = view.actor
+        else:
+            T_camera_hand = np.linalg.inv(T_world_camera) @ T_world_tool @ robot.T_tool_hand
+            actor = np.zeros((len(T_world_tool), view.size[1], view.size[0]), bool)
+            actor[img] = human_arm_masks(T_camera_hand[img], hand, view)
+            actor[frames[0]] = human_arm_masks(T_camera_hand[frames[:1]], hand, view)[0]
+    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m, hand,
+                             view=view, actor=None if actor is None else actor[frames[0]])
     order = np.argsort(cost0)[:candidates]
     T_base_tool = np.linalg.inv(T_world_base) @ T_world_tool
-    look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
     best = None
     for k in order:
         # a quick trajectory per candidate (no batched re-solves where tracking is lost); the
@@ -301,11 +607,21 @@ def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np
         res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k], batch_fallback=False)
         cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look], settings.camera_clearance_m, hand)
         total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
+        if actor is not None:
+            masks = robot_masks(robot, res.joints[img], T_world_base, T_world_camera[img], view)
+            if masks is not None:
+                total += float(image_cost(*coverage_terms(masks, actor[img])).mean())
         if best is None or total < best[0]:
             best = (total, k, float(clearance.min()), float(res.valid[frames].mean()), res)
     total, k, clearance, ok, res = best
-    if return_trajectory:
-        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k])
+    image_info = {}
+    if actor is not None:
+        sel = img[res.valid[img]]
+        m = robot_masks(robot, res.joints[sel], T_world_base, T_world_camera[sel], view)
+        if m is not None and len(m):
+            cov, ratio = coverage_terms(m, actor[sel])
+            image_info = {"image_coverage": round(float(np.median(cov)), 4), "image_area_ratio": round(float(np.median(ratio)), 4),
+                          "image_actor": "mask" if view.actor is not None else "model"}
     info = {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
-            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4)}
-    return (sols[k], info, res) if return_trajectory else (sols[k], info)
+            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4), **image_info}
+    return sols[k], info, res
