@@ -337,7 +337,7 @@ def silhouette_model(robot: Robot, max_points: int = 48) -> Silhouette | None:
             chain_links = set(robot.chain.forward_kinematics(torch.zeros(1, robot.dof, dtype=torch.float64), end_only=False))
         parents = scene.graph.transforms.parents
         T_root_chainbase = scene.graph.get(robot.base_link)[0]
-        from scipy.spatial import ConvexHull
+        from scipy.spatial import ConvexHull, QhullError
 
         parts: dict[str, list[np.ndarray]] = {}
         for node in scene.graph.nodes_geometry:
@@ -352,14 +352,17 @@ def silhouette_model(robot: Robot, max_points: int = 48) -> Silhouette | None:
         anchors, points = [], []
         for anchor, vs in parts.items():
             for v in vs:  # each visual's convex hull (one hull per link would swell an L-shaped link)
-                v = v[ConvexHull(v).vertices] if len(v) >= 4 else v
+                try:
+                    v = v[ConvexHull(v).vertices] if len(v) >= 4 else v
+                except QhullError:  # a flat part: its points are its outline already
+                    pass
                 if len(v) > max_points:
                     v = v[np.linspace(0, len(v) - 1, max_points).round().astype(int)]
                 anchors.append(anchor)
                 points.append(v)
         if points:
             model = Silhouette(tuple(anchors), tuple(points))
-    except Exception:  # no meshes (or unreadable ones): the look cost goes without the image term
+    except (ImportError, OSError, ValueError, KeyError, AttributeError):  # no or unreadable meshes: no image term
         model = None
     robot.__dict__["_silhouette"] = model
     return model
@@ -382,7 +385,7 @@ class ImageView:
 
 
 def image_view(K: np.ndarray | None = None, image_size: tuple[int, int] | None = None,
-               actor_mask: np.ndarray | None = None, width: int = GRID_WIDTH) -> ImageView:
+               actor_mask: np.ndarray | None = None, width: int | None = None) -> ImageView:
     """An `ImageView` from the clip's intrinsics (3, 3), (width, height) pixels and (T, H, W) mask.
 
     Without `K` a pinhole camera of DEFAULT_HFOV_DEG over a 4:3 image is assumed; without
@@ -397,6 +400,7 @@ def image_view(K: np.ndarray | None = None, image_size: tuple[int, int] | None =
     if image_size is None:
         image_size = (int(round(2 * K[0, 2])), int(round(2 * K[1, 2])))
     W, H = int(image_size[0]), int(image_size[1])
+    width = width or GRID_WIDTH
     s = width / W
     w, h = width, max(1, int(round(H * s)))
     Kg = np.diag([s, h / H, 1.0]) @ K

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from embodiswap.robots import placement as pl
 
 
@@ -119,3 +118,20 @@ def test_start_configuration_follows_the_actor_mask(robots):
     assert info["image_coverage"] > 0.9
     plain_cov, _ = pl.coverage_terms(sil_plain[None], view_mask.actor[:1])
     assert plain_cov[0] < 0.8  # without the image term the other branch was chosen
+
+
+def test_image_term_on_another_urdf(robots):
+    """Any robot with visual meshes gets a silhouette, and placement with K reports its coverage."""
+    robot = robots("panda")
+    model = pl.silhouette_model(robot)
+    assert model is not None and {robot.base_link, robot.arm_joints[-1].child} <= set(model.anchors)
+    T_wc, _, T_wt = _scene(robot)
+    n = 4
+    T_world_camera = np.repeat(T_wc[None], n, axis=0)
+    T_world_tool = np.repeat(T_wt[None], n, axis=0)
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    p = pl.place_base(robot, T_world_tool, None, T_world_camera, hand="right", K=K, image_size=(640, 480))
+    info = p.report["start_configuration"]
+    assert info["image_actor"] == "model" and 0.0 <= info["image_coverage"] <= 1.0
+    plain = pl.place_base(robot, T_world_tool, None, T_world_camera, hand="right")
+    assert "image_coverage" not in plain.report["start_configuration"]  # without K: as before
