@@ -8,7 +8,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "render"
-VERSION = "1"
+VERSION = "2"
 UPSTREAM = ("ik", "camera")
 OUTPUTS = "render"
 
@@ -27,6 +27,26 @@ def hold_nearest(x: np.ndarray, default: float) -> np.ndarray:
     return x[nearest]
 
 
+def hold_valid_joints(joints: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
+    """Joints to draw: (T, J) with each frame whose IK failed given the nearest valid frame's joints.
+
+    A failed frame's joints are whatever the solver stopped at (a branch flip, a link swung
+    in front of the camera); drawing them put huge links into composites. Such frames carry no
+    label (composite/valid is false there) but stay watchable. None when no frame is valid (the
+    clip is drawn without a robot).
+    """
+    valid = np.asarray(valid, dtype=bool)
+    if not valid.any():
+        return None
+    idx = np.flatnonzero(valid)
+    t = np.arange(len(valid))
+    pos = np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)
+    prev = idx[np.clip(pos - 1, 0, len(idx) - 1)]
+    after = idx[pos]
+    nearest = np.where(np.abs(t - prev) <= np.abs(after - t), prev, after)
+    return np.asarray(joints)[nearest]
+
+
 def compute(ctx: StepContext) -> dict:
     from embodiswap.robots.camera import PinholeCamera
     from embodiswap.robots.render import RobotRenderer
@@ -35,7 +55,7 @@ def compute(ctx: StepContext) -> dict:
     W, H = info.size
     camera = PinholeCamera(np.asarray(info.K), W, H)
     robot = robot_for(ctx.settings.robot)
-    joints = ctx.read("ik/joints")
+    joints = hold_valid_joints(ctx.read("ik/joints"), ctx.read("ik/valid"))
     aperture = hold_nearest(ctx.read("retarget/aperture"), default=robot.gripper.aperture_range_m[1])
     T_world_camera = ctx.read("camera/pose")
     T_world_base = np.asarray(ctx.clip.attrs["ik_base_pose"], dtype=np.float64)
@@ -46,10 +66,11 @@ def compute(ctx: StepContext) -> dict:
             for sel in ctx.chunks():
                 n = sel.stop - sel.start
                 rgb = np.zeros((n, H, W, 3), np.uint8)
-                depth = np.zeros((n, H, W), np.float32)
+                depth = np.full((n, H, W), np.inf, np.float32)  # the renderer's "no robot here"
                 mask = np.zeros((n, H, W), bool)
-                for i, t in enumerate(range(sel.start, sel.stop)):
-                    rgb[i], depth[i], mask[i] = renderer.render(joints[t], float(aperture[t]), T_world_base, T_world_camera[t])
+                if joints is not None:  # no valid frame at all: no robot
+                    for i, t in enumerate(range(sel.start, sel.stop)):
+                        rgb[i], depth[i], mask[i] = renderer.render(joints[t], float(aperture[t]), T_world_base, T_world_camera[t])
                 w_rgb.append(rgb)
                 w_depth.append(depth)
                 w_mask.append(mask)
