@@ -87,7 +87,7 @@ services:
     <<: *app
     # One process and one thread per worker: PyBullet holds the GIL (DESIGN.md). PREFECT_API_URL
     # (from x-app) makes its task runs report to the stack's server instead of starting their own.
-    command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1"]
+    command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--preload", "embodiswap.flows.dask_preload"]
     depends_on:
       - dask-scheduler
 

@@ -1,7 +1,9 @@
 """Dask scale-out benchmark (`make bench`): one worker process against two, as an operator runs them.
 
 A `dask scheduler` and one, then two, `dask worker` processes (one thread each) are started as
-separate processes on 127.0.0.1; `embodiswap run --runner dask --dask-address tcp://...` makes
+separate processes on 127.0.0.1, each with `--preload embodiswap.flows.dask_preload` (imports and the
+robot loaded at the worker's start, once, as an operator's long-lived workers would have them; that
+start is not timed); `embodiswap run --runner dask --dask-address tcp://...` makes
 the same synthetic dataset (EMBODISWAP_BENCH_DASK_CLIPS clips of _FRAMES frames at _SIZE,
 default 4 x 24 at 320x240, the issue's setting) on each, against one Prefect server started
 before (its start is not timed). The arrays of both runs are compared, bit for bit, with a
@@ -62,13 +64,13 @@ def _cluster(n: int, log_dir: Path) -> tuple[str, list[subprocess.Popen]]:
     time.sleep(5)
     for i in range(n):
         procs.append(subprocess.Popen([str(BIN / "dask"), "worker", f"tcp://127.0.0.1:{port}", "--nworkers", "1",
-                                       "--nthreads", "1", "--no-dashboard"],
+                                       "--nthreads", "1", "--no-dashboard", "--preload", "embodiswap.flows.dask_preload"],
                                       stdout=open(log_dir / f"worker-{n}-{i}.log", "w"), stderr=subprocess.STDOUT,
                                       start_new_session=True))
     from distributed import Client
 
     with Client(f"tcp://127.0.0.1:{port}", timeout=60) as c:
-        c.wait_for_workers(n, timeout=120)
+        c.wait_for_workers(n, timeout=180)  # each worker imports the steps and loads the robot first (preload)
     return f"tcp://127.0.0.1:{port}", procs
 
 
