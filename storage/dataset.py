@@ -910,24 +910,16 @@ class Clip:
             raise DatasetError(f"{where}: need a time-first numeric or bool array, got {dtype} shape {shape}")
         info = self.info
         # the declared shape and dtype against the table: an empty piece of the same frame shape
-        problem = schema.check_array(name, np.empty((0, *shape[1:]), dtype), num_frames=0, size_wh=tuple(info.size))
+        probe = np.empty((0, *shape[1:]), dtype)
+        problem = schema.check_array(name, probe, num_frames=0, size_wh=tuple(info.size))
         fam = schema.family(name)
         if problem is None and fam is not None and fam.shape and fam.shape[0] == "T" and shape[0] != info.num_frames:
             problem = (f"{name} must have the clip's T={info.num_frames} frames; got shape {shape}")
         if problem:
             raise DatasetError(f"{where}: {problem}")
-        probe = np.empty((0, *shape[1:]), dtype)
         spec = self._codec_for(probe, codec, where)
-        frames = default_chunk_frames(shape, dtype, spec) if chunk_frames is None else int(chunk_frames)
-        if frames < 1:
-            raise DatasetError(f"{where}: chunk_frames must be >= 1, got {chunk_frames}")
-        node = _read_node(self._dir.joinpath(*parts))
-        if node is not None and node.get("node_type") != "array":
-            raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
-        for i in range(1, len(parts)):
-            parent = _read_node(self._dir.joinpath(*parts[:i]))
-            if parent is not None and parent.get("node_type") == "array":
-                raise DatasetError(f"{where}: {'/'.join(parts[:i])} is an array, not a group")
+        frames = self._frames_per_chunk(shape, dtype, spec, chunk_frames, where)
+        self._check_place(parts, where)
         return ArrayWriter(self, parts, shape, dtype, spec, frames, info, where)
 
     def frames(self, name: str) -> FrameReader:
@@ -945,6 +937,25 @@ class Clip:
         head = "/".join(parts) + "/"
         return {name: self.read_array(name) for name in self.array_names() if name.startswith(head)}
 
+    @staticmethod
+    def _frames_per_chunk(shape: tuple[int, ...], dtype: np.dtype, spec: CodecSpec, chunk_frames: int | None, where: str) -> int:
+        """Frames per chunk of a new array: the given number (at least 1) or the size-based default."""
+        frames = default_chunk_frames(shape, dtype, spec) if chunk_frames is None else int(chunk_frames)
+        if frames < 1:
+            raise DatasetError(f"{where}: chunk_frames must be >= 1, got {chunk_frames}")
+        return frames
+
+    def _check_place(self, parts: list[str], where: str) -> None:
+        """An array may go at ``parts``: no group stands there and no array above it."""
+        name = "/".join(parts)
+        node = _read_node(self._dir.joinpath(*parts))
+        if node is not None and node.get("node_type") != "array":
+            raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
+        for i in range(1, len(parts)):
+            parent = _read_node(self._dir.joinpath(*parts[:i]))
+            if parent is not None and parent.get("node_type") == "array":
+                raise DatasetError(f"{where}: {'/'.join(parts[:i])} is an array, not a group")
+
     def _plan(self, name: str, data: np.ndarray, codec: str | None, chunk_frames: int | None, info: ClipAttrs) -> _WritePlan:
         """Every check of a write, with no side effect; raises DatasetError."""
         parts = _check_name(name, "array name")
@@ -957,16 +968,8 @@ class Clip:
         if problem:
             raise DatasetError(f"{where}: {problem}")
         spec = self._codec_for(data, codec, where)
-        frames = default_chunk_frames(data.shape, data.dtype, spec) if chunk_frames is None else int(chunk_frames)
-        if frames < 1:
-            raise DatasetError(f"{where}: chunk_frames must be >= 1, got {chunk_frames}")
-        node = _read_node(self._dir.joinpath(*parts))
-        if node is not None and node.get("node_type") != "array":
-            raise DatasetError(f"{where}: {name} is a group; delete it first with clip.delete({name!r})")
-        for i in range(1, len(parts)):
-            parent = _read_node(self._dir.joinpath(*parts[:i]))
-            if parent is not None and parent.get("node_type") == "array":
-                raise DatasetError(f"{where}: {'/'.join(parts[:i])} is an array, not a group")
+        frames = self._frames_per_chunk(data.shape, data.dtype, spec, chunk_frames, where)
+        self._check_place(parts, where)
         return _WritePlan(parts, data, spec, frames)
 
     def _create_temp(self, parts: list[str], shape: tuple[int, ...], dtype: np.dtype, spec: CodecSpec,
