@@ -17,14 +17,23 @@ def settings_of(settings) -> dict:
     return {"renderer": settings.render.renderer, "robot": robot_identity(settings.robot)}
 
 
+def nearest_valid(valid: np.ndarray) -> np.ndarray | None:
+    """(T,) index of the nearest frame where ``valid`` holds (the earlier one on a tie), or None if none does."""
+    valid = np.asarray(valid, dtype=bool)
+    if not valid.any():
+        return None
+    idx = np.flatnonzero(valid)
+    t = np.arange(len(valid))
+    pos = np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)
+    prev = idx[np.clip(pos - 1, 0, len(idx) - 1)]
+    after = idx[pos]
+    return np.where(np.abs(t - prev) <= np.abs(after - t), prev, after)
+
+
 def hold_nearest(x: np.ndarray, default: float) -> np.ndarray:
     """Fill NaN entries of a (T,) series with the nearest finite one (`default` if none is)."""
-    ok = np.isfinite(x)
-    if not ok.any():
-        return np.full_like(x, default)
-    idx = np.flatnonzero(ok)
-    nearest = idx[np.abs(np.arange(len(x))[:, None] - idx[None]).argmin(axis=1)]
-    return x[nearest]
+    nearest = nearest_valid(np.isfinite(x))
+    return np.full_like(x, default) if nearest is None else x[nearest]
 
 
 def hold_valid_joints(joints: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
@@ -35,16 +44,8 @@ def hold_valid_joints(joints: np.ndarray, valid: np.ndarray) -> np.ndarray | Non
     label (composite/valid is false there) but stay watchable. None when no frame is valid (the
     clip is drawn without a robot).
     """
-    valid = np.asarray(valid, dtype=bool)
-    if not valid.any():
-        return None
-    idx = np.flatnonzero(valid)
-    t = np.arange(len(valid))
-    pos = np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)
-    prev = idx[np.clip(pos - 1, 0, len(idx) - 1)]
-    after = idx[pos]
-    nearest = np.where(np.abs(t - prev) <= np.abs(after - t), prev, after)
-    return np.asarray(joints)[nearest]
+    nearest = nearest_valid(valid)
+    return None if nearest is None else np.asarray(joints)[nearest]
 
 
 def compute(ctx: StepContext) -> dict:
