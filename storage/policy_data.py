@@ -59,7 +59,7 @@ class LabelledClip:
     location: np.ndarray
     lookahead_frames: int
     location_kind: str
-    fps: float = 30.0
+    fps: float
 
     @property
     def synthetic(self) -> bool:
