@@ -38,9 +38,8 @@ def compute(ctx: StepContext) -> dict:
             n = win.stop - win.start
             if np.shape(est.depth_m) != (n, H, W):
                 raise ValueError(f"depth backend {name!r} returned shape {np.shape(est.depth_m)}, expected {(n, H, W)}")
-            for sel in ctx.chunks():
-                if keep.start <= sel.start and sel.stop <= keep.stop:
-                    w.append(np.asarray(est.depth_m[local(sel, win)], dtype=np.float32))
+            for sel in (ctx.chunks() if plan.mode == "clip" else [keep]):  # as segment and inpaint write
+                w.append(np.asarray(est.depth_m[local(sel, win)], dtype=np.float32))
             occlusion = occlusion and bool(est.scene_occlusion)
     # Recorded on the clip so every consumer knows whether scene objects can hide the robot.
     return {"depth_scene_occlusion": occlusion}
