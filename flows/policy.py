@@ -95,6 +95,15 @@ class TrainRequest(BaseModel):
     """Learn from the robot composites, or from the raw human frames (source/rgb: the zero-shot ablation)."""
 
 
+RESUME_IGNORES = ("restart", "threads", "device", "data", "out")
+"""Request fields a checkpoint may be resumed across (bookkeeping, not what is trained)."""
+
+
+def resume_fields(request: dict) -> dict:
+    """The part of a train request that must match for a model folder's checkpoint to resume."""
+    return {k: v for k, v in request.items() if k not in RESUME_IGNORES}
+
+
 def random_allowed(req: TrainRequest) -> bool:
     """Whether the backbone may be built with random weights."""
     return req.random_weights or req.backbone in RANDOM_BY_DEFAULT
@@ -252,7 +261,7 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     config = {"format": "embodiswap-policy-run/1", "request": req.model_dump(), "settings": settings.model_dump(),
               "spec": spec.model_dump(mode="json")}
     # What must match for a checkpoint to be resumed: everything but bookkeeping options.
-    same = {k: v for k, v in req.model_dump().items() if k not in ("restart", "threads", "device", "data", "out")}
+    same = resume_fields(req.model_dump())
     config["key"] = run_key({"request": same, "settings": settings.model_dump(), "spec": config["spec"], "split": split["held_out"]})
     device = resolve_device(req.device)
     policy = build_from_config(config).to(device)

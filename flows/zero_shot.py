@@ -188,18 +188,15 @@ def data_stage(s: ZeroShotSettings) -> dict:
     return stage.save(result)
 
 
-_BOOKKEEPING = ("restart", "threads", "device", "data", "out")
-
-
 def _holds_other_run(out: Path, request: dict, settings: dict) -> bool:
     """Whether a model folder holds a training run whose request or recipe differ from these."""
+    from embodiswap.flows.policy import resume_fields
+
     try:
         config = json.loads((out / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    def same(d):
-        return {k: v for k, v in d.items() if k not in _BOOKKEEPING}
-    return same(config.get("request", {})) != same(request) or config.get("settings") != settings
+    return resume_fields(config.get("request", {})) != resume_fields(request) or config.get("settings") != settings
 
 
 @task(name="zero-shot-train", cache_policy=NO_CACHE, persist_result=False)
