@@ -20,7 +20,10 @@ import os
 import sys
 import time
 
-HEAVY_MODULES = ("numpy", "torch", "pybullet", "cv2", "zarr", "pytorch_kinematics")
+HEAVY_MODULES = ("numpy", "torch", "pybullet", "cv2", "zarr", "pytorch_kinematics",
+                 # what a task's pickle names: Prefect's task engine, prefect-dask's wrapper, the clip task
+                 "prefect.task_engine", "prefect_dask", "prefect_dask.client", "embodiswap.flows.pipeline",
+                 "embodiswap.flows.commands.run")  # (the run's robot check, done on a worker)
 
 log = logging.getLogger("embodiswap.dask_preload")
 

@@ -5,6 +5,12 @@ upstream steps, so clips run side by side and a slow step of one clip never hold
 another. `clip_flow` runs that DAG for a single clip as its own Prefect flow; `dataset_flow`
 does it for every clip of a dataset at once. Steps whose completion marker already holds their
 key are not recomputed; failures stay on their clip.
+
+With ``clip_tasks`` (the Dask runner) the unit sent to a worker is a clip, not a step: one
+`clip_task` per clip runs `run_clip` on the worker, which runs the clip's steps there in DAG
+order, each still its own Prefect task run (nested under the clip's, same cache keys, same
+markers, same failure records), so the UI shows every step while the per-task Dask round trip,
+context hydration and scheduling (about 0.1 s a step) are paid once per clip.
 """
 
 from __future__ import annotations
@@ -13,7 +19,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from prefect import flow
+from prefect import flow, task
+from prefect.cache_policies import NO_CACHE
 
 from embodiswap.storage import boundaries
 from embodiswap.storage.dataset import ClipAttrs, Dataset, DatasetError
@@ -36,12 +43,13 @@ def prepare_clip(ds: Dataset, clip_id: str, source: dict[str, Any], attrs: ClipA
     return h
 
 
-def process_clip(ds: Dataset, clip_id: str, source: dict[str, Any], settings: PipelineSettings,
-                 steps: tuple[str, ...] = STEP_NAMES) -> dict[str, Any]:
-    """Submit one clip's DAG to the running flow's task runner.
+def clip_jobs(ds: Dataset, clip_id: str, source: dict[str, Any], settings: PipelineSettings,
+              steps: tuple[str, ...] = STEP_NAMES) -> list[tuple[str, Any, StepJob, bool]]:
+    """Each step of a clip, in DAG order: (step, its Prefect task, its job, done before).
 
-    Returns a dict step -> (future, cached_before) where cached_before says whether the
-    step's marker already held its key when it was submitted.
+    The task refreshes Prefect's cache unless the clip's marker already holds the step's key
+    (``done before``); the markers are read now, so a clip retried on another worker sees
+    what the first attempt finished.
     """
     clip = ds.clip(clip_id)
     b = boundaries.clip_boundary(ds.path, clip_id)
@@ -49,43 +57,132 @@ def process_clip(ds: Dataset, clip_id: str, source: dict[str, Any], settings: Pi
     keys = clip_keys(clip.attrs["content_hash"], settings, boundary)
     markers = clip.steps()
     dump = settings.model_dump(mode="json")
-    futures: dict[str, Any] = {}
+    out = []
     for step in steps:
         mod = step_module(step)
         marker = markers.get(step)
         done = marker is not None and marker.status == "done" and marker.key == keys[step]
-        task = mod.task if done else mod.task.with_options(refresh_cache=True)
+        task_ = mod.task if done else mod.task.with_options(refresh_cache=True)
         job = StepJob(dataset=str(ds.path), clip_id=clip_id, step=step, key=keys[step], settings=dump,
                       source=source if step == "ingest" else ({"boundary": boundary} if step == "labels" and boundary else {}))
-        ups = [futures[u][0] for u in mod.UPSTREAM if u in futures]
-        futures[step] = (task.submit(job, *ups), done)
+        out.append((step, task_, job, done))
+    return out
+
+
+def process_clip(ds: Dataset, clip_id: str, source: dict[str, Any], settings: PipelineSettings,
+                 steps: tuple[str, ...] = STEP_NAMES) -> dict[str, Any]:
+    """Submit one clip's DAG to the running flow's task runner.
+
+    Returns a dict step -> (future, cached_before) where cached_before says whether the
+    step's marker already held its key when it was submitted.
+    """
+    futures: dict[str, Any] = {}
+    for step, task_, job, done in clip_jobs(ds, clip_id, source, settings, steps):
+        ups = [futures[u][0] for u in step_module(step).UPSTREAM if u in futures]
+        futures[step] = (task_.submit(job, *ups), done)
     return futures
 
 
-def _collect(ds: Dataset, submitted: dict[str, dict[str, Any]], on_done: Callable[[], None] | None) -> dict[str, Any]:
-    """Wait for every future; count what ran and what came from the cache."""
+def _unrecorded(exc: Any) -> str | None:
+    """The error to report for a failed step whose clip marker could not record it (disk full,
+    a lost worker), or None when the clip's marker has it."""
+    if isinstance(exc, BaseException) and not getattr(exc, "recorded", False):
+        return f"{type(exc).__name__}: {exc}"[:500]
+    return None
+
+
+def run_clip(dataset: str, clip_id: str, source: dict[str, Any], settings: dict[str, Any],
+             steps: list[str] | None = None) -> dict[str, dict[str, Any]]:
+    """Run one clip's steps in this process, in DAG order, each as its own Prefect task run.
+
+    A step whose upstream step failed is not run (as Prefect leaves a submitted task whose
+    upstream failed); the others go on. Returns step -> {"state": "completed" | "failed" |
+    "not_ready", "cached": bool, "error": the unrecorded error or None}.
+    """
+    ds = Dataset.open(dataset)
+    s = PipelineSettings.model_validate(settings)
+    refs: dict[str, Any] = {}
+    outcomes: dict[str, dict[str, Any]] = {}
+    for step, task_, job, done in clip_jobs(ds, clip_id, source, s, tuple(steps or STEP_NAMES)):
+        ups = [u for u in step_module(step).UPSTREAM if u in outcomes]
+        if any(u not in refs for u in ups):
+            outcomes[step] = {"state": "not_ready", "cached": False, "error": None}
+            continue
+        state = task_(job, *(refs[u] for u in ups), return_state=True)
+        if state.is_completed():
+            ref = state.result()
+            refs[step] = ref
+            outcomes[step] = {"state": "completed", "cached": bool(done or state.name == "Cached" or ref.cached),
+                              "error": None}
+        else:
+            outcomes[step] = {"state": "failed", "cached": False,
+                              "error": _unrecorded(state.result(raise_on_failure=False))}
+    return outcomes
+
+
+clip_task = task(run_clip, name="clip", task_run_name="clip[{clip_id}]", cache_policy=NO_CACHE, persist_result=False)
+"""One clip's steps as one task of the flow's runner (`dataset_flow(clip_tasks=True)`)."""
+
+
+def _collect(ds: Dataset, submitted: dict[str, Any], on_done: Callable[[], None] | None) -> dict[str, Any]:
+    """Wait for every future; count what ran and what came from the cache.
+
+    ``submitted``: clip id -> {step: (future, cached_before)} (`process_clip`), or clip id ->
+    (the clip's `clip_task` future, its steps).
+    """
     ran = cached = 0
     errors: list[dict[str, str]] = []  # failures the clips' markers could not record (disk full, a lost worker)
     for clip_id, futures in submitted.items():
-        for step, (fut, done_before) in futures.items():
-            fut.wait()
-            state = fut.state
-            if state.is_failed() or state.is_crashed():
-                exc = fut.result(raise_on_failure=False)
-                if isinstance(exc, BaseException) and not getattr(exc, "recorded", False):
-                    errors.append({"clip": clip_id, "step": step, "error": f"{type(exc).__name__}: {exc}"[:500]})
-            if state.is_completed():
-                hit = done_before or state.name == "Cached"
-                if not hit:
-                    try:
-                        hit = bool(fut.result().cached)
-                    except Exception:  # pragma: no cover - a completed future always has its result
-                        hit = False
-                cached += hit
-                ran += not hit
+        if isinstance(futures, tuple):
+            outcomes = _clip_outcomes(ds, clip_id, *futures)
+        else:
+            outcomes = {step: _step_outcome(fut, done_before) for step, (fut, done_before) in futures.items()}
+        for step, o in outcomes.items():
+            if o["error"]:
+                errors.append({"clip": clip_id, "step": step, "error": o["error"]})
+            if o["state"] == "completed":
+                cached += o["cached"]
+                ran += not o["cached"]
             if on_done:
                 on_done()
     return {"steps_ran": ran, "steps_cached": cached, "errors": errors}
+
+
+def _step_outcome(fut: Any, done_before: bool) -> dict[str, Any]:
+    """What `run_clip` says of a step, for a step submitted on its own."""
+    fut.wait()
+    state = fut.state
+    if state.is_failed() or state.is_crashed():
+        return {"state": "failed", "cached": False, "error": _unrecorded(fut.result(raise_on_failure=False))}
+    if not state.is_completed():
+        return {"state": "not_ready", "cached": False, "error": None}
+    hit = done_before or state.name == "Cached"
+    if not hit:
+        try:
+            hit = bool(fut.result().cached)
+        except Exception:  # pragma: no cover - a completed future always has its result
+            hit = False
+    return {"state": "completed", "cached": hit, "error": None}
+
+
+def _clip_outcomes(ds: Dataset, clip_id: str, fut: Any, steps: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """The steps' outcomes from a clip's `clip_task` future; a clip task that failed as a whole
+    (its worker lost more often than Dask retries, the store unreadable) is reported at the
+    clip's first step whose marker is not done."""
+    fut.wait()
+    state = fut.state
+    if state.is_completed():
+        return fut.result()
+    exc = fut.result(raise_on_failure=False)
+    try:
+        markers = ds.clip(clip_id).steps()
+    except DatasetError:
+        markers = {}
+    todo = [s for s in steps if markers.get(s) is None or markers[s].status != "done"] or list(steps)
+    out = {s: {"state": "not_ready", "cached": False, "error": None} for s in steps}
+    out[todo[0]] = {"state": "failed", "cached": False,
+                    "error": f"{type(exc).__name__}: {exc}"[:500] if isinstance(exc, BaseException) else str(state.message)[:500]}
+    return out
 
 
 def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
@@ -138,7 +235,7 @@ def clip_flow(dataset: str, clip_id: str, source: dict[str, Any], settings: dict
 
 @flow(name="embodiswap-dataset", log_prints=False)
 def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, Any],
-                 only_failed: bool = False) -> dict[str, Any]:
+                 only_failed: bool = False, clip_tasks: bool = False) -> dict[str, Any]:
     """Run every clip's DAG; failures stay on their clip and the others finish.
 
     Args:
@@ -146,6 +243,9 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
         clips: one entry per clip: {"clip_id", "source": {...}, "attrs": ClipAttrs dict or None}.
         settings: PipelineSettings as a dict.
         only_failed: retry only clips that have a failed step.
+        clip_tasks: send each clip to the runner as one task (`clip_task`: its steps run one
+            after another where it lands, each its own Prefect task run) instead of one task
+            per step; for Dask, where a task's round trip costs more than a small step.
     """
     t0 = time.perf_counter()
     s = PipelineSettings.model_validate(settings)
@@ -159,7 +259,10 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
             prepare_clip(ds, cid, entry["source"], attrs)
             if only_failed and not any(m.status == "failed" for m in ds.clip(cid).steps().values()):
                 continue
-            submitted[cid] = process_clip(ds, cid, entry["source"], s)
+            if clip_tasks:
+                submitted[cid] = (clip_task.submit(str(ds.path), cid, entry["source"], settings), STEP_NAMES)
+            else:
+                submitted[cid] = process_clip(ds, cid, entry["source"], s)
         except DatasetError:  # a damaged clip (unreadable zarr.json): summarize reports it, the others run
             continue
     progress = _Progress(sum(len(f) for f in submitted.values()))

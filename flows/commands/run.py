@@ -106,16 +106,61 @@ def _check_finite(value, where: str = "") -> None:
             _check_finite(v, f"{where}[{i}]")
 
 
-def check_robot(name_or_urdf: str) -> None:
-    """Load the robot once here (URDF, meshes, joints, tool link), so a bad one is refused
-    before any clip is touched; the per-process cache keeps it for the threads runner."""
+def robot_problem(name_or_urdf: str) -> str | None:
+    """Load the robot (URDF, meshes, joints, tool link) into this process's cache; what is wrong
+    with it (the message for ``--robot``), or None."""
     from embodiswap.tasks.robot_io import robot_for
 
     try:
         robot_for(name_or_urdf)
     except Exception as exc:  # URDFError names the file and the fix; others come from the URDF's parser
-        raise RunInputError(f"--robot {name_or_urdf}: {exc}" if str(name_or_urdf) in str(exc)
-                            else f"--robot {name_or_urdf}: {type(exc).__name__}: {exc}") from None
+        return (f"--robot {name_or_urdf}: {exc}" if str(name_or_urdf) in str(exc)
+                else f"--robot {name_or_urdf}: {type(exc).__name__}: {exc}")
+    return None
+
+
+WORKER_CHECK_TIMEOUT_S = 60.0
+"""How long `check_robot` waits for a Dask worker to answer before checking the robot here."""
+SCHEDULER_CONNECT_TIMEOUT_S = 20.0
+"""How long `check_robot` tries to reach the Dask scheduler before refusing the run."""
+
+
+def check_robot(name_or_urdf: str, dask_address: str | None = None) -> None:
+    """Load the robot once, so a bad one is refused before any clip is touched.
+
+    Without ``dask_address`` it is loaded here, and the per-process cache keeps it for the
+    threads runner. With a Dask scheduler's address it is loaded on a worker instead, where the
+    steps will use it (a worker started with the preload has it already, so the check is free and
+    this process never imports the robot stack); if no worker answers within
+    `WORKER_CHECK_TIMEOUT_S`, it is checked here.
+
+    Raises:
+        RunInputError: the robot cannot be loaded (the message names it and the fix), or the
+            scheduler cannot be reached.
+    """
+    problem = _robot_problem_on_cluster(name_or_urdf, dask_address) if dask_address else robot_problem(name_or_urdf)
+    if problem:
+        raise RunInputError(problem)
+
+
+def _robot_problem_on_cluster(name_or_urdf: str, address: str) -> str | None:
+    from distributed import Client
+    from distributed.utils import TimeoutError as DaskTimeout
+
+    try:
+        client = Client(address, timeout=SCHEDULER_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, DaskTimeout) as exc:
+        raise RunInputError(f"--dask-address {address}: cannot reach the Dask scheduler ({type(exc).__name__}: {exc}): "
+                            "start it (dask scheduler) or fix the address") from None
+    try:
+        future = client.submit(robot_problem, name_or_urdf, pure=False)
+        try:
+            return future.result(timeout=WORKER_CHECK_TIMEOUT_S)
+        except Exception:  # noqa: BLE001 - no worker yet (they may join later), or it failed: check it here
+            future.cancel()
+            return robot_problem(name_or_urdf)
+    finally:
+        client.close()
 
 
 def prepare(req: RunRequest, overrides: dict | None = None):
@@ -143,7 +188,7 @@ def prepare(req: RunRequest, overrides: dict | None = None):
         except ValueError as exc:
             raise RunInputError(f"--set: {exc}".rstrip() + "\n(setting names: embodiswap run --help, README 'The pipeline')") from None
     _check_finite(settings.model_dump(mode="python"), "")
-    check_robot(settings.robot)
+    check_robot(settings.robot, req.dask_address if req.runner == "dask" else None)
     entries = clip_entries(req)
     for e in entries:
         a = e.get("attrs")
@@ -176,7 +221,8 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
 
             # kept so that `--repair` (and the dashboard's resume) can replay the request
             Dataset.create(out, attrs={"request": req.model_dump(mode="json")})
-        summary = flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed)
+        summary = flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed,
+                       clip_tasks=req.runner == "dask")  # a Dask task per clip: its round trip costs more than a small step
     if repaired is not None:
         summary["repaired"] = repaired
     return summary
