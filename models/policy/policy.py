@@ -19,9 +19,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
 from embodiswap.models.policy.backbones import Backbone, build_backbone
-from embodiswap.models.policy.probe import ActionInputs, AttentionProbe, ProbeSettings, l1_loss
+from embodiswap.models.policy.probe import ActionInputs, AttentionProbe, ProbeSettings, scaled_l1
 
-TrainPart = Literal["predictor+probe", "probe"]
+TrainPart = Literal["predictor+probe", "probe", "all"]
 
 
 class TrainSettings(BaseModel):
@@ -34,10 +34,15 @@ class TrainSettings(BaseModel):
         final_lr: learning rate at the end of the cosine decay.
         weight_decay: AdamW weight decay.
         warmup_steps: linear warm-up steps before the cosine (the paper names none: 0).
-        train: "predictor+probe" (robot experiments) or "probe" (the backbone comparison);
-            the encoder is always frozen.
+        train: "predictor+probe" (robot experiments) or "probe" (the backbone comparison), the
+            encoder frozen as in the paper; or "all", end to end, encoder included (for a backbone
+            without released weights, whose random encoder has nothing to keep).
         grad_clip: clip the gradient norm to this (0: off; the paper names none).
         seed: seed for initialisation, sampling and augmentation.
+        label_norm: "none" regresses the labels as they are (the paper: L1 on the 9 numbers);
+            "standardise" has the probe predict each number standardised by the training labels'
+            mean and standard deviation, so the loss weighs a centimetre of translation like the
+            rotation's typical change (`probe.target_stats`); predictions come out in metres either way.
     """
 
     model_config = ConfigDict(frozen=True)
@@ -48,9 +53,10 @@ class TrainSettings(BaseModel):
     final_lr: float = Field(1e-7, ge=0, description="learning rate at the end of the cosine decay")
     weight_decay: float = Field(0.01, ge=0, description="AdamW weight decay")
     warmup_steps: int = Field(0, ge=0, description="linear warm-up steps (the paper names none)")
-    train: TrainPart = Field("predictor+probe", description="'predictor+probe' or 'probe'; encoder frozen")
+    train: TrainPart = Field("predictor+probe", description="'predictor+probe' or 'probe' (encoder frozen), or 'all' (end to end)")
     grad_clip: float = Field(0.0, ge=0, description="gradient-norm clip, 0 for none")
     seed: int = Field(0, description="seed for init, sampling and augmentation")
+    label_norm: Literal["none", "standardise"] = Field("none", description="'none' (the paper) or 'standardise' the labels per number")
 
 
 class Policy(nn.Module):
@@ -62,15 +68,15 @@ class Policy(nn.Module):
             backbone: a built backbone (see `backbones.build_backbone`).
             inputs: the action's proprio / location modes (`probe.action_inputs(action)`).
             probe: probe size.
-            train: which parts learn; everything else is frozen and kept in eval mode (so frozen
-                BatchNorm statistics never drift).
+            train: which parts learn ("all": the whole backbone too); everything else is frozen and
+                kept in eval mode (so frozen BatchNorm statistics never drift).
         """
         super().__init__()
         self.backbone = backbone
         self.inputs = inputs
         self.probe = AttentionProbe(backbone.info.token_dim, probe)
         self.train_part = train
-        tunable = backbone.tunable_modules() if train == "predictor+probe" else []
+        tunable = self._tunable()
         for p in backbone.parameters():
             p.requires_grad_(False)
         for m in tunable:
@@ -78,13 +84,18 @@ class Policy(nn.Module):
                 p.requires_grad_(True)
         self.train(False)
 
+    def _tunable(self) -> list[nn.Module]:
+        """The backbone's modules that learn with the probe."""
+        if self.train_part == "all":
+            return [self.backbone]
+        return self.backbone.tunable_modules() if self.train_part == "predictor+probe" else []
+
     def train(self, mode: bool = True) -> Policy:
         """Train mode for the learning parts only; the frozen backbone stays in eval mode."""
         super().train(mode)
         self.backbone.train(False)
-        if self.train_part == "predictor+probe":
-            for m in self.backbone.tunable_modules():
-                m.train(mode)
+        for m in self._tunable():
+            m.train(mode)
         return self
 
     def forward(self, frames: torch.Tensor, proprio: torch.Tensor | None = None, location: torch.Tensor | None = None) -> torch.Tensor:
@@ -181,7 +192,8 @@ def training_step(
     grad_clip: float = 0.0,
     amp_dtype: torch.dtype | None = None,
 ) -> float:
-    """One optimisation step on a batch; returns the L1 loss before the step.
+    """One optimisation step on a batch; returns the L1 loss before the step (each number divided by
+    the probe's target scale: the plain L1 unless the labels are standardised).
 
     Args:
         policy: the policy (put in train mode here).
@@ -199,7 +211,7 @@ def training_step(
     device_type = batch["label"].device.type
     with torch.autocast(device_type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
         pred = policy(batch["frames"], batch.get("proprio"), batch.get("location"))
-    loss = l1_loss(pred.float(), batch["label"].float())
+    loss = scaled_l1(pred.float(), batch["label"].float(), policy.probe.target_scale)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip > 0:
@@ -232,7 +244,7 @@ class PolicySpec(BaseModel):
     action: str | None = Field(None, description="action trained for (None: several)")
     inputs: ActionInputs = Field(default_factory=ActionInputs, description="proprio / location modes")
     probe: ProbeSettings = Field(default_factory=ProbeSettings, description="probe size")
-    train: TrainPart = Field("predictor+probe", description="'predictor+probe' or 'probe'")
+    train: TrainPart = Field("predictor+probe", description="'predictor+probe', 'probe' or 'all'")
     backbone_settings: dict[str, Any] = Field(default_factory=dict, description="extra backbone settings")
     seed: int = Field(0, description="torch seed set before building")
 
@@ -251,6 +263,8 @@ def policy_weights(policy: Policy) -> dict[str, torch.Tensor]:
     """
     sd = policy.state_dict()
     if not policy.backbone.info.pretrained:
+        return {k: v.detach().clone() for k, v in sd.items()}
+    if policy.train_part == "all":
         return {k: v.detach().clone() for k, v in sd.items()}
     keep = {f"probe.{k}" for k in policy.probe.state_dict()}
     if policy.train_part == "predictor+probe":

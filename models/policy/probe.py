@@ -171,6 +171,31 @@ class AttentionProbe(nn.Module):
         nn.init.trunc_normal_(self.head.weight, std=0.02)
         with torch.no_grad():
             self.head.bias.copy_(torch.tensor((0.0, 0.0, 0.0) + IDENTITY_6D))
+        # The head's output in label units is target_mean + target_scale * head(...): the identity
+        # map unless `set_target_stats` standardises the labels (saved with the weights; files
+        # written before these buffers existed load with the identity).
+        self.register_buffer("target_mean", torch.zeros(9))
+        self.register_buffer("target_scale", torch.ones(9))
+
+    @torch.no_grad()
+    def set_target_stats(self, mean: torch.Tensor, scale: torch.Tensor) -> None:
+        """Predict labels standardised by a per-number mean and scale (from the training labels);
+        call it before training.
+
+        The head's bias is moved so that the untrained probe still starts from no motion, and the
+        loss (`scaled_l1`) weighs each number by 1 / scale: translations of a few centimetres then
+        count as much as the rotation's 6D instead of a tenth of it.
+        """
+        dev = self.target_mean.device
+        mean, scale = (torch.as_tensor(v, dtype=torch.float32).to(dev) for v in (mean, scale))
+        if mean.shape != (9,) or scale.shape != (9,) or not bool((scale > 0).all()):
+            raise ValueError(f"target stats must be (9,) with a positive scale, got {tuple(mean.shape)} / {tuple(scale.shape)}")
+        start = self.target_mean + self.target_scale * self.head.bias  # the output at a zero feature
+        # the head's small weights stay as they are, now in standardised units: its start stays
+        # close to no motion by the same small margin relative to each number's spread
+        self.head.bias.copy_((start - mean) / scale)
+        self.target_mean.copy_(mean)
+        self.target_scale.copy_(scale)
 
     def forward(
         self,
@@ -208,7 +233,8 @@ class AttentionProbe(nn.Module):
         q = torch.cat([q, extra], dim=1)  # (B, Q + 2, dim)
         for blk in self.self_attn:
             q = blk(q)
-        return self.head(self.norm(q[:, :n_q]).mean(dim=1))  # (B, 9)
+        z = self.head(self.norm(q[:, :n_q]).mean(dim=1))  # (B, 9)
+        return self.target_mean.to(z.dtype) + self.target_scale.to(z.dtype) * z
 
     def _proprio_token(self, proprio, inputs: ActionInputs, b: int, like: torch.Tensor) -> torch.Tensor:
         if inputs.proprio is InputMode.PLACEHOLDER:
@@ -235,6 +261,24 @@ class AttentionProbe(nn.Module):
         if inputs.location_unit_m != 1.0:
             location = location / inputs.location_unit_m
         return self.location_proj(location).unsqueeze(1)
+
+
+def target_stats(labels, min_scale: float = 0.01) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-number mean and scale of training labels (N, 9) for `AttentionProbe.set_target_stats`.
+
+    The scale is the standard deviation, floored at `min_scale` (metres for the translation, 6D
+    units for the rotation): a number that never moves (cut's rotation) is not blown up into noise.
+    """
+    y = torch.as_tensor(labels, dtype=torch.float64).reshape(-1, 9)
+    if y.shape[0] == 0:
+        raise ValueError("no training labels to standardise")
+    return y.mean(0).float(), y.std(0, unbiased=False).clamp_min(min_scale).float()
+
+
+def scaled_l1(pred: torch.Tensor, target: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """L1 with each of the 9 numbers divided by its scale (the plain L1 for a scale of ones)."""
+    scale = scale.to(pred.device, pred.dtype)
+    return F.l1_loss(pred / scale, target.to(pred.dtype) / scale)
 
 
 def l1_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -35,7 +35,8 @@ from embodiswap.models.policy.policy import (
     predict_loader,
     training_step,
 )
-from embodiswap.models.policy.probe import l1_loss
+from embodiswap.models.policy.mirror import flip_label
+from embodiswap.models.policy.probe import scaled_l1, target_stats
 
 CHECKPOINT_FORMAT = "embodiswap-policy-checkpoint/1"
 
@@ -155,6 +156,11 @@ class Trainer:
             raise TrainingError("the training clips have no valid frame")
         self.policy, self.settings, self.files, self.key = policy, settings, files, key
         self.train_ds, self.held_ds = train_ds, held_ds
+        if settings.label_norm == "standardise":  # (a resumed run's checkpoint restores the same stats)
+            labels = train_ds.labels()
+            if train_ds.train and train_ds.settings.flip_prob > 0:  # flipped samples show mirrored labels
+                labels = np.concatenate([labels, flip_label(labels)])
+            policy.probe.set_target_stats(*target_stats(labels))
         self.device = torch.device(device)
         self.steps_per_epoch = math.ceil(len(train_ds) / settings.batch_size)
         total_steps = self.steps_per_epoch * settings.epochs
@@ -224,7 +230,7 @@ class Trainer:
             held_l1 = None
             if len(self.held_ds):
                 pred, target = predict_all(policy, self.held_ds, s.batch_size, seed=s.seed, device=device)
-                held_l1 = float(l1_loss(torch.from_numpy(pred), torch.from_numpy(target)))
+                held_l1 = float(scaled_l1(torch.from_numpy(pred), torch.from_numpy(target), policy.probe.target_scale.cpu().double()))
             entry = {"epoch": epoch + 1, "train_l1": float(np.mean(losses)), "held_out_l1": held_l1, "lr": lr_epoch,
                      "seconds": round(time.perf_counter() - t0, 3)}
             self.history["epochs"].append(entry)

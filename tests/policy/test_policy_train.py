@@ -114,8 +114,10 @@ def test_missing_used_input_is_a_clear_error():
         predict(policy, dict(batch(), proprio=None))
 
 
-@pytest.mark.parametrize("part", ["predictor+probe", "probe"])
-def test_encoder_always_frozen_predictor_by_setting(part):
+@pytest.mark.parametrize("part", ["predictor+probe", "probe", "all"])
+def test_what_learns_by_setting(part):
+    """The encoder is frozen (and in eval mode) unless train="all" trains end to end; the predictor
+    learns with predictor+probe and all; the probe always."""
     torch.manual_seed(0)
     policy = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE, train=part)
     enc0 = {k: v.clone() for k, v in policy.backbone.encoder.state_dict().items()}
@@ -124,13 +126,78 @@ def test_encoder_always_frozen_predictor_by_setting(part):
     opt = make_optimizer(policy, TrainSettings())
     for i in range(2):
         training_step(policy, opt, batch(seed=i), lr=1e-3)
-    assert all(torch.equal(v, enc0[k]) for k, v in policy.backbone.encoder.state_dict().items())
+    enc_same = all(torch.equal(v, enc0[k]) for k, v in policy.backbone.encoder.state_dict().items())
+    assert enc_same == (part != "all")
     pred_same = all(torch.equal(v, pred0[k]) for k, v in policy.backbone.predictor.state_dict().items())
     assert pred_same == (part == "probe")
     assert not torch.equal(policy.probe.head.weight, probe0)
+    assert policy.backbone.encoder.training is (part == "all")
+    policy.train(False)
     assert policy.backbone.encoder.training is False
-    assert policy.describe()["trainable_parameters"] < policy.describe()["parameters"]
-    assert policy.describe()["pretrained"] is False
+    d = policy.describe()
+    assert (d["trainable_parameters"] == d["parameters"]) == (part == "all")
+    assert d["pretrained"] is False
+
+
+def test_standardised_labels_start_from_no_motion_and_learn_small_translations():
+    """label_norm="standardise": the probe predicts each number in units of its training spread.
+    The untrained probe still starts near no motion, the stats travel with the weights (a file
+    without them loads as the identity), and a few-millimetre translation that the plain L1
+    barely sees is learned."""
+    from embodiswap.models.policy.policy import policy_weights
+    from embodiswap.models.policy.probe import scaled_l1, target_stats
+    from embodiswap.robots.geometry import IDENTITY_6D
+
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    n = 48
+    proprio = torch.eye(4).repeat(n, 1, 1)
+    proprio[:, :3, 3] = torch.rand(n, 3, generator=g) - 0.5
+    label = torch.zeros(n, 9)
+    label[:, 0] = 0.005 * proprio[:, 0, 3] / 0.5  # +-5 mm, set by the proprioception
+    label[:, 3:9] = torch.tensor(IDENTITY_6D) + 0.05 * torch.randn(n, 6, generator=g)  # rotation noise
+    frames = torch.rand(n, 3, S, S, generator=g)
+
+    mean, scale = target_stats(label)
+    assert scale[0] == pytest.approx(max(float(label[:, 0].std(unbiased=False)), 0.01))  # floored at 1 cm
+    assert torch.all(scale >= 0.01)
+    with pytest.raises(ValueError, match="positive scale"):
+        build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE).probe.set_target_stats(mean, 0 * scale)
+
+    def trained(norm: str) -> tuple[Policy, float]:
+        torch.manual_seed(0)
+        policy = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE, train="probe")
+        if norm == "standardise":
+            policy.probe.set_target_stats(mean, torch.tensor([0.002] * 3 + [0.05] * 6))
+            after = predict(policy, {"frames": frames[:4], "proprio": proprio[:4]})
+            assert torch.allclose(after[:, 3:], torch.tensor(IDENTITY_6D).expand(4, 6), atol=0.2)
+            assert after[:, :3].abs().max() < 0.05
+        opt = make_optimizer(policy, TrainSettings())
+        for step in range(120):
+            idx = torch.randint(0, n, (16,), generator=torch.Generator().manual_seed(step))
+            training_step(policy, opt, {"frames": frames[idx], "proprio": proprio[idx], "label": label[idx]}, lr=1e-3)
+        pred = predict(policy, {"frames": frames, "proprio": proprio})
+        return policy, float((pred[:, 0] - label[:, 0]).abs().mean() / (label[:, 0] - label[:, 0].mean()).abs().mean())
+
+    plain, plain_err = trained("none")
+    std, std_err = trained("standardise")
+    print(f"x error / train-mean error: plain L1 {plain_err:.2f}, standardised {std_err:.2f}")
+    assert std_err < 0.6 and std_err < plain_err
+    assert torch.equal(plain.probe.target_scale, torch.ones(9))  # the plain recipe is unchanged
+
+    w = policy_weights(std)
+    assert "probe.target_mean" in w and "probe.target_scale" in w
+    again = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE, train="probe")
+    again.load_state_dict(w, strict=False)
+    b = {"frames": frames[:4], "proprio": proprio[:4]}
+    assert torch.equal(predict(again, b), predict(std, b))
+    old = {k: v for k, v in w.items() if not k.startswith("probe.target_")}  # a file from before the stats
+    again.load_state_dict(old, strict=False)
+    assert torch.equal(again.probe.target_scale, torch.ones(9)) is False  # loading onto a model keeps its buffers...
+    fresh = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE, train="probe")
+    fresh.load_state_dict(old, strict=False)
+    assert torch.equal(fresh.probe.target_scale, torch.ones(9))  # ...and a fresh one reads it as the identity
+    assert float(scaled_l1(label, label, std.probe.target_scale)) == 0.0
 
 
 def test_recipe_defaults_and_cosine():
