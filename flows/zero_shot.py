@@ -68,7 +68,7 @@ class ZeroShotSettings(BaseModel):
     lr: float = 1e-3
     """Peak learning rate (the paper's)."""
     train: str = "predictor+probe"
-    """What is trained: predictor+probe (the paper's robot recipe; the encoder is frozen) or probe."""
+    """What is trained: predictor+probe (the paper's robot recipe; the encoder is frozen), probe, or all (end to end)."""
     inputs: str = "all"
     """Probe inputs: all (proprioception for every action, place included), paper (the paper's table: none for place), none."""
     location_frame: str = "gripper"
