@@ -1,4 +1,5 @@
-"""Dask worker preload: `dask worker tcp://HOST:PORT --preload embodiswap.flows.dask_preload`.
+"""Dask preload: `dask worker tcp://HOST:PORT --preload embodiswap.flows.dask_preload`, and the same
+`--preload` for `dask scheduler`.
 
 A worker process pays, on its first task, for importing torch, PyBullet, OpenCV and the step
 modules and for loading the run's robot and building its kinematic chain (about 5 s here: the
@@ -6,6 +7,10 @@ robot's URDF 1.9 s, its torch chain 1.7 s, the imports 1.3 s). An operator start
 and runs many datasets on them; with this preload that cost moves to the worker's start, where
 it is paid once, in parallel, before any run. Workers keep their robots (`robot_for` caches per
 process), so a later run with the same robot finds it loaded.
+
+The scheduler unpickles every task graph it is sent, so the first task of a run made it import
+Prefect, prefect-dask and the pipeline (2-3 s here, while every worker waited); on a scheduler this
+preload imports just those (`SCHEDULER_MODULES`), no torch and no robot.
 
 Which robots are warmed: `EMBODISWAP_PRELOAD_ROBOTS` (comma-separated built-in names or URDF
 paths; default the pipeline's default robot, "" for none). A robot that fails to load is
@@ -20,10 +25,11 @@ import os
 import sys
 import time
 
-HEAVY_MODULES = ("numpy", "torch", "pybullet", "cv2", "zarr", "pytorch_kinematics",
-                 # what a task's pickle names: Prefect's task engine, prefect-dask's wrapper, the clip task
-                 "prefect.task_engine", "prefect_dask", "prefect_dask.client", "embodiswap.flows.pipeline",
-                 "embodiswap.flows.commands.run")  # (the run's robot check, done on a worker)
+SCHEDULER_MODULES = ("prefect.task_engine", "prefect_dask.client", "embodiswap.flows.pipeline",
+                     "embodiswap.flows.commands.run")
+"""What a run's tasks name in their pickles: Prefect's task engine, prefect-dask's wrapper, the clip
+task (`flows.pipeline`) and the run's robot check (`flows.commands.run`)."""
+HEAVY_MODULES = ("numpy", "torch", "pybullet", "cv2", "zarr", "pytorch_kinematics", *SCHEDULER_MODULES)
 
 log = logging.getLogger("embodiswap.dask_preload")
 
@@ -32,11 +38,7 @@ def warm(robots: list[str] | None = None) -> dict[str, float]:
     """Import what the steps need and load (and cache) the given robots; seconds per part."""
     times: dict[str, float] = {}
     t = time.perf_counter()
-    for name in HEAVY_MODULES:
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            pass
+    import_modules(HEAVY_MODULES)
     from embodiswap.tasks.dag import STEP_NAMES, step_module
 
     for step in STEP_NAMES:
@@ -60,7 +62,23 @@ def warm(robots: list[str] | None = None) -> dict[str, float]:
     return times
 
 
-def dask_setup(worker=None) -> None:
-    """Dask's preload hook, run once when the worker process starts."""
+def import_modules(names: tuple[str, ...]) -> float:
+    """Import what can be imported of ``names``; the seconds it took."""
+    t = time.perf_counter()
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+    return time.perf_counter() - t
+
+
+def dask_setup(server=None) -> None:
+    """Dask's preload hook, run once when the worker (or scheduler) process starts."""
+    from distributed import Scheduler
+
+    if isinstance(server, Scheduler):
+        print(f"embodiswap preload (scheduler): imports {import_modules(SCHEDULER_MODULES):.1f} s", file=sys.stderr, flush=True)
+        return
     times = warm()
     print("embodiswap preload: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()), file=sys.stderr, flush=True)

@@ -2,8 +2,9 @@
 
 A `dask scheduler` and one, then two, `dask worker` processes (one thread each) are started as
 separate processes on 127.0.0.1, each with `--preload embodiswap.flows.dask_preload` (imports and the
-robot loaded at the worker's start, once, as an operator's long-lived workers would have them; that
-start is not timed); `embodiswap run --runner dask --dask-address tcp://...` makes
+robot loaded at the worker's start, once, as an operator's long-lived workers would have them; on the
+scheduler, the modules a task's pickle names; that start is not timed); `embodiswap run --runner
+dask --dask-address tcp://...` makes
 the same synthetic dataset (EMBODISWAP_BENCH_DASK_CLIPS clips of _FRAMES frames at _SIZE,
 default 4 x 24 at 320x240, the issue's setting) on each, against one Prefect server started
 before (its start is not timed). The arrays of both runs are compared, bit for bit, with a
@@ -59,7 +60,8 @@ def _run(out: Path, *extra: str) -> tuple[float, dict]:
 
 def _cluster(n: int, log_dir: Path) -> tuple[str, list[subprocess.Popen]]:
     port = _free_port()
-    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard",
+                               "--preload", "embodiswap.flows.dask_preload"],
                               stdout=open(log_dir / f"scheduler-{n}.log", "w"), stderr=subprocess.STDOUT, start_new_session=True)]
     time.sleep(5)
     for i in range(n):

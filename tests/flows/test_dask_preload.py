@@ -22,3 +22,18 @@ def test_preload_loads_the_robot_into_the_worker_cache(caplog):
 def test_preload_robots_from_the_environment(monkeypatch):
     monkeypatch.setenv("EMBODISWAP_PRELOAD_ROBOTS", "")
     assert set(dask_preload.warm()) == {"imports"}  # "" warms no robot
+
+
+def test_on_a_scheduler_the_preload_imports_what_task_pickles_name_and_loads_no_robot():
+    import subprocess
+    import sys
+
+    code = ("import sys; from distributed import Scheduler; from embodiswap.flows import dask_preload; "
+            "dask_preload.dask_setup(object.__new__(Scheduler)); "
+            "from embodiswap.tasks.robot_io import robot_for; "
+            "print(all(m in sys.modules for m in dask_preload.SCHEDULER_MODULES), 'torch' in sys.modules, "
+            "'pybullet' in sys.modules, robot_for.cache_info().currsize)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split() == ["True", "False", "False", "0"]  # the pipeline's modules; no torch, no PyBullet, no robot
+    assert "embodiswap preload (scheduler): imports" in p.stderr
