@@ -252,7 +252,7 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
     ds = Dataset.create(dataset, attrs={"robot": s.robot})
     ds.update_attrs(pipeline=settings)
     submitted = {}
-    for entry in clips:
+    for entry in (largest_first(ds, clips) if clip_tasks else clips):
         cid = entry["clip_id"]
         attrs = ClipAttrs.model_validate(entry["attrs"]) if entry.get("attrs") else None
         try:
@@ -265,10 +265,27 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
                 submitted[cid] = process_clip(ds, cid, entry["source"], s)
         except DatasetError:  # a damaged clip (unreadable zarr.json): summarize reports it, the others run
             continue
-    progress = _Progress(sum(len(f) for f in submitted.values()))
+    progress = _Progress(sum(len(f[1]) if isinstance(f, tuple) else len(f) for f in submitted.values()))
     counts = _collect(ds, submitted, progress.advance)
     progress.close()
     return {**summarize(ds, [e["clip_id"] for e in clips]), **counts, "seconds": round(time.perf_counter() - t0, 3)}
+
+
+def largest_first(ds: Dataset, clips: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The clip entries, the most pixels (frames x width x height) first, ties in their order: with a
+    clip per task, a long clip started last would run alone at the end while the other workers idle."""
+
+    def pixels(entry: dict[str, Any]) -> int:
+        a = entry.get("attrs")
+        try:
+            if a:
+                return int(a["num_frames"]) * int(a["size"][0]) * int(a["size"][1])
+            info = ds.clip(entry["clip_id"]).info
+            return int(info.num_frames) * int(info.size[0]) * int(info.size[1])
+        except (DatasetError, KeyError, TypeError, ValueError):  # a clip not there yet, or damaged: its turn comes
+            return 0
+
+    return sorted(clips, key=pixels, reverse=True)
 
 
 class _Progress:

@@ -9,7 +9,7 @@ import pytest
 
 from embodiswap.flows.commands import run as run_cmd
 from embodiswap.flows.commands.run import RunInputError, check_robot, prepare
-from embodiswap.flows.pipeline import _clip_outcomes, dataset_flow
+from embodiswap.flows.pipeline import _clip_outcomes, dataset_flow, largest_first
 from embodiswap.flows.requests import RunRequest
 from embodiswap.storage.dataset import Dataset
 from embodiswap.tasks.dag import STEP_NAMES
@@ -138,3 +138,16 @@ def test_an_unreachable_scheduler_is_refused_clearly(monkeypatch):
     monkeypatch.setattr(run_cmd, "SCHEDULER_CONNECT_TIMEOUT_S", 2.0)
     with pytest.raises(RunInputError, match="cannot reach the Dask scheduler.*fix the address"):
         check_robot("ur10_2f85", f"tcp://127.0.0.1:{port}")
+
+
+def test_clips_go_to_the_runner_largest_first(tmp_path):
+    from embodiswap.storage.sources.synthetic import SynthSettings, write_clips
+
+    ds = Dataset.create(tmp_path / "sizes.zarr")
+    (have,) = write_clips(ds, SynthSettings(actions=["open"], frames=3, size="32x24"), progress=False)  # 3 x 32 x 24
+    entries = [{"clip_id": "small", "attrs": {"num_frames": 2, "size": [32, 24]}},
+               {"clip_id": have, "attrs": None},  # already in the dataset: its own attributes say
+               {"clip_id": "big", "attrs": {"num_frames": 9, "size": [64, 48]}},
+               {"clip_id": "small-too", "attrs": {"num_frames": 2, "size": [32, 24]}},
+               {"clip_id": "unknown", "attrs": None}]
+    assert [e["clip_id"] for e in largest_first(ds, entries)] == ["big", have, "small", "small-too", "unknown"]
