@@ -27,11 +27,17 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    acting hand's shoulder as a human forearm does, few invalid frames). Pass it on:
    `solve_trajectory(..., q_init=placement.q_start)`; tracking keeps that branch.
 6. With the clip's intrinsics K (and best with its actor mask), the look cost also scores the
-   image: the robot's silhouette (each visual mesh's convex hull, projected and filled on a
-   GRID_WIDTH-cell image) against the human arm (the mask, or an arm modelled from the hand
+   image: the robot's silhouette (each visual mesh's convex hull, parts of one link merged where
+   that does not swell them, the gripper's fingers at the frame's aperture; projected and filled
+   on a GRID_WIDTH-cell image) against the human arm (the mask, or an arm modelled from the hand
    pose towards the shoulder), IMAGE_WEIGHT x (1 - Dice), which falls both when the arm is left
-   uncovered and when the robot is much larger than it (links near the camera). With
-   BASE_CANDIDATES > 1 the best-reaching base positions nearest p0 compete on the same cost.
+   uncovered and when the robot is much larger than it (links near the camera); frames may be
+   weighted (e.g. by the hand detector's confidence).
+7. With K, the base is chosen on the image too: every reaching position of step 3 (up to
+   SCREEN_BASES, the best yaw of each) is screened by carrying the start's tracked arm branches
+   there with a few damped least-squares steps on SCREEN_FRAMES frames and scoring them as in
+   step 5; the FINALISTS best (position, branch) pairs are tracked through the clip and the
+   lowest full cost, the human-like start base's included, wins (`_screen_bases`).
 
 A user-given `settings.T_world_base` skips the search (its margin is still reported).
 """
@@ -140,6 +146,8 @@ def place_base(
     K: np.ndarray | None = None,
     image_size: tuple[int, int] | None = None,
     actor_mask: np.ndarray | None = None,
+    aperture_m: np.ndarray | None = None,
+    frame_weight: np.ndarray | None = None,
 ) -> Placement:
     """Choose the base pose for a clip (see the module docstring for the procedure).
 
@@ -151,13 +159,19 @@ def place_base(
         settings: placement settings (default: the robot's spec).
         verify_ik: check the winner with batched IK on up to 40 frames, and choose `q_start`.
         hand: "right" or "left", the acting hand: the base starts on that side, like its shoulder.
-        K: (3, 3) the clip's intrinsics, pixels. With it the start configuration (and, with
-            BASE_CANDIDATES > 1, the base) is also scored on the image: how the robot's projected
-            silhouette overlaps the human arm (`image_cost`). Without it, no image term.
+        K: (3, 3) the clip's intrinsics, pixels. With it the start configuration and the base
+            are also scored on the image: how the robot's projected silhouette overlaps the human
+            arm (`image_cost`, steps 6-7 of the module docstring). Without it, no image term and
+            the placement is the one made without these keywords.
         image_size: (width, height) of the clip's frames, pixels (default: 2 cx by 2 cy).
         actor_mask: (T, H, W) bool the arm the robot replaces (e.g. `segment/dominant_mask`),
             scored against with K; without it the arm is modelled from the hand poses
-            (`human_arm_masks`), a weaker guide.
+            (`human_arm_masks`), a weaker guide. Any resolution of the same aspect (it is
+            resized to the scoring grid; `grid_masks` does that chunk by chunk).
+        aperture_m: (T,) gripper opening per frame, metres (NaN: unknown): the silhouette's
+            fingers are drawn at it (default: the URDF's rest opening).
+        frame_weight: (T,) weight of each frame in the image term (e.g. the hand detector's
+            confidence, so a few doubtful detections sway the choice less); default equal.
 
     Returns:
         Placement with the base pose, margin and report.
@@ -217,7 +231,7 @@ def place_base(
         # start configuration's look cost chooses among them below
         shortlist, seen = [], set()
         for key, _, cand in scored:
-            if key[0] < scored[0][0][0] or len(shortlist) >= BASE_CANDIDATES:
+            if key[0] < scored[0][0][0] or len(shortlist) >= SCREEN_BASES:
                 break
             if tuple(cand[1].round(6)) not in seen:
                 seen.add(tuple(cand[1].round(6)))
@@ -232,38 +246,32 @@ def place_base(
     checked = solved = 0
     q_start = trajectory = None
     if verify_ik and len(targets):
-        from embodiswap.robots.ik import solve_poses
-
-        bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
-        from embodiswap.robots.ik import solve_trajectory
+        from embodiswap.robots.ik import solve_poses, solve_trajectory
 
         bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
         # the image term needs the clip's camera: without K the arm's place in the image is a guess
-        view = image_view(K, image_size, actor_mask) if K is not None else None
-        chosen = None
-        if report.get("source") == "search" and len(shortlist) > 1:
-            # the base too is chosen by how its best arm configuration looks (and covers the arm)
-            tried = []
-            for T_c, origin_c, yaw_c, dist_c in shortlist:
-                r = _rank_starts(robot, T_c, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
-                cost_c = np.inf if r is None else r[1]["cost"] + BASE_OFFSET_WEIGHT * dist_c
-                tried.append((cost_c, r, (T_c, origin_c, yaw_c, dist_c)))
-            _, chosen, (T_best, origin, yaw, dist) = min(tried, key=lambda x: x[0])
-            report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1),
-                          bases_tried=[round(float(c), 4) for c, _, _ in tried])
-            margins[ok] = margins_for(T_best)
-            margin = float(np.nanmin(margins))
-        else:
-            chosen = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
+        view = (image_view(K, image_size, actor_mask, aperture_m=aperture_m, weight=frame_weight)
+                if K is not None else None)
+        ranked = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
+        if ranked is not None and view is not None and report.get("source") == "search" and len(shortlist) > 1:
+            # the base too is chosen by how the arm covers the human arm: every reaching position is
+            # screened with the start's arm branches (cheaply), the best few are tracked in full
+            better, screen_info = _screen_bases(robot, shortlist, ranked, T_tool, ok, T_cam, settings, hand, view)
+            report.update(screen=screen_info)
+            if better is not None:
+                (T_best, origin, yaw, dist), ranked = better
+                report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
+                margins[ok] = margins_for(T_best)
+                margin = float(np.nanmin(margins))
         pick = np.unique(np.linspace(0, len(targets) - 1, min(40, len(targets))).round().astype(int))
         _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[pick])
         checked, solved = len(pick), int(np.all(err <= bound, axis=1).sum())
-        if chosen is None:
+        if ranked is None:
             report.update(start_configuration={"solutions": 0})
         else:
-            q_start, start_info, _ = chosen
+            q_start = ranked.q
             trajectory = solve_trajectory(robot, np.linalg.inv(T_best) @ T_tool, ok, q_init=q_start)
-            report.update(start_configuration=start_info)
+            report.update(start_configuration=ranked.info)
     report.update(margin_m=round(margin, 4), wanted_margin_m=settings.margin_m, ik_checked=checked, ik_solved=solved,
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
@@ -272,10 +280,17 @@ def place_base(
 
 START_CANDIDATES = 4
 """First-frame IK solutions (the best-looking ones) tracked through the clip and compared."""
-BASE_CANDIDATES = 1
-"""Base positions (the best-reaching ones nearest the human-like start) whose best arm look is
-compared; each costs one more start-configuration search (about 1 s). On the three real clips of
-the README, 3 or 6 (with the image term) gave no better coverage than 1 at 2-3x the time."""
+SCREEN_BASES = 64
+"""With the image term, at most this many reaching base positions (the best yaw of each, nearest the
+human-like start first) are screened: the start's tracked arm branches are moved to each by a few
+damped least-squares steps on SCREEN_FRAMES frames and their look and coverage scored there."""
+SCREEN_FRAMES = 10
+"""Frames (of the image term's) a screened base position is scored on."""
+SCREEN_ITERATIONS = 40
+"""Damped least-squares steps that carry an arm branch from the reference base to a screened one."""
+FINALISTS = 4
+"""Screened (base position, arm branch) pairs with the lowest screen costs that are then tracked
+through the whole clip and scored like the reference base's start; the lowest full cost wins."""
 BASE_OFFSET_WEIGHT = 0.2
 """Look cost per metre a base candidate stands from the human-like start (ties go to the nearest)."""
 
@@ -286,11 +301,13 @@ FOREARM_WEIGHT = 1.0
 """Weight of the forearm-direction term of `arm_look_cost` (1 - cos of the angle: 0 to 2)."""
 
 
-IMAGE_WEIGHT = 3.0
+IMAGE_WEIGHT = 6.0
 """Weight of the image term of `arm_look_cost`: 1 - the Dice overlap of the robot's silhouette and
 the human arm, 0 (the robot is exactly where the arm was) to 1 (no overlap). Dice = 2 |R & A| /
 (|R| + |A|) = 2 c / (1 + a) for coverage c and area ratio a: it falls both when the robot leaves
-the arm uncovered and when it is much larger than the arm (a link near the camera)."""
+the arm uncovered and when it is much larger than the arm (a link near the camera). 6 rather than
+3: on the kitchen clip's saved arrays, with 3 the arm's look terms outweighed a base whose arm
+covered the arm better (grid coverage 0.54 against 0.69)."""
 IMAGE_FRAMES = 10
 """Frames of a candidate trajectory whose silhouettes are scored (spread over the clip)."""
 GRID_WIDTH = 160
@@ -321,14 +338,57 @@ class Silhouette:
     points: tuple[np.ndarray, ...]
 
 
-def silhouette_model(robot: Robot, max_points: int = 48) -> Silhouette | None:
-    """The convex parts of `robot`'s visual meshes (cached on the robot); None without meshes."""
-    if "_silhouette" in robot.__dict__:
-        return robot.__dict__["_silhouette"]
-    model = None
+APERTURE_STEP_M = 0.01
+"""The silhouette's gripper is posed at the frame's opening rounded to this step (one model each, cached)."""
+
+
+MERGE_SWELL = 1.25
+"""Visual parts of one link are drawn as one convex hull where that hull's volume is at most this
+times the parts' own (a tube and its end caps), which halves the hulls drawn; parts whose joint
+hull would swell more (an L-shaped link, the two fingers) stay apart."""
+
+
+def _merge_parts(parts: list[np.ndarray]) -> list[np.ndarray]:
+    """Greedily merge convex point sets (n_i, 3) of one rigid link while `MERGE_SWELL` allows."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    def volume(v):
+        try:
+            return ConvexHull(v).volume if len(v) >= 4 else 0.0
+        except QhullError:
+            return 0.0
+
+    parts = [v for v in parts]
+    vols = [volume(v) for v in parts]
+    while len(parts) > 1:
+        best = None
+        for i in range(len(parts)):
+            for j in range(i + 1, len(parts)):
+                if vols[i] <= 0 or vols[j] <= 0:
+                    continue
+                u = volume(np.concatenate([parts[i], parts[j]]))
+                swell = u / (vols[i] + vols[j])
+                if swell <= MERGE_SWELL and (best is None or swell < best[0]):
+                    best = (swell, i, j, u)
+        if best is None:
+            break
+        _, i, j, u = best
+        parts[i], vols[i] = np.concatenate([parts[i], parts[j]]), u
+        del parts[j], vols[j]
+    return parts
+
+
+def _silhouette_parts(robot: Robot, max_points: int = 48):
+    """(urdf, [(link, anchor link, hull vertices (n, 3) in the link's frame)]) of the robot's visual
+    meshes (cached on the robot), or None without readable meshes. A link's parts are merged
+    where `MERGE_SWELL` allows."""
+    if "_silhouette_parts" in robot.__dict__:
+        return robot.__dict__["_silhouette_parts"]
+    out = None
     try:
         import torch
         import yourdfpy
+        from scipy.spatial import ConvexHull, QhullError
 
         urdf = yourdfpy.URDF.load(str(robot.urdf.path), load_meshes=True, build_collision_scene_graph=False,
                                   load_collision_meshes=False)
@@ -336,35 +396,65 @@ def silhouette_model(robot: Robot, max_points: int = 48) -> Silhouette | None:
         with torch.no_grad():
             chain_links = set(robot.chain.forward_kinematics(torch.zeros(1, robot.dof, dtype=torch.float64), end_only=False))
         parents = scene.graph.transforms.parents
-        T_root_chainbase = scene.graph.get(robot.base_link)[0]
-        from scipy.spatial import ConvexHull, QhullError
-
-        parts: dict[str, list[np.ndarray]] = {}
+        by_link: dict[str, list[np.ndarray]] = {}
         for node in scene.graph.nodes_geometry:
             T_root_geom, geom_name = scene.graph.get(node)
-            anchor = parents.get(node)
+            link = parents.get(node)
+            T_link_geom = np.linalg.inv(scene.graph.get(link)[0]) @ T_root_geom
+            v = np.asarray(scene.geometry[geom_name].convex_hull.vertices, dtype=np.float64)
+            by_link.setdefault(link, []).append(v @ T_link_geom[:3, :3].T + T_link_geom[:3, 3])
+        parts = []
+        for link, vs in by_link.items():
+            anchor = link
             while anchor is not None and anchor not in chain_links:
                 anchor = parents.get(anchor)
             anchor = anchor or robot.base_link  # above the chain (a pedestal): fixed to the base
-            v = np.asarray(scene.geometry[geom_name].convex_hull.vertices, dtype=np.float64)
-            T_anchor_geom = np.linalg.inv(scene.graph.get(anchor)[0] if anchor != robot.base_link else T_root_chainbase) @ T_root_geom
-            parts.setdefault(anchor, []).append(v @ T_anchor_geom[:3, :3].T + T_anchor_geom[:3, 3])
-        anchors, points = [], []
-        for anchor, vs in parts.items():
-            for v in vs:  # each visual's convex hull (one hull per link would swell an L-shaped link)
+            for v in _merge_parts(vs):  # each (merged) visual's own convex hull
                 try:
                     v = v[ConvexHull(v).vertices] if len(v) >= 4 else v
                 except QhullError:  # a flat part: its points are its outline already
                     pass
                 if len(v) > max_points:
                     v = v[np.linspace(0, len(v) - 1, max_points).round().astype(int)]
-                anchors.append(anchor)
-                points.append(v)
-        if points:
-            model = Silhouette(tuple(anchors), tuple(points))
+                parts.append((link, anchor, v))
+        if parts:
+            out = (urdf, parts)
     except (ImportError, OSError, ValueError, KeyError, AttributeError):  # no or unreadable meshes: no image term
-        model = None
-    robot.__dict__["_silhouette"] = model
+        out = None
+    robot.__dict__["_silhouette_parts"] = out
+    return out
+
+
+def silhouette_model(robot: Robot, max_points: int = 48, aperture_m: float | None = None) -> Silhouette | None:
+    """The convex parts of `robot`'s visual meshes (cached on the robot); None without meshes.
+
+    With `aperture_m` (metres) the gripper's fingers are posed at that opening (rounded to
+    APERTURE_STEP_M), as the renderer draws them; without it (or NaN) at the URDF's rest pose.
+    """
+    key = None if aperture_m is None or not np.isfinite(aperture_m) else int(round(float(aperture_m) / APERTURE_STEP_M))
+    cache = robot.__dict__.setdefault("_silhouettes", {})
+    if key in cache:
+        return cache[key]
+    loaded = _silhouette_parts(robot, max_points)
+    model = None
+    if loaded is not None:
+        urdf, parts = loaded
+        actuated = set(urdf.actuated_joint_names)
+        values = robot.gripper_joint_values(key * APERTURE_STEP_M) if key is not None and robot.gripper_joints else {}
+        try:
+            # the gripper's joints at this opening (at rest: zero); the parts' poses relative to their
+            # chain link depend on no other joint
+            urdf.update_cfg({n: (values.get(n, 0.0) if key is not None else 0.0) for n in robot.gripper_joints if n in actuated})
+            graph = urdf.scene.graph
+            anchors, points = [], []
+            for link, anchor, v in parts:
+                T_anchor_link = np.linalg.inv(graph.get(anchor)[0]) @ graph.get(link)[0]
+                anchors.append(anchor)
+                points.append(v @ T_anchor_link[:3, :3].T + T_anchor_link[:3, 3])
+            model = Silhouette(tuple(anchors), tuple(points))
+        except (ValueError, KeyError, AttributeError):
+            model = None
+    cache[key] = model
     return model
 
 
@@ -377,22 +467,59 @@ class ImageView:
         size: (width, height) of the grid, cells.
         actor: (T, h, w) bool actor mask of the clip on the grid (the arm the robot replaces), or
             None: then the arm is modelled from the hand pose and the acting side's shoulder.
+        aperture_m: (T,) gripper opening per frame, metres (NaN: unknown), or None: the fingers
+            of the silhouettes are drawn at it (else at the URDF's rest opening).
+        weight: (T,) weight of each frame in the image term (e.g. the hand detector's
+            confidence), or None: equal weights.
     """
 
     K: np.ndarray
     size: tuple[int, int]
     actor: np.ndarray | None = None
+    aperture_m: np.ndarray | None = None
+    weight: np.ndarray | None = None
+
+    def apertures(self, frames: np.ndarray) -> np.ndarray | None:
+        """(n,) the gripper openings of clip frames `frames` (n,), or None."""
+        return None if self.aperture_m is None else np.asarray(self.aperture_m, dtype=np.float64)[frames]
+
+    def mean(self, cost: np.ndarray, frames: np.ndarray) -> float:
+        """The weighted mean over clip frames `frames` (n,) of a per-frame cost (n,)."""
+        w = None if self.weight is None else np.clip(np.nan_to_num(np.asarray(self.weight, np.float64)[frames]), 0, None)
+        if w is None or w.sum() <= 0:
+            return float(np.mean(cost))
+        return float(np.sum(w * cost) / w.sum())
+
+
+def grid_size(image_size: tuple[int, int], width: int | None = None) -> tuple[int, int]:
+    """(w, h) cells of the scoring grid for an image of (width, height) pixels."""
+    W, H = int(image_size[0]), int(image_size[1])
+    w = width or GRID_WIDTH
+    return w, max(1, int(round(H * w / W)))
+
+
+def grid_masks(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(n, h, w) bool masks (n, H, W) resized to a grid of `size` (w, h): a cell is set when at
+    least half of it is (area resampling). For reading a clip's mask chunk by chunk."""
+    import cv2
+
+    m = np.asarray(mask)
+    w, h = size
+    if m.shape[1:] == (h, w):
+        return m.astype(bool)
+    return np.stack([cv2.resize(f.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) >= 0.5 for f in m]).reshape(len(m), h, w)
 
 
 def image_view(K: np.ndarray | None = None, image_size: tuple[int, int] | None = None,
-               actor_mask: np.ndarray | None = None, width: int | None = None) -> ImageView:
-    """An `ImageView` from the clip's intrinsics (3, 3), (width, height) pixels and (T, H, W) mask.
+               actor_mask: np.ndarray | None = None, width: int | None = None, *,
+               aperture_m: np.ndarray | None = None, weight: np.ndarray | None = None) -> ImageView:
+    """An `ImageView` from the clip's intrinsics (3, 3), (width, height) pixels and (T, H, W) mask
+    (any resolution of the image's aspect: it is resized to the grid), with the per-frame gripper
+    opening (T,) and weights (T,) of `ImageView`.
 
     Without `K` a pinhole camera of DEFAULT_HFOV_DEG over a 4:3 image is assumed; without
     `image_size` the image is 2 cx by 2 cy.
     """
-    import cv2
-
     if K is None:
         f = 320.0 / np.tan(np.deg2rad(DEFAULT_HFOV_DEG) / 2)
         K, image_size = np.array([[f, 0, 320.0], [0, f, 240.0], [0, 0, 1]]), image_size or (640, 480)
@@ -400,15 +527,12 @@ def image_view(K: np.ndarray | None = None, image_size: tuple[int, int] | None =
     if image_size is None:
         image_size = (int(round(2 * K[0, 2])), int(round(2 * K[1, 2])))
     W, H = int(image_size[0]), int(image_size[1])
-    width = width or GRID_WIDTH
-    s = width / W
-    w, h = width, max(1, int(round(H * s)))
-    Kg = np.diag([s, h / H, 1.0]) @ K
-    actor = None
-    if actor_mask is not None:
-        m = np.asarray(actor_mask)
-        actor = np.stack([cv2.resize(f.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) >= 0.5 for f in m])
-    return ImageView(Kg, (w, h), actor)
+    w, h = grid_size((W, H), width)
+    Kg = np.diag([w / W, h / H, 1.0]) @ K
+    actor = None if actor_mask is None else grid_masks(actor_mask, (w, h))
+    return ImageView(Kg, (w, h), actor,
+                     None if aperture_m is None else np.asarray(aperture_m, dtype=np.float64).reshape(-1),
+                     None if weight is None else np.asarray(weight, dtype=np.float64).reshape(-1))
 
 
 def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -416,42 +540,54 @@ def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def robot_masks(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
-                view: ImageView) -> np.ndarray | None:
+                view: ImageView, aperture_m: np.ndarray | float | None = None) -> np.ndarray | None:
     """(N, h, w) bool robot silhouettes on the view's grid for joints q (N, J) and cameras (N, 4, 4) or (4, 4).
 
     Each convex part is filled as the convex hull of its projected vertices, clipped at NEAR_M in
-    front of the camera (a link passing the camera fills much of the image). None without meshes.
+    front of the camera (a link passing the camera fills much of the image). The gripper is drawn
+    at `aperture_m` ((N,) or one value, metres; None or NaN: the URDF's rest opening). None without meshes.
     """
     import cv2
     import torch
 
-    model = silhouette_model(robot)
-    if model is None:
+    if silhouette_model(robot) is None:
         return None
     q = np.atleast_2d(q)
+    ap = np.broadcast_to(np.asarray(np.nan if aperture_m is None else aperture_m, dtype=np.float64), (len(q),))
+    keys = np.where(np.isfinite(ap), np.round(np.nan_to_num(ap) / APERTURE_STEP_M), -1).astype(int)
     with torch.no_grad():
         frames = robot.chain.forward_kinematics(torch.from_numpy(q), end_only=False)
     T_camera_world = np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64))
     T_camera_base = np.broadcast_to(T_camera_world @ T_world_base, (len(q), 4, 4))
-    mats = {a: T_camera_base @ frames[a].get_matrix().numpy() for a in set(model.anchors)}
     w, h = view.size
     out = np.zeros((len(q), h, w), np.uint8)
-    for anchor, v in zip(model.anchors, model.points):
-        T = mats[anchor]
-        p = np.einsum("kij,nj->kni", T[:, :3, :3], v) + T[:, None, :3, 3]  # (N, n, 3) camera frame
-        for k in range(len(q)):
-            z = p[k, :, 2]
-            if np.all(z < NEAR_M):
-                continue  # behind the camera
-            pk = p[k]
-            if np.any(z < NEAR_M):  # clip the convex part at the near plane: its front vertices and
-                front, back = pk[z >= NEAR_M], pk[z < NEAR_M]  # where front-back segments cross it
-                t = (NEAR_M - front[:, None, 2]) / (back[None, :, 2] - front[:, None, 2])
-                cut = front[:, None] + t[..., None] * (back[None] - front[:, None])
-                pk = np.concatenate([front, cut.reshape(-1, 3)])
-            uv = np.clip(_project(view.K, pk), -1e5, 1e5)
-            hull = cv2.convexHull(np.round(uv * 4).astype(np.int32))
-            cv2.fillConvexPoly(out[k], hull, 1, lineType=cv2.LINE_8, shift=2)
+    mats: dict[str, np.ndarray] = {}
+    for key in np.unique(keys):
+        rows = np.flatnonzero(keys == key)
+        model = silhouette_model(robot, aperture_m=None if key < 0 else key * APERTURE_STEP_M)
+        if model is None:
+            return None
+        for anchor, v in zip(model.anchors, model.points):
+            if anchor not in mats:
+                mats[anchor] = T_camera_base @ frames[anchor].get_matrix().numpy()
+            T = mats[anchor][rows]
+            p = np.einsum("kij,nj->kni", T[:, :3, :3], v) + T[:, None, :3, 3]  # (n, m, 3) camera frame
+            near = p[..., 2] < NEAR_M
+            with np.errstate(divide="ignore", invalid="ignore"):  # rows with near points are redone below
+                uv_all = np.round(np.clip(_project(view.K, p), -1e5, 1e5) * 4).astype(np.int32)  # 1/4 cells (shift=2)
+            for i, k in enumerate(rows):
+                if not near[i].any():
+                    uv = uv_all[i]
+                elif near[i].all():
+                    continue  # behind the camera
+                else:  # clip the convex part at the near plane: its front vertices and
+                    pk = p[i]  # where front-back segments cross it
+                    front, back = pk[~near[i]], pk[near[i]]
+                    t = (NEAR_M - front[:, None, 2]) / (back[None, :, 2] - front[:, None, 2])
+                    cut = front[:, None] + t[..., None] * (back[None] - front[:, None])
+                    pk = np.concatenate([front, cut.reshape(-1, 3)])
+                    uv = np.round(np.clip(_project(view.K, pk), -1e5, 1e5) * 4).astype(np.int32)
+                cv2.fillConvexPoly(out[k], cv2.convexHull(uv), 1, lineType=cv2.LINE_8, shift=2)
     return out.astype(bool)
 
 
@@ -503,7 +639,8 @@ def image_cost(coverage: np.ndarray, ratio: np.ndarray) -> np.ndarray:
 
 def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
                   clearance_m: float, hand: str | None = None, *, view: ImageView | None = None,
-                  actor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  actor: np.ndarray | None = None, aperture_m: np.ndarray | float | None = None,
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """How unlike a human arm configurations (K, J) look from cameras (K, 4, 4) or one (4, 4).
 
     The arm is the polyline through its joint origins, sampled 8 times per segment. Cost =
@@ -514,7 +651,8 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
     (wrist -> that side's shoulder, `SHOULDER_IN_CAMERA_M`), so the robot's forearm enters the
     image where the human one does. With `view` and `actor` ((K, h, w) or (h, w) bool masks of the
     human arm on the view's grid), + `image_cost` of the robot's projected silhouette: the share of
-    the arm it leaves uncovered and its area beyond the arm's (links near the camera are large).
+    the arm it leaves uncovered and its area beyond the arm's (links near the camera are large),
+    the gripper drawn at `aperture_m` ((K,) or one opening, metres; see `robot_masks`).
 
     Returns:
         cost (K,) and the smallest distance of the arm to the camera (K,), metres.
@@ -544,7 +682,7 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
         cos = np.sum(d_robot * d_human, axis=-1) / (np.linalg.norm(d_robot, axis=-1) * np.linalg.norm(d_human, axis=-1) + 1e-9)
         cost = cost + FOREARM_WEIGHT * (1.0 - cos)
     if view is not None and actor is not None:
-        masks = robot_masks(robot, q, T_world_base, T_world_camera, view)
+        masks = robot_masks(robot, q, T_world_base, T_world_camera, view, aperture_m)
         if masks is not None:
             cov, ratio = coverage_terms(masks, np.broadcast_to(actor, masks.shape))
             cost = cost + image_cost(cov, ratio)
@@ -572,21 +710,61 @@ def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np
     ranked = _rank_starts(robot, T_world_base, T_world_tool, valid, T_world_camera, settings, candidates, hand, view)
     if ranked is None:
         return (None, {"solutions": 0}, None) if return_trajectory else (None, {"solutions": 0})
-    q, info, res = ranked
     if return_trajectory:
-        res = solve_trajectory(robot, np.linalg.inv(T_world_base) @ T_world_tool, valid, q_init=q)
-        return q, info, res
-    return q, info
+        res = solve_trajectory(robot, np.linalg.inv(T_world_base) @ T_world_tool, valid, q_init=ranked.q)
+        return ranked.q, ranked.info, res
+    return ranked.q, ranked.info
+
+
+@dataclass(frozen=True)
+class _Ranked:
+    """A start configuration chosen at one base: the winner and what the base screen reuses.
+
+    Attributes:
+        q: (J,) the winning first-frame configuration; info: its report; total: its cost.
+        result: the winner's quick IKResult.
+        tracked: the quick IKResult of every tracked candidate (the winner's among them).
+        look: frames the look cost is taken on; img: frames the image term is taken on (a subset).
+        actor: (T, h, w) the arm scored against (mask or model), or None without a view.
+    """
+
+    q: np.ndarray
+    info: dict
+    total: float
+    result: object
+    tracked: tuple
+    look: np.ndarray
+    img: np.ndarray
+    actor: np.ndarray | None
+
+
+def _trajectory_cost(robot: Robot, T_world_base: np.ndarray, res, frames: np.ndarray, look: np.ndarray,
+                     img: np.ndarray, T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None,
+                     view: ImageView | None, actor: np.ndarray | None) -> tuple[float, float]:
+    """The cost a tracked trajectory `res` is ranked by: the mean look cost over frames `look`,
+    10 x its invalid share of frames `frames`, and with an actor the (weighted) image term over
+    frames `img`. Returns (cost, the arm's smallest distance to the camera, m)."""
+    cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look],
+                                    settings.camera_clearance_m, hand)
+    total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
+    if actor is not None:
+        masks = robot_masks(robot, res.joints[img], T_world_base, T_world_camera[img], view, view.apertures(img))
+        if masks is not None:
+            total += view.mean(image_cost(*coverage_terms(masks, actor[img])), img)
+    return total, float(clearance.min())
 
 
 def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
                  T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int, hand: str | None,
-                 view: ImageView | None):
-    """`start_configuration`'s choice without the final full solve: (q, info, quick IKResult) or None."""
+                 view: ImageView | None, q_first: np.ndarray | None = None) -> _Ranked | None:
+    """`start_configuration`'s choice without the final full solve, or None (no solution).
+
+    With `q_first` ((K, J) first-frame configurations) those are the candidates instead of IK's
+    solutions from random starts."""
     from embodiswap.robots.ik import ik_solutions, solve_trajectory
 
     frames = np.flatnonzero(valid)
-    sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]])
+    sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]]) if q_first is None else np.atleast_2d(q_first)
     if not len(sols):
         return None
     look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
@@ -600,32 +778,113 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
             actor = np.zeros((len(T_world_tool), view.size[1], view.size[0]), bool)
             actor[img] = human_arm_masks(T_camera_hand[img], hand, view)
             actor[frames[0]] = human_arm_masks(T_camera_hand[frames[:1]], hand, view)[0]
+    aperture0 = None if view is None else view.apertures(frames[:1])
     cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m, hand,
-                             view=view, actor=None if actor is None else actor[frames[0]])
+                             view=view, actor=None if actor is None else actor[frames[0]], aperture_m=aperture0)
     order = np.argsort(cost0)[:candidates]
     T_base_tool = np.linalg.inv(T_world_base) @ T_world_tool
-    best = None
+    best, tracked = None, []
     for k in order:
         # a quick trajectory per candidate (no batched re-solves where tracking is lost); the
-        # winner is solved in full below
+        # winner is solved in full by the caller
         res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k], batch_fallback=False)
-        cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look], settings.camera_clearance_m, hand)
-        total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
-        if actor is not None:
-            masks = robot_masks(robot, res.joints[img], T_world_base, T_world_camera[img], view)
-            if masks is not None:
-                total += float(image_cost(*coverage_terms(masks, actor[img])).mean())
+        tracked.append(res)
+        total, clearance = _trajectory_cost(robot, T_world_base, res, frames, look, img, T_world_camera, settings,
+                                            hand, view, actor)
         if best is None or total < best[0]:
-            best = (total, k, float(clearance.min()), float(res.valid[frames].mean()), res)
+            best = (total, k, clearance, float(res.valid[frames].mean()), res)
     total, k, clearance, ok, res = best
-    image_info = {}
-    if actor is not None:
-        sel = img[res.valid[img]]
-        m = robot_masks(robot, res.joints[sel], T_world_base, T_world_camera[sel], view)
-        if m is not None and len(m):
-            cov, ratio = coverage_terms(m, actor[sel])
-            image_info = {"image_coverage": round(float(np.median(cov)), 4), "image_area_ratio": round(float(np.median(ratio)), 4),
-                          "image_actor": "mask" if view.actor is not None else "model"}
     info = {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
-            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4), **image_info}
-    return sols[k], info, res
+            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4),
+            **_image_info(robot, res, T_world_base, T_world_camera, img, view, actor)}
+    return _Ranked(sols[k], info, total, res, tuple(tracked), look, img, actor)
+
+
+def _image_info(robot: Robot, res, T_world_base: np.ndarray, T_world_camera: np.ndarray, img: np.ndarray,
+                view: ImageView | None, actor: np.ndarray | None) -> dict:
+    """The median coverage and area ratio on the grid of a trajectory's valid frames among `img`."""
+    if actor is None:
+        return {}
+    sel = img[res.valid[img]]
+    m = robot_masks(robot, res.joints[sel], T_world_base, T_world_camera[sel], view, view.apertures(sel))
+    if m is None or not len(m):
+        return {}
+    cov, ratio = coverage_terms(m, actor[sel])
+    return {"image_coverage": round(float(np.median(cov)), 4), "image_area_ratio": round(float(np.median(ratio)), 4),
+            "image_actor": "mask" if view.actor is not None else "model"}
+
+
+def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndarray, valid: np.ndarray,
+                  T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None, view: ImageView):
+    """Try other reaching base positions on the image, cheaply, and track the best few in full.
+
+    `bases`: [(T_world_base, origin, yaw, offset from the start)], the first being the one `ref`
+    was chosen at. Each tracked branch of `ref` is carried to every base by SCREEN_ITERATIONS
+    damped least-squares steps on SCREEN_FRAMES of the image frames (the first valid frame
+    first) and scored there as `_trajectory_cost` does (look cost, 10 per frame out of the IK
+    bounds, image term) plus BASE_OFFSET_WEIGHT per metre of offset; a pair whose cost without
+    the image term is more than IMAGE_WEIGHT above the best such cost cannot win and is not
+    drawn. The FINALISTS best (base, branch) pairs of the other bases are then tracked from
+    their branch's first-frame configuration and scored in full, against `ref`'s cost plus its
+    own offset.
+
+    Returns:
+        ((T_world_base, origin, yaw, offset), _Ranked) of a better base, or None; and a report.
+    """
+    from embodiswap.robots.ik import numpy_chain, pose_error, refine
+
+    ik = robot.spec.ik
+    bound = np.array([ik.max_position_error_m, ik.max_orientation_error_rad])
+    img = ref.img
+    S = img[np.unique(np.linspace(0, len(img) - 1, min(SCREEN_FRAMES, len(img))).round().astype(int))]
+    seeds = np.stack([res.joints[S] for res in ref.tracked])  # (B, s, J)
+    B, n, J = seeds.shape
+    P = len(bases)
+    T_base_tool = np.stack([np.linalg.inv(b[0]) @ T_world_tool[S] for b in bases])  # (P, s, 4, 4)
+    T_rows = np.broadcast_to(T_base_tool[:, None], (P, B, n, 4, 4)).reshape(-1, 4, 4)
+    q = refine(robot, np.broadcast_to(seeds[None], (P, B, n, J)).reshape(-1, J), T_rows, SCREEN_ITERATIONS, ik)
+    err = np.nan_to_num(pose_error(numpy_chain(robot).fk(q), T_rows), nan=np.inf)
+    solved = np.all(err <= bound, axis=-1).reshape(P, B, n)
+    q = q.reshape(P, B, n, J)
+    cams = np.broadcast_to(T_world_camera[S][None], (B, n, 4, 4)).reshape(-1, 4, 4)
+    aperture = view.apertures(S)
+    aperture = None if aperture is None else np.tile(aperture, B)
+    actor = np.broadcast_to(ref.actor[S][None], (B, n) + ref.actor.shape[1:]).reshape((-1,) + ref.actor.shape[1:])
+    # the cost without the image term first (cheap); a pair more than IMAGE_WEIGHT (the image term's
+    # range) above the best of those cannot win, and is not drawn
+    cost = np.empty((P, B))
+    for p in range(P):
+        T_wb, _, _, dist = bases[p]
+        look, _ = arm_look_cost(robot, q[p].reshape(-1, J), T_wb, cams, settings.camera_clearance_m, hand)
+        cost[p] = look.reshape(B, n).mean(axis=1) + 10.0 * (1.0 - solved[p].mean(axis=1)) + BASE_OFFSET_WEIGHT * dist
+    drawn = cost <= cost.min() + IMAGE_WEIGHT
+    cost[~drawn] = np.inf
+    for p in np.flatnonzero(drawn.any(axis=1)):
+        rows = np.flatnonzero(drawn[p])
+        sel = (rows[:, None] * n + np.arange(n)).reshape(-1)  # the drawn branches' rows of cams/actor
+        masks = robot_masks(robot, q[p, rows].reshape(-1, J), bases[p][0], cams[sel], view,
+                            None if aperture is None else aperture[sel])
+        if masks is None:
+            break
+        image = image_cost(*coverage_terms(masks, actor[sel])).reshape(len(rows), n)
+        for i, b in enumerate(rows):
+            cost[p, b] += view.mean(image[i], S)
+    ref_total = ref.total + BASE_OFFSET_WEIGHT * bases[0][3]
+    info = {"bases": int(P), "branches": int(B), "frames": int(n), "reference_cost": round(ref_total, 4),
+            "reference_screen_cost": round(float(cost[0].min()), 4)}
+    # the best (base, branch) pairs of the other bases whose first frame the branch reaches
+    order = [(p, b) for p, b in zip(*np.unravel_index(np.argsort(cost, axis=None, kind="stable"), cost.shape))
+             if p != 0 and solved[p, b, 0] and np.isfinite(cost[p, b])]
+    finals, winner = [], None
+    for p, b in order[:FINALISTS]:
+        T_wb, _, _, dist = bases[p]
+        r = _rank_starts(robot, T_wb, T_world_tool, valid, T_world_camera, settings, 1, hand, view, q_first=q[p, b, 0])
+        if r is None:
+            continue
+        total = r.total + BASE_OFFSET_WEIGHT * dist
+        finals.append({"base": int(p), "branch": int(b), "screen_cost": round(float(cost[p, b]), 4), "cost": round(total, 4)})
+        if total < ref_total and (winner is None or total < winner[0]):
+            winner = (total, p, r)
+    info["finalists"] = finals
+    info["chosen"] = 0 if winner is None else int(winner[1])
+    return (None if winner is None else (bases[winner[1]], winner[2])), info

@@ -40,6 +40,16 @@ class IKSettings(_Settings):
     """A fixed robot base pose T_world_base (4x4). None chooses it per clip (reachability with margin)."""
 
 
+class PlacementChoice(_Settings):
+    """How the robot base and the arm's start configuration are chosen per clip (`robots.placement`)."""
+
+    cover_actor: bool = True
+    """Where the clip has intrinsics K and an actor mask, also choose the base and the arm's
+    configuration by how the robot's projected silhouette covers the dominant arm's mask (Dice on
+    a coarse grid), so the robot's forearm takes the human forearm's place. Off: reach and the
+    arm's look alone, the rule the simulator places its robot by (robots/sim has no mask)."""
+
+
 class RenderSettings(_Settings):
     renderer: Literal["auto", "tiny", "egl"] = "auto"
     """PyBullet renderer: TinyRenderer (always), EGL (where the machine has it), or the best present."""
@@ -90,6 +100,8 @@ class PipelineSettings(_Settings):
     retarget: SmoothingSettings = SmoothingSettings()
     """Temporal smoothing of the hand poses before IK (off by default, as in the paper)."""
     ik: IKSettings = IKSettings()
+    placement: PlacementChoice = PlacementChoice()
+    """Base placement per clip (`placement.cover_actor`: cover the actor mask); part of the ik step's key."""
     render: RenderSettings = RenderSettings()
     labels: LabelSettings = LabelSettings()
     inspect: InspectSettings = InspectSettings()
