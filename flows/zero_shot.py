@@ -36,6 +36,10 @@ VARIANTS = {"composited": "composite", "human": "source"}
 """Model variants: what each is trained on (`embodiswap train --images`)."""
 BASELINES = ("scripted", "no-motion")
 ZERO_SHOT_VERSION = "1"
+DATA_OVERRIDES = {"placement": {"cover_actor": False}}
+"""Pipeline settings of the experiment's composites: the robot's base is placed by reach alone, as
+the simulator places it (`robots.sim.env`: a simulated trial has no human whose arm the robot could
+cover), so the policy sees the robot where its training data shows it."""
 
 
 class ZeroShotSettings(BaseModel):
@@ -175,11 +179,11 @@ def data_stage(s: ZeroShotSettings) -> dict:
 
     args = {"out": str(s.data), "robot": s.robot, "source": "synthetic", "actions": s.actions, "clips": s.clips,
             "frames": str(s.frames), "size": s.size, "seed": s.seed}
-    stage = _Stage(s, "data", run_key([ZERO_SHOT_VERSION, args]))
+    stage = _Stage(s, "data", run_key([ZERO_SHOT_VERSION, args, DATA_OVERRIDES]))
     if (done := stage.cached()) is not None and s.data.is_dir():
         return done
     _say(f"zero-shot: composites of {s.clips} synthetic demonstrations x {len(s.actions)} actions -> {s.data}")
-    summary = execute(RunRequest(**args))
+    summary = execute(RunRequest(**args), DATA_OVERRIDES)
     failed = {c: v for c, v in summary.get("clips", {}).items() if v.get("state") == "failed"}
     result = {"clips": len(summary.get("clips", {})), "failed": sorted(failed)}
     if failed:
