@@ -79,7 +79,9 @@ services:
 
   dask-scheduler:
     <<: *app
-    command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--dashboard-address", ":8787"]
+    # The preload imports Prefect and the pipeline once (the scheduler unpickles every task graph).
+    command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--dashboard-address", ":8787",
+              "--preload", "embodiswap.flows.dask_preload"]
     ports:
       - "127.0.0.1:8787:8787"
 
