@@ -13,15 +13,31 @@ Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
 GrabCut then grows the mask over the skin and sleeve colours. Over time, each frame's mask
 is voted with its two neighbours' masks shifted by the hand's 2D motion (a majority of three),
 which removes one-frame flicker and one-frame holes. Frames with no hand get an empty mask.
+
+Then a hand detector (MediaPipe's landmarker, frame by frame, `detector`) looks for what the
+tracks missed, since the criterion is that no hand a detector finds survives the inpainting:
+- every hand it finds in the source frame, or in parts of its lower half where a small hand is
+  larger for it (`detect_tiles`; score >= `detect_score`), whose keypoints are not
+  mostly inside the mask already (a hand the tracker dropped, the other hand at the border)
+  is masked the same way, from its own keypoints;
+- `recheck` times, the masked region is filled (OpenCV's fast inpainting at half size, a
+  stand-in for the inpaint step) and the detector runs again; where it still finds a hand that
+  touches the mask (fingers left around a held object, the back of the hand) the mask grows by that
+  detection's mask and its keypoint hull with a margin (`recheck_grow`). The hull may take a
+  little of a held object with it.
 """
 
 from __future__ import annotations
+
+import logging
 
 import cv2
 import numpy as np
 
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
+
+log = logging.getLogger(__name__)
 
 
 class GrabCutMask:
@@ -48,6 +64,21 @@ class GrabCutMask:
             axis (a straight wrist; third-person views).
         shoulder_xy: the right shoulder's position as fractions of (width, height) of the
             image; the left one is mirrored.
+        hull_sure: the keypoints' convex hull, grown by this fraction of the hand size, is sure
+            foreground (0: only the bones are), so fingers wrapped round an object stay in.
+        detector: "mediapipe" (the hand landmarker on each frame, see the module docstring; skipped
+            with a warning when its model bundle is not built) or None (the tracks only).
+        detect_score: a detection counts as a hand from this score (the hands backend's
+            detection threshold, and the one the residual-hand check uses).
+        detect_covered: a detected hand with at least this fraction of its keypoints inside
+            the mask is already masked.
+        recheck: detector passes on the filled frame (0 = none).
+        recheck_grow: margin of a re-found hand's keypoint hull, fraction of its hand size.
+        detect_tiles: the first pass also looks at parts of the lower image, where the detector
+            finds hands too small for it in the whole frame: (width fraction, top as a fraction
+            of the height, count) per row of tiles spread across the width; the default (two
+            tiles 60% wide below 35%, three 40% wide below 50%) found both hands of the GIF
+            clip in most frames, the whole frame in none. () turns it off.
     """
 
     def __init__(
@@ -64,7 +95,24 @@ class GrabCutMask:
         forearm_widening: float = 0.25,
         forearm_prior: str = "shoulder",
         shoulder_xy: tuple[float, float] = (1.0, 1.1),
+        hull_sure: float = 0.0,
+        detector: str | None = "mediapipe",
+        detect_score: float = 0.2,
+        detect_covered: float = 0.6,
+        recheck: int = 1,
+        recheck_grow: float = 0.35,
+        detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3)),
     ) -> None:
+        if detector not in ("mediapipe", None):
+            raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
+        self.hull_sure = hull_sure
+        self.detector = detector
+        self.detect_score = detect_score
+        self.detect_covered = detect_covered
+        self.recheck = recheck
+        self.recheck_grow = recheck_grow
+        self.detect_tiles = tuple(tuple(x) for x in (detect_tiles or ()))
+        self._warned = False
         self.iterations = iterations
         self.work_px = work_px
         self.bone_width = bone_width
@@ -154,6 +202,8 @@ class GrabCutMask:
         grow = max(1, int(round(self.hull_dilate * hand_px)))
         probable = cv2.dilate(probable, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1,) * 2))
         bone = max(1, int(round(self.bone_width * hand_px)))
+        if self.hull_sure > 0:
+            sure = hull_mask(uv, height, width, self.hull_sure * hand_px)
         for a, b in HAND_BONES:
             cv2.line(sure, tuple(map(int, pts[a])), tuple(map(int, pts[b])), 1, bone)
         if self.forearm:
@@ -230,24 +280,130 @@ class GrabCutMask:
         dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand)
         other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
         if other_uv is None or other_valid is None or not np.any(other_valid):
-            return dominant, dominant
+            return self.detected_hands(clip, hands, dominant, dominant) if self.detector else (dominant, dominant.copy())
         other_hand = {"left": "right", "right": "left"}.get(hands.hand)
         other = self.hand_masks(clip, other_uv, other_valid, other_hand)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
         # to the arm whose sure-foreground seeds (skeleton and forearm axis) are nearer
-        H, W = dominant.shape[1:]
         for t in np.flatnonzero(np.any(dominant & other, axis=(1, 2))):
-            dist = []
-            for uv, hand in ((hands.keypoints_2d[t], hands.hand), (other_uv[t], other_hand)):
-                uv = np.asarray(uv, dtype=np.float64)
-                d = self.forearm_direction(uv, H, W, hand, clip.rgb[t]) if self.forearm else None
-                sure = (self.seeds(uv, H, W, d) == cv2.GC_FGD).astype(np.uint8)
-                dist.append(cv2.distanceTransform(1 - sure, cv2.DIST_L2, 3))
-            dominant[t] &= ~(other[t] & (dist[1] < dist[0]))
-        return dominant | other, dominant
+            dominant[t] &= ~(other[t] & self.nearer(clip.rgb[t], other_uv[t], other_hand, hands.keypoints_2d[t], hands.hand))
+        whole = dominant | other
+        if self.detector is not None:
+            whole, dominant = self.detected_hands(clip, hands, whole, dominant)
+        return whole, dominant
+
+    def nearer(self, rgb: np.ndarray, uv_a: np.ndarray, hand_a: str | None, uv_b: np.ndarray, hand_b: str | None) -> np.ndarray:
+        """(H, W) bool: pixels nearer hand a's sure-foreground seeds (skeleton, forearm axis) than hand b's."""
+        H, W = rgb.shape[:2]
+        dist = []
+        for uv, hand in ((uv_a, hand_a), (uv_b, hand_b)):
+            uv = np.asarray(uv, dtype=np.float64)
+            d = self.forearm_direction(uv, H, W, hand, rgb) if self.forearm else None
+            sure = (self.seeds(uv, H, W, d) == cv2.GC_FGD).astype(np.uint8)
+            dist.append(cv2.distanceTransform(1 - sure, cv2.DIST_L2, 3))
+        return dist[0] < dist[1]
+
+    def _detect(self, clip: ClipFrames, rgb: np.ndarray, tiles: bool = False) -> list:
+        """Per frame, the detector's hands with a score of at least `detect_score`; with `tiles`
+        also those found in the parts of the frame of `detect_tiles`."""
+        from embodiswap.models.hands.mediapipe import MediaPipeHands
+
+        det = MediaPipeHands(video_mode=False, num_hands=4, min_detection_confidence=self.detect_score,
+                             min_presence_confidence=self.detect_score)
+        found = det.detect(ClipFrames(clip.clip_id, rgb, clip.K, clip.fps))
+        H, W = rgb.shape[1:3]
+        for fw, fy, n in self.detect_tiles if tiles else ():
+            w, y0 = int(round(fw * W)), int(round(fy * H))
+            for x0 in np.linspace(0, W - w, int(n)).round().astype(int):
+                K = np.array(clip.K, dtype=np.float64)
+                K[0, 2] -= x0
+                K[1, 2] -= y0
+                part = det.detect(ClipFrames(clip.clip_id, np.ascontiguousarray(rgb[:, y0:, x0:x0 + w]), K, clip.fps))
+                for t, ds in enumerate(part):
+                    for d in ds:
+                        d.uv = d.uv + np.array([x0, y0])
+                        found[t].append(d)
+        return [[d for d in ds if d.score >= self.detect_score] for ds in found]
+
+    def detected_hands(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, dominant: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Grow the masks by the hands a detector finds that the tracks missed (module docstring)."""
+        from embodiswap.models.hands.mediapipe import MissingModelError
+
+        rgb = np.asarray(clip.rgb)
+        T, H, W = whole.shape
+        whole, dominant = whole.copy(), dominant.copy()
+        try:
+            found = self._detect(clip, rgb, tiles=True)
+        except (MissingModelError, ImportError) as e:
+            if not self._warned:
+                log.warning("grabcut: no detector pass for hands the tracks missed (%s)", str(e).split(". ")[0])
+                self._warned = True
+            return whole, dominant
+        dom_uv = np.asarray(hands.keypoints_2d, dtype=np.float64)
+        dom_valid = np.asarray(hands.valid, dtype=bool)
+
+        def add(t: int, uv: np.ndarray, grow: float) -> None:
+            hand = "right" if uv[WRIST, 0] >= W / 2 else "left"
+            m = self.frame_mask(rgb[t], uv, hand)
+            if grow > 0:
+                m |= hull_mask(uv, H, W, grow * hand_size(uv)) > 0
+            whole[t] |= m
+            if not dom_valid[t]:
+                return
+            if np.linalg.norm(uv[WRIST] - dom_uv[t, WRIST]) < 0.75 * hand_size(dom_uv[t]):
+                dominant[t] |= m  # the dominant hand re-found: its mask is what the robot replaces
+            else:  # another hand: what of it is nearer its own seeds is not the robot's
+                dominant[t] &= ~(m & self.nearer(rgb[t], uv, hand, dom_uv[t], hands.hand))
+
+        for t, dets in enumerate(found):
+            for d in dets:
+                p = np.round(d.uv).astype(int)
+                inside = (p[:, 0] >= 0) & (p[:, 0] < W) & (p[:, 1] >= 0) & (p[:, 1] < H)
+                covered = whole[t][p[inside, 1], p[inside, 0]].sum() / max(1, inside.sum())
+                if inside.sum() == 0 or covered < self.detect_covered:
+                    add(t, d.uv, 0.0)
+        for _ in range(self.recheck):
+            filled = np.stack([fill_masked(rgb[t], whole[t]) if whole[t].any() else rgb[t] for t in range(T)])
+            again = self._detect(clip, filled)
+            if not any(again):
+                break
+            for t, dets in enumerate(again):
+                for d in dets:
+                    # a hand left over touches the mask; one found elsewhere is the filling's or
+                    # the background's (a cushion), not the actor's
+                    if (whole[t] & (hull_mask(d.uv, H, W, 0.5 * hand_size(d.uv)) > 0)).any():
+                        add(t, d.uv, self.recheck_grow)
+        return whole, dominant
 
     def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:
         return self.split_masks(clip, hands)[0]
+
+
+def hand_size(uv: np.ndarray) -> float:
+    """Wrist to middle knuckle in pixels (at least 4)."""
+    return max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+
+
+def hull_mask(uv: np.ndarray, height: int, width: int, grow_px: float) -> np.ndarray:
+    """(H, W) uint8: the keypoints' convex hull grown by `grow_px` pixels."""
+    m = np.zeros((height, width), np.uint8)
+    cv2.fillConvexPoly(m, cv2.convexHull(np.round(np.clip(uv, -1e5, 1e5)).astype(np.int32)), 1)
+    g = int(round(grow_px))
+    if g > 0:
+        m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * g + 1,) * 2))
+    return m
+
+
+def fill_masked(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The frame with the masked pixels filled from around them (OpenCV Telea at half size)."""
+    H, W = mask.shape
+    small = cv2.resize(rgb, (max(1, W // 2), max(1, H // 2)), interpolation=cv2.INTER_AREA)
+    m = cv2.resize(mask.astype(np.uint8), small.shape[1::-1], interpolation=cv2.INTER_NEAREST)
+    m = cv2.dilate(m, np.ones((3, 3), np.uint8))
+    filled = cv2.resize(cv2.inpaint(small, m, 3, cv2.INPAINT_TELEA), (W, H), interpolation=cv2.INTER_LINEAR)
+    out = rgb.copy()
+    out[mask] = filled[mask]
+    return out
 
 
 def keep_seeded(mask: np.ndarray, sure: np.ndarray) -> np.ndarray:

@@ -27,11 +27,11 @@ def test_both_hands_are_masked_and_the_dominant_part_is_the_right_arm():
         valid=valid, camera_pose=np.tile(np.eye(4), (T, 1, 1)), hand="right", confidence=valid.astype(np.float32),
         other_keypoints_2d=np.repeat(left_uv[None], T, 0).astype(np.float32), other_valid=valid,
     )
-    whole, dominant = GrabCutMask().split_masks(clip, track)
+    whole, dominant = GrabCutMask(detector=None).split_masks(clip, track)
     cover = lambda m, truth: (m[1] & truth).sum() / truth.sum()  # noqa: E731
     assert cover(whole, right_mask) > 0.8 and cover(whole, left_mask) > 0.8
     assert cover(dominant, right_mask) > 0.8 and cover(dominant, left_mask) < 0.05
     # without the other hand's keypoints most of the left arm stays (GrabCut grows a little
     # into touching skin of the same colour): the whole-actor mask needs the other hand
-    only = GrabCutMask()(clip, ActorHandTrack(**{**track.__dict__, "other_valid": np.zeros(T, bool)}))
+    only = GrabCutMask(detector=None)(clip, ActorHandTrack(**{**track.__dict__, "other_valid": np.zeros(T, bool)}))
     assert cover(only, left_mask) < 0.5
