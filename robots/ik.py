@@ -38,7 +38,8 @@ class IKResult:
         error: (T, 2) float64 [position error m, orientation error rad] against the target.
         valid: (T,) bool, within the bounds and without a jump.
         reason: T strings, "" for valid frames, else why the frame is invalid.
-        method: T strings, "batch", "track" or "restarts near": which solver produced the frame.
+        method: T strings, "batch", "track", "restarts near" or "init" (q_init kept, `init_solves`):
+            which solver produced the frame.
     """
 
     joints: np.ndarray
@@ -467,6 +468,8 @@ def solve_trajectory(
     settings: IKSettings | None = None,
     q_init: np.ndarray | None = None,
     batch_fallback: bool = True,
+    init_solves: bool = False,
+    resume: IKResult | None = None,
 ) -> IKResult:
     """Joint trajectory for a tool-pose trajectory.
 
@@ -480,6 +483,12 @@ def solve_trajectory(
         batch_fallback: where tracking is lost (and a longer polish from the last good frame
             does not recover it), re-solve with batched restarts; False marks the frame invalid
             instead (a quick trajectory, for comparing start configurations).
+        init_solves: `q_init` is taken as the first frame's solution where it meets the bounds
+            there, without the batched solve (about 0.4 s under load): for a q_init that is an IK
+            solution of that frame already (placement's start configurations).
+        resume: a quick trajectory (`batch_fallback=False`) of the same targets, valid, settings,
+            q_init and init_solves: its frames before its first lost one are kept, since tracking
+            with batched fallbacks gives the same frames there; the rest is solved.
 
     Returns:
         IKResult with joints (T, J), error (T, 2), valid (T,), reason and method per frame.
@@ -499,7 +508,18 @@ def solve_trajectory(
     tracking = False
     seed0 = None if q_init is None else np.asarray(q_init, dtype=np.float64).reshape(1, J)
     rng = np.random.default_rng(settings.seed)
-    for t in range(n):
+    start = 0
+    if resume is not None:
+        # up to the first lost frame nothing differs (no fallback ran, the rng is untouched)
+        lost = np.flatnonzero(has & ~np.asarray(resume.valid, dtype=bool))
+        start = int(lost[0]) if len(lost) else n
+        joints[:start], error[:start], ok[:start] = resume.joints[:start], resume.error[:start], resume.valid[:start]
+        reason[:start], method[:start] = list(resume.reason[:start]), list(resume.method[:start])
+        done = np.flatnonzero(ok[:start])
+        if len(done):
+            t_prev = int(done[-1])
+            q_prev, tracking = joints[t_prev].copy(), bool(ok[start - 1])
+    for t in range(start, n):
         if not has[t] or not np.all(np.isfinite(T_target[t])):
             joints[t] = q_prev if q_prev is not None else np.mean(robot.joint_limits, axis=1)
             reason[t], method[t] = "no target (input frame invalid)", "none"
@@ -539,6 +559,11 @@ def solve_trajectory(
             # flip) and the polish from it has failed: polish from a few starts around it
             q, e = _polish_around(robot, q_prev, T_target[t], settings, rng, max_step_rad=step)
             method[t] = "restarts near"
+        if q is None and q_prev is None and init_solves and seed0 is not None:
+            e0 = pose_error(numpy_chain(robot).fk(seed0)[0], T_target[t])
+            if np.all(e0 <= bound):
+                q, e = seed0[0].copy(), e0
+                method[t] = "init"
         if q is None:
             seed = q_prev[None] if q_prev is not None else seed0
             qs, es = solve_poses(robot, T_target[t][None], settings, seeds=seed)

@@ -19,7 +19,8 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    times 8 yaws. A candidate must stay behind the camera plane and below the camera. Its
    margin is the smallest margin over the valid frames. Candidates are ranked by: margin capped at settings.margin_m (reach
    first), then nearness to p0, then yaw nearest facing forward, then the full margin.
-4. The winner is verified with batched IK on up to 40 frames; the report says how many solved.
+4. The winner is verified on up to 40 frames (those its trajectory solves within the IK bounds
+   count as solved, the others get batched IK); the report says how many solved.
 5. The start configuration: of the IK solutions for the first valid frame (64 random starts),
    the 4 that look most like a human arm from the camera are tracked through the clip, and the
    one whose trajectory looks best wins (`arm_look_cost`: the arm at least camera_clearance_m
@@ -66,7 +67,8 @@ class Placement:
         q_start: (J,) human-looking IK solution for the first valid frame, or None.
         trajectory: the IK trajectory tracked from `q_start` with the robot's IK settings while
             choosing it (`solve_trajectory(robot, inv(T_world_base) @ T_world_tool, valid,
-            q_init=q_start)` gives the same), so the caller need not solve it again; or None.
+            q_init=q_start, init_solves=K is not None)` gives the same), so the caller need not
+            solve it again; or None.
     """
 
     T_world_base: np.ndarray
@@ -263,15 +265,19 @@ def place_base(
                 report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
                 margins[ok] = margins_for(T_best)
                 margin = float(np.nanmin(margins))
-        pick = np.unique(np.linspace(0, len(targets) - 1, min(40, len(targets))).round().astype(int))
-        _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[pick])
-        checked, solved = len(pick), int(np.all(err <= bound, axis=1).sum())
         if ranked is None:
             report.update(start_configuration={"solutions": 0})
         else:
             q_start = ranked.q
-            trajectory = solve_trajectory(robot, np.linalg.inv(T_best) @ T_tool, ok, q_init=q_start)
+            trajectory = solve_trajectory(robot, np.linalg.inv(T_best) @ T_tool, ok, q_init=q_start,
+                                          init_solves=view is not None,
+                                          resume=ranked.result if view is not None else None)
             report.update(start_configuration=ranked.info)
+        pick = np.unique(np.linspace(0, len(targets) - 1, min(40, len(targets))).round().astype(int))
+        # a frame the trajectory solved within the bounds is solved; only the others get the batch
+        todo = pick if trajectory is None else pick[~np.all(trajectory.error[ok][pick] <= bound, axis=1)]
+        _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[todo])
+        checked, solved = len(pick), len(pick) - len(todo) + int(np.all(err <= bound, axis=1).sum())
     report.update(margin_m=round(margin, 4), wanted_margin_m=settings.margin_m, ik_checked=checked, ik_solved=solved,
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
@@ -292,6 +298,9 @@ FINALISTS = 4
 """Screened (base position, arm branch) pairs with the lowest screen costs that are then tracked
 through the whole clip and scored like the reference base's start; the lowest full cost wins."""
 BASE_OFFSET_WEIGHT = 0.2
+SCREEN_CHUNK = 8
+"""Screened pairs whose silhouettes are drawn in one batch (between checks of whether any pair left can
+still be a finalist)."""
 """Look cost per metre a base candidate stands from the human-like start (ties go to the nearest)."""
 
 SHOULDER_IN_CAMERA_M = np.array([0.2, 0.35, -0.1])
@@ -571,14 +580,15 @@ def robot_masks(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_c
             if anchor not in mats:
                 mats[anchor] = T_camera_base @ frames[anchor].get_matrix().numpy()
             T = mats[anchor][rows]
-            p = np.einsum("kij,nj->kni", T[:, :3, :3], v) + T[:, None, :3, 3]  # (n, m, 3) camera frame
+            p = v @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]  # (n, m, 3) camera frame
             near = p[..., 2] < NEAR_M
             with np.errstate(divide="ignore", invalid="ignore"):  # rows with near points are redone below
                 uv_all = np.round(np.clip(_project(view.K, p), -1e5, 1e5) * 4).astype(np.int32)  # 1/4 cells (shift=2)
-            for i, k in enumerate(rows):
-                if not near[i].any():
+            some, every = near.any(axis=1).tolist(), near.all(axis=1).tolist()
+            for i, k in enumerate(rows.tolist()):
+                if not some[i]:
                     uv = uv_all[i]
-                elif near[i].all():
+                elif every[i]:
                     continue  # behind the camera
                 else:  # clip the convex part at the near plane: its front vertices and
                     pk = p[i]  # where front-back segments cross it
@@ -787,7 +797,8 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
     for k in order:
         # a quick trajectory per candidate (no batched re-solves where tracking is lost); the
         # winner is solved in full by the caller
-        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k], batch_fallback=False)
+        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k], batch_fallback=False,
+                               init_solves=view is not None)
         tracked.append(res)
         total, clearance = _trajectory_cost(robot, T_world_base, res, frames, look, img, T_world_camera, settings,
                                             hand, view, actor)
@@ -824,7 +835,8 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     first) and scored there as `_trajectory_cost` does (look cost, 10 per frame out of the IK
     bounds, image term) plus BASE_OFFSET_WEIGHT per metre of offset; a pair whose cost without
     the image term is more than IMAGE_WEIGHT above the best such cost cannot win and is not
-    drawn. The FINALISTS best (base, branch) pairs of the other bases are then tracked from
+    drawn, nor is one whose cost without it already exceeds the FINALISTS-th best full cost
+    (the image term is not negative). The FINALISTS best (base, branch) pairs of the other bases are then tracked from
     their branch's first-frame configuration and scored in full, against `ref`'s cost plus its
     own offset.
 
@@ -858,17 +870,42 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
         look, _ = arm_look_cost(robot, q[p].reshape(-1, J), T_wb, cams, settings.camera_clearance_m, hand)
         cost[p] = look.reshape(B, n).mean(axis=1) + 10.0 * (1.0 - solved[p].mean(axis=1)) + BASE_OFFSET_WEIGHT * dist
     drawn = cost <= cost.min() + IMAGE_WEIGHT
-    cost[~drawn] = np.inf
-    for p in np.flatnonzero(drawn.any(axis=1)):
-        rows = np.flatnonzero(drawn[p])
-        sel = (rows[:, None] * n + np.arange(n)).reshape(-1)  # the drawn branches' rows of cams/actor
-        masks = robot_masks(robot, q[p, rows].reshape(-1, J), bases[p][0], cams[sel], view,
-                            None if aperture is None else aperture[sel])
+    full = np.where(drawn, cost, np.inf)  # with the image term where drawn
+
+    def draw(pairs: np.ndarray) -> bool:
+        """Add the image term to the cost of (base, branch) pairs (k, 2); False without meshes."""
+        ps, bs = pairs[:, 0], pairs[:, 1]
+        sel = (bs[:, None] * n + np.arange(n)).reshape(-1)  # the pairs' rows of cams/actor
+        masks = robot_masks(robot, q[ps, bs].reshape(-1, J), np.repeat(np.stack([bases[p][0] for p in ps]), n, axis=0),
+                            cams[sel], view, None if aperture is None else aperture[sel])
         if masks is None:
+            return False
+        image = image_cost(*coverage_terms(masks, actor[sel])).reshape(len(pairs), n)
+        for i, (p, b) in enumerate(pairs):
+            full[p, b] = cost[p, b] + view.mean(image[i], S)
+        return True
+
+    # the reference base's branches (reported), then the other bases' pairs that can be finalists
+    # (their first frame reached) in order of their cost without the image term, a chunk at a
+    # time, until that cost exceeds the FINALISTS-th best full cost so far: the image term is not
+    # negative, so no pair after can be a finalist (it is not drawn)
+    ref_rows = np.flatnonzero(drawn[0])
+    meshes = not len(ref_rows) or draw(np.stack([np.zeros_like(ref_rows), ref_rows], axis=1))
+    can = drawn & solved[:, :, 0]
+    can[0] = False
+    flat = np.argsort(np.where(can, cost, np.inf), axis=None, kind="stable")[: int(can.sum())]
+    pending = np.stack(np.unravel_index(flat, cost.shape), axis=1)
+    full[~can] = np.where(np.arange(P)[:, None] == 0, full, np.inf)[~can]
+    i = 0
+    while meshes and i < len(pending):
+        done = np.sort(full[tuple(pending[:i].T)]) if i else np.zeros(0)
+        if len(done) >= FINALISTS and cost[tuple(pending[i])] > done[FINALISTS - 1]:
             break
-        image = image_cost(*coverage_terms(masks, actor[sel])).reshape(len(rows), n)
-        for i, b in enumerate(rows):
-            cost[p, b] += view.mean(image[i], S)
+        meshes = draw(pending[i:i + SCREEN_CHUNK])
+        i += SCREEN_CHUNK
+    if meshes:
+        full[tuple(pending[i:].T)] = np.inf  # not drawn: cannot be a finalist
+    cost = full
     ref_total = ref.total + BASE_OFFSET_WEIGHT * bases[0][3]
     info = {"bases": int(P), "branches": int(B), "frames": int(n), "reference_cost": round(ref_total, 4),
             "reference_screen_cost": round(float(cost[0].min()), 4)}

@@ -15,7 +15,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "ik"
-VERSION = "4"
+VERSION = "5"
 UPSTREAM = ("retarget", "camera", "segment")
 OUTPUTS = "ik"
 
@@ -72,7 +72,8 @@ def compute(ctx: StepContext) -> dict:
         if placement.trajectory is not None and ik_settings == robot.spec.ik:
             result = placement.trajectory  # the placement already tracked this trajectory from q_start
         else:
-            result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start)
+            result = solve_trajectory(robot, T_base_tool, valid, ik_settings, q_init=placement.q_start,
+                                      init_solves="K" in image)
     # reason codes by kind (decimal amounts masked: "IK error # mm / # deg over the bound ..."); the
     # per-frame amounts are in ik/error
     kinds = [re.sub(r"\d+\.\d+", "#", r) for r in result.reason]

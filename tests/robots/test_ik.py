@@ -145,3 +145,24 @@ def test_refine_gives_up_on_a_target_out_of_reach(robots):
     assert np.all(err[0] <= BOUND) and err[1, 0] > 1.0
     assert sum(n == 2 for n in calls) <= 15  # the far row was dropped after a few steps, not 200
     assert len(calls) < 60
+
+
+def test_init_solves_and_resume_give_the_full_solve(robots):
+    """`init_solves` keeps a q_init that meets the bounds on the first frame (no batched solve; one
+    that does not is solved as before), and `resume` from a quick trajectory gives the same frames
+    as solving with fallbacks from the start, also after the quick one lost a frame."""
+    robot = robots("ur10_2f85")
+    path = _smooth_joint_path(robot, 20, seed=7)
+    targets = robot.fk(path)
+    targets[9, :3, 3] += [5.0, 0.0, 0.0]  # out of reach: the quick trajectory loses frame 9
+    res = solve_trajectory(robot, targets, q_init=path[0], init_solves=True)
+    assert res.method[0] == "init" and np.array_equal(res.joints[0], path[0])
+    far = np.clip(path[0] + 0.5, robot.joint_limits[:, 0], robot.joint_limits[:, 1])  # not a solution
+    assert solve_trajectory(robot, targets, q_init=far, init_solves=True).method[0] == "batch"
+    assert solve_trajectory(robot, targets, q_init=path[0]).method[0] == "batch"  # off by default
+    quick = solve_trajectory(robot, targets, q_init=path[0], batch_fallback=False, init_solves=True)
+    assert not quick.valid[9] and quick.valid[:9].all()
+    resumed = solve_trajectory(robot, targets, q_init=path[0], init_solves=True, resume=quick)
+    assert np.array_equal(resumed.joints, res.joints) and np.array_equal(resumed.valid, res.valid)
+    assert resumed.reason == res.reason and resumed.method == res.method
+    assert np.array_equal(np.nan_to_num(resumed.error, nan=-1), np.nan_to_num(res.error, nan=-1))

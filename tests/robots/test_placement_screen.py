@@ -95,3 +95,33 @@ def test_screen_moves_the_base_to_where_the_arm_was(robots, monkeypatch):
     (cov_s, ratio_s), (cov_0, _) = coverage(screened), coverage(start_only)
     assert cov_s > 0.65 and ratio_s < 1.2, (cov_s, ratio_s)
     assert cov_s > cov_0 + 0.1, (cov_s, cov_0)
+
+
+def test_screen_skips_only_pairs_that_cannot_be_finalists(robots, monkeypatch):
+    """The screen draws pairs in order of their cost without the image term and stops where that
+    cost passes the FINALISTS-th best full cost: the finalists are those of drawing every pair."""
+    robot = robots("ur10_2f85")
+    n = 6
+    T_wc, T_wh = _clip(n)
+    T_wt = robot.tool_from_hand(T_wh)
+    view = pl.image_view(K, (640, 480))
+    T_ch = np.linalg.inv(T_wc) @ T_wh
+    actor = pl.human_arm_masks(T_ch, "right", view)
+    drawn = []
+    draw = pl.robot_masks
+
+    def counted(robot_, q, *a, **k):
+        drawn.append(len(np.atleast_2d(q)))
+        return draw(robot_, q, *a, **k)
+
+    monkeypatch.setattr(pl, "robot_masks", counted)
+    screens = {}
+    for chunk in (1, 10**6):  # one pair at a time, or every pair in one batch (nothing skipped)
+        monkeypatch.setattr(pl, "SCREEN_CHUNK", chunk)
+        drawn.clear()
+        p = pl.place_base(robot, T_wt, None, T_wc, hand="right", K=K, image_size=(640, 480), actor_mask=actor)
+        screens[chunk] = (p.report["screen"], sum(drawn), p.T_world_base)
+    (s1, d1, T1), (s_all, d_all, T_all) = screens[1], screens[10**6]
+    assert s1 == s_all and np.array_equal(T1, T_all)
+    assert len(s1["finalists"]) == pl.FINALISTS
+    assert d1 < d_all  # some pairs were not drawn
