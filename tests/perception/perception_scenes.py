@@ -105,3 +105,34 @@ def drawn_hand(
         for a, b in HAND_BONES:
             cv2.line(layer, tuple(map(int, pts[a])), tuple(map(int, pts[b])), colour, max(2, int(0.2 * hand_px)))
     return img, mask > 0
+
+
+def two_hands_scene(W: int = 320, H: int = 240, T: int = 3, other_tracked: bool = True):
+    """Both hands drawn with their forearms (right arm to the bottom right, left to the bottom
+    left) in a still clip, and the hand track a tracker would give: the right hand dominant, the
+    left one as the other hand when `other_tracked` (else the tracker missed it).
+
+    Returns:
+        clip (ClipFrames), track (ActorHandTrack), right_uv, left_uv (21, 2), right_mask,
+        left_mask (H, W) bool (the left one without the pixels the right arm covers).
+    """
+    from embodiswap.models.hands.lifting import ActorHandTrack, project
+    from embodiswap.models.protocols import ClipFrames
+    from embodiswap.storage.video import pinhole_from_fov
+
+    K = pinhole_from_fov(W, H, 70.0)
+    bg = textured_background(H, W, seed=4)
+    right_uv = project(right_hand_shape() + np.array([0.06, 0.0, 0.35]), K)
+    left_uv = project(right_hand_shape() * [-1.0, 1.0, 1.0] + np.array([-0.07, 0.0, 0.35]), K)
+    rgb, right_mask = drawn_hand(right_uv, bg, forearm_to=(W * 1.05, H * 1.15))
+    rgb, left_mask = drawn_hand(left_uv, rgb, forearm_to=(-W * 0.05, H * 1.15))
+    left_mask &= ~right_mask
+    clip = ClipFrames("two-hands", np.repeat(rgb[None], T, 0), K, 30.0)
+    valid = np.ones(T, bool)
+    track = ActorHandTrack(
+        keypoints_2d=np.repeat(right_uv[None], T, 0).astype(np.float32), keypoints_3d=np.zeros((T, 21, 3), np.float32),
+        valid=valid, camera_pose=np.tile(np.eye(4), (T, 1, 1)), hand="right", confidence=valid.astype(np.float32),
+        other_keypoints_2d=(np.repeat(left_uv[None], T, 0) if other_tracked else np.zeros((T, 21, 2))).astype(np.float32),
+        other_valid=valid.copy() if other_tracked else np.zeros(T, bool),
+    )
+    return clip, track, right_uv, left_uv, right_mask, left_mask

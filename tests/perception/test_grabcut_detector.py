@@ -4,32 +4,16 @@ detector still finds on the filled frame makes the mask grow (the detector is st
 from __future__ import annotations
 
 import numpy as np
-from perception_scenes import drawn_hand, right_hand_shape, textured_background
+from perception_scenes import two_hands_scene
 
-from embodiswap.models.hands.lifting import ActorHandTrack, Detection, project
-from embodiswap.models.protocols import ClipFrames
+from embodiswap.models.hands.lifting import Detection
 from embodiswap.models.segmentation.grabcut import GrabCutMask, fill_masked, hull_mask
-from embodiswap.storage.video import pinhole_from_fov
 
 W, H, T = 320, 240, 3
 
 
 def _scene():
-    K = pinhole_from_fov(W, H, 70.0)
-    bg = textured_background(H, W, seed=4)
-    right_uv = project(right_hand_shape() + np.array([0.06, 0.0, 0.35]), K)
-    left_uv = project(right_hand_shape() * [-1.0, 1.0, 1.0] + np.array([-0.07, 0.0, 0.35]), K)
-    rgb, right_mask = drawn_hand(right_uv, bg, forearm_to=(W * 1.05, H * 1.15))
-    rgb, left_mask = drawn_hand(left_uv, rgb, forearm_to=(-W * 0.05, H * 1.15))
-    left_mask &= ~right_mask
-    clip = ClipFrames("two-hands", np.repeat(rgb[None], T, 0), K, 30.0)
-    valid = np.ones(T, bool)
-    track = ActorHandTrack(  # the tracker found only the right hand
-        keypoints_2d=np.repeat(right_uv[None], T, 0).astype(np.float32), keypoints_3d=np.zeros((T, 21, 3), np.float32),
-        valid=valid, camera_pose=np.tile(np.eye(4), (T, 1, 1)), hand="right", confidence=valid.astype(np.float32),
-        other_keypoints_2d=np.zeros((T, 21, 2), np.float32), other_valid=np.zeros(T, bool),
-    )
-    return clip, track, right_uv, left_uv, right_mask, left_mask
+    return two_hands_scene(W, H, T, other_tracked=False)  # the tracker found only the right hand
 
 
 def _det(t, uv, score=0.9):
