@@ -154,7 +154,7 @@ class GrabCutMask:
         a0, a1 = np.arctan2(axis[1], axis[0]), np.arctan2(to_shoulder[1], to_shoulder[0])
         span = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi
         angles = a0 + np.linspace(min(0.0, span) - 0.35, max(0.0, span) + 0.35, 13)
-        hand_px = max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+        hand_px = hand_size(uv)
         palm_px = max(float(np.linalg.norm(uv[INDEX_MCP] - uv[PINKY_MCP])), 0.5 * hand_px)
         img = cv2.blur(rgb, (3, 3)).astype(np.float32)
         H, W = img.shape[:2]
@@ -193,14 +193,11 @@ class GrabCutMask:
         `forearm_dir` is the unit direction of the forearm from the wrist (default: the hand's
         axis continued, middle knuckle -> wrist).
         """
-        hand_px = max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+        hand_px = hand_size(uv)
         palm_px = max(float(np.linalg.norm(uv[INDEX_MCP] - uv[PINKY_MCP])), 0.5 * hand_px)
-        probable = np.zeros((height, width), np.uint8)
         sure = np.zeros((height, width), np.uint8)
         pts = np.round(uv).astype(np.int32)
-        cv2.fillConvexPoly(probable, cv2.convexHull(pts), 1)
-        grow = max(1, int(round(self.hull_dilate * hand_px)))
-        probable = cv2.dilate(probable, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1,) * 2))
+        probable = hull_mask(uv, height, width, max(1, int(round(self.hull_dilate * hand_px))))
         bone = max(1, int(round(self.bone_width * hand_px)))
         if self.hull_sure > 0:
             sure = hull_mask(uv, height, width, self.hull_sure * hand_px)
