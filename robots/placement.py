@@ -298,10 +298,10 @@ FINALISTS = 4
 """Screened (base position, arm branch) pairs with the lowest screen costs that are then tracked
 through the whole clip and scored like the reference base's start; the lowest full cost wins."""
 BASE_OFFSET_WEIGHT = 0.2
+"""Look cost per metre a base candidate stands from the human-like start (ties go to the nearest)."""
 SCREEN_CHUNK = 8
 """Screened pairs whose silhouettes are drawn in one batch (between checks of whether any pair left can
 still be a finalist)."""
-"""Look cost per metre a base candidate stands from the human-like start (ties go to the nearest)."""
 
 SHOULDER_IN_CAMERA_M = np.array([0.2, 0.35, -0.1])
 """Where a right shoulder is in an egocentric camera's frame (x right, y down, z forward), metres;
@@ -367,7 +367,7 @@ def _merge_parts(parts: list[np.ndarray]) -> list[np.ndarray]:
         except QhullError:
             return 0.0
 
-    parts = [v for v in parts]
+    parts = list(parts)
     vols = [volume(v) for v in parts]
     while len(parts) > 1:
         best = None
@@ -895,7 +895,7 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     can[0] = False
     flat = np.argsort(np.where(can, cost, np.inf), axis=None, kind="stable")[: int(can.sum())]
     pending = np.stack(np.unravel_index(flat, cost.shape), axis=1)
-    full[~can] = np.where(np.arange(P)[:, None] == 0, full, np.inf)[~can]
+    full[1:][~can[1:]] = np.inf  # the other bases' pairs that cannot be finalists (the reference's stay)
     i = 0
     while meshes and i < len(pending):
         done = np.sort(full[tuple(pending[:i].T)]) if i else np.zeros(0)
