@@ -87,8 +87,13 @@ def _unrecorded(exc: Any) -> str | None:
     """The error to report for a failed step whose clip marker could not record it (disk full,
     a lost worker), or None when the clip's marker has it."""
     if isinstance(exc, BaseException) and not getattr(exc, "recorded", False):
-        return f"{type(exc).__name__}: {exc}"[:500]
+        return _error_text(exc)
     return None
+
+
+def _error_text(exc: BaseException) -> str:
+    """An error as the run's summary reports it."""
+    return f"{type(exc).__name__}: {exc}"[:500]
 
 
 def run_clip(dataset: str, clip_id: str, source: dict[str, Any], settings: dict[str, Any],
@@ -181,7 +186,7 @@ def _clip_outcomes(ds: Dataset, clip_id: str, fut: Any, steps: tuple[str, ...]) 
     todo = [s for s in steps if markers.get(s) is None or markers[s].status != "done"] or list(steps)
     out = {s: {"state": "not_ready", "cached": False, "error": None} for s in steps}
     out[todo[0]] = {"state": "failed", "cached": False,
-                    "error": f"{type(exc).__name__}: {exc}"[:500] if isinstance(exc, BaseException) else str(state.message)[:500]}
+                    "error": _error_text(exc) if isinstance(exc, BaseException) else str(state.message)[:500]}
     return out
 
 
