@@ -259,12 +259,10 @@ def policy_weights(policy: Policy) -> dict[str, torch.Tensor]:
 
     With a pretrained backbone, only what training changed (the probe, and the predictor when it
     was trained): the frozen encoder comes back from its own checkpoint, so a ViT-L policy file
-    is megabytes, not 1.2 GB. With random backbone weights, everything.
+    is megabytes, not 1.2 GB. With random backbone weights, or trained end to end, everything.
     """
     sd = policy.state_dict()
-    if not policy.backbone.info.pretrained:
-        return {k: v.detach().clone() for k, v in sd.items()}
-    if policy.train_part == "all":
+    if not policy.backbone.info.pretrained or policy.train_part == "all":
         return {k: v.detach().clone() for k, v in sd.items()}
     keep = {f"probe.{k}" for k in policy.probe.state_dict()}
     if policy.train_part == "predictor+probe":

@@ -230,7 +230,7 @@ class Trainer:
             held_l1 = None
             if len(self.held_ds):
                 pred, target = predict_all(policy, self.held_ds, s.batch_size, seed=s.seed, device=device)
-                held_l1 = float(scaled_l1(torch.from_numpy(pred), torch.from_numpy(target), policy.probe.target_scale.cpu().double()))
+                held_l1 = float(scaled_l1(torch.from_numpy(pred), torch.from_numpy(target), policy.probe.target_scale))
             entry = {"epoch": epoch + 1, "train_l1": float(np.mean(losses)), "held_out_l1": held_l1, "lr": lr_epoch,
                      "seconds": round(time.perf_counter() - t0, 3)}
             self.history["epochs"].append(entry)

@@ -193,7 +193,7 @@ def test_standardised_labels_start_from_no_motion_and_learn_small_translations()
     assert torch.equal(predict(again, b), predict(std, b))
     old = {k: v for k, v in w.items() if not k.startswith("probe.target_")}  # a file from before the stats
     again.load_state_dict(old, strict=False)
-    assert torch.equal(again.probe.target_scale, torch.ones(9)) is False  # loading onto a model keeps its buffers...
+    assert torch.equal(again.probe.target_scale, std.probe.target_scale)  # loading onto a model keeps its buffers...
     fresh = build_policy("vjepa-tiny", action_inputs("open"), allow_random=True, probe=SMALL_PROBE, train="probe")
     fresh.load_state_dict(old, strict=False)
     assert torch.equal(fresh.probe.target_scale, torch.ones(9))  # ...and a fresh one reads it as the identity
