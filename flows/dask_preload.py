@@ -12,6 +12,16 @@ The scheduler unpickles every task graph it is sent, so the first task of a run 
 Prefect, prefect-dask and the pipeline (2-3 s here, while every worker waited); on a scheduler this
 preload imports just those (`SCHEDULER_MODULES`), no torch and no robot.
 
+A worker started by a nanny (`dask worker`'s default) inherits MALLOC_TRIM_THRESHOLD_=65536 from
+Dask's `distributed.nanny.pre-spawn-environ`. Setting any of glibc's thresholds switches off its
+dynamic mmap threshold, so every array over 128 KiB (a 320x240 frame is 230 KB) is a fresh mmap:
+each step's frames page-fault in again (a clip on a preloaded worker: 1.05 M page faults and
+3.8-5.0 s of system time against 0.21 M and 1.4-1.9 s, 15-25 % of the CPU). The worker's preload
+(`heap_for_frames`) moves the mmap threshold to 32 MiB (glibc's own dynamic ceiling) and the trim
+threshold to 64 MiB: frame-sized arrays reuse the heap, what a worker keeps beyond its live
+arrays is bounded by 64 MiB, and clip-sized arrays are still mmapped and returned when freed.
+`EMBODISWAP_WORKER_MALLOC=dask` keeps Dask's setting.
+
 Which robots are warmed: `EMBODISWAP_PRELOAD_ROBOTS` (comma-separated built-in names or URDF
 paths; default the pipeline's default robot, "" for none). A robot that fails to load is
 reported in the worker's log and skipped: the run that needs it gives the clear error.
@@ -62,6 +72,27 @@ def warm(robots: list[str] | None = None) -> dict[str, float]:
     return times
 
 
+MMAP_THRESHOLD_BYTES = 32 << 20
+TRIM_THRESHOLD_BYTES = 64 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+
+
+def heap_for_frames() -> bool:
+    """Undo, for this process, the per-array mmap that Dask's MALLOC_TRIM_THRESHOLD_ causes (see
+    the module's docstring); True if glibc took the new thresholds. Does nothing where the
+    variable is unset, on a C library other than glibc, or with EMBODISWAP_WORKER_MALLOC=dask."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or os.environ.get("EMBODISWAP_WORKER_MALLOC") == "dask":
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (musl, macOS): the variable means nothing there either
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
+
+
 def import_modules(names: tuple[str, ...]) -> float:
     """Import what can be imported of ``names``; the seconds it took."""
     t = time.perf_counter()
@@ -80,5 +111,7 @@ def dask_setup(server=None) -> None:
     if isinstance(server, Scheduler):
         print(f"embodiswap preload (scheduler): imports {import_modules(SCHEDULER_MODULES):.1f} s", file=sys.stderr, flush=True)
         return
+    heap = heap_for_frames()
     times = warm()
-    print("embodiswap preload: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()), file=sys.stderr, flush=True)
+    print("embodiswap preload: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
+          + (", heap thresholds for frames set" if heap else ""), file=sys.stderr, flush=True)

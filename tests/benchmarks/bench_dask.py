@@ -49,13 +49,40 @@ def _args() -> list[str]:
     return ["--actions", ",".join(actions), "--clips", str(per), "--frames", str(FRAMES), "--size", SIZE, "--seed", "2"]
 
 
-def _run(out: Path, *extra: str) -> tuple[float, dict]:
+def _run(out: Path, *extra: str, roles: dict[int, str] | None = None) -> tuple[float, dict, dict[str, float]]:
+    """One `embodiswap run`: wall seconds, its JSON summary and the CPU seconds each role spent in it."""
+    before = _cpu_by_role(roles or {})
     t0 = time.perf_counter()
     p = subprocess.run([str(BIN / "embodiswap"), "run", "--out", str(out), *_args(), "--json", *extra],
                        capture_output=True, text=True, timeout=3600)
     wall = time.perf_counter() - t0
+    after = _cpu_by_role(roles or {})
     assert p.returncode == 0, p.stderr[-3000:]
-    return wall, json.loads(p.stdout[p.stdout.index("{"):])
+    return wall, json.loads(p.stdout[p.stdout.index("{"):]), {k: after.get(k, 0.0) - before.get(k, 0.0) for k in after}
+
+
+def _cpu_by_role(roles: dict[int, str]) -> dict[str, float]:
+    """CPU seconds (user + system) so far of every process on the machine, summed by role: the
+    cluster's processes by the session their start made (``roles``: session id -> name), the
+    Prefect server by its command line, the run itself (this process's finished children), and
+    'other' for everything else (this benchmark process and the rest of the machine)."""
+    import resource
+
+    import psutil
+
+    out = {"run (flow process)": sum(getattr(resource.getrusage(resource.RUSAGE_CHILDREN), f) for f in ("ru_utime", "ru_stime"))}
+    for proc in psutil.process_iter(["pid", "cmdline", "cpu_times"]):
+        try:
+            sid = os.getsid(proc.info["pid"])
+        except OSError:
+            continue
+        times = proc.info["cpu_times"]
+        if times is None:
+            continue
+        cmd = " ".join(proc.info["cmdline"] or [])
+        role = roles.get(sid) or ("prefect server" if "prefect server start" in cmd or "uvicorn" in cmd else "other")
+        out[role] = out.get(role, 0.0) + times.user + times.system
+    return out
 
 
 def _cluster(n: int, log_dir: Path) -> tuple[str, list[subprocess.Popen]]:
@@ -74,6 +101,11 @@ def _cluster(n: int, log_dir: Path) -> tuple[str, list[subprocess.Popen]]:
     with Client(f"tcp://127.0.0.1:{port}", timeout=60) as c:
         c.wait_for_workers(n, timeout=180)  # each worker imports the steps and loads the robot first (preload)
     return f"tcp://127.0.0.1:{port}", procs
+
+
+def _roles(procs: list[subprocess.Popen]) -> dict[int, str]:
+    """Session id -> role of a cluster's processes (each was started in a session of its own)."""
+    return {p.pid: ("dask scheduler" if i == 0 else "dask workers") for i, p in enumerate(procs)}
 
 
 def _stop(procs: list[subprocess.Popen]) -> None:
@@ -107,19 +139,24 @@ def test_two_dask_workers_against_one(prefect_server, tmp_path, monkeypatch):
         address, procs = _cluster(n, tmp_path)
         try:
             out = tmp_path / f"dask{n}-{i}.zarr"
-            results[f"dask, {n} worker{'s' if n > 1 else ''} #{i}"] = (*_run(out, "--runner", "dask", "--dask-address", address),
-                                                                     os.getloadavg()[0])
+            results[f"dask, {n} worker{'s' if n > 1 else ''} #{i}"] = (*_run(out, "--runner", "dask", "--dask-address", address,
+                                                                          roles=_roles(procs)), os.getloadavg()[0])
         finally:
             _stop(procs)
         diff = same_arrays(out, threads_out)
         assert not diff, f"dask with {n} workers differs from threads: {diff[:5]}"
-    results["threads (2)"] = (*results["threads (2)"], float("nan"))
+    results["threads (2)"] = (*results["threads (2)"], float("nan"))  # its steps run in the flow process
     print(f"\nDask scale-out: {CLIPS} clips x {FRAMES} frames at {SIZE}, one Prefect server, {os.cpu_count()} cores")
     print(f"{'runner':<20} {'wall s':>8} {'step s':>8} {'rest s':>8} {'load 1 min':>10}")
-    for name, (wall, summary, load) in results.items():
+    for name, (wall, summary, _cpu, load) in results.items():
         work = sum(s["seconds"] for c in summary["clips"].values() for s in c["steps"].values())
         workers = 2 if "2 workers" in name or "threads" in name else 1
         print(f"{name:<20} {wall:8.1f} {work:8.1f} {wall - work / workers:8.1f} {load:10.1f}")
+    roles = ["dask workers", "run (flow process)", "prefect server", "dask scheduler", "other"]
+    print(f"\nCPU seconds during each run, by process ({os.cpu_count()} cores give {os.cpu_count()} CPU s per wall s)")
+    print(f"{'runner':<20} " + " ".join(f"{r:>18}" for r in roles) + f" {'CPU / wall':>10}")
+    for name, (wall, _summary, cpu, _load) in results.items():
+        print(f"{name:<20} " + " ".join(f"{cpu.get(r, 0.0):18.1f}" for r in roles) + f" {sum(cpu.values()) / wall:10.2f}")
     one = np.mean([r[0] for k, r in results.items() if "1 worker" in k])
     two = np.mean([r[0] for k, r in results.items() if "2 workers" in k])
     print(f"speed-up, two workers against one (mean wall): {one / two:.2f}x (goal 1.7x); every dask run's arrays equal "

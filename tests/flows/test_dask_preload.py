@@ -37,3 +37,34 @@ def test_on_a_scheduler_the_preload_imports_what_task_pickles_name_and_loads_no_
     assert p.returncode == 0, p.stderr[-2000:]
     assert p.stdout.split() == ["True", "False", "False", "0"]  # the pipeline's modules; no torch, no PyBullet, no robot
     assert "embodiswap preload (scheduler): imports" in p.stderr
+
+
+_FAULTS = ("import resource, sys, numpy as np; from embodiswap.flows import dask_preload; "
+           "took = dask_preload.heap_for_frames(); "
+           "[np.ones(1 << 20, np.uint8) for _ in range(5)]; "  # the heap grows to its working size once
+           "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt; "
+           "[np.ones(1 << 20, np.uint8).sum() for _ in range(200)]; "  # 200 frame-sized arrays, one after another
+           "print(took, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)")
+
+
+def _faults(env: dict[str, str]) -> tuple[str, int]:
+    import os
+    import subprocess
+    import sys
+
+    base = {k: v for k, v in os.environ.items() if k not in ("MALLOC_TRIM_THRESHOLD_", "EMBODISWAP_WORKER_MALLOC")}
+    p = subprocess.run([sys.executable, "-c", _FAULTS], capture_output=True, text=True, timeout=120, env={**base, **env})
+    assert p.returncode == 0, p.stderr[-2000:]
+    took, faults = p.stdout.split()
+    return took, int(faults)
+
+
+def test_a_nanny_worker_reuses_the_heap_for_frame_sized_arrays():
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536: glibc then maps every 1 MiB array afresh
+    # (256 page faults each); the preload's thresholds keep such arrays on the reused heap
+    took, dask_faults = _faults({"MALLOC_TRIM_THRESHOLD_": "65536", "EMBODISWAP_WORKER_MALLOC": "dask"})
+    assert took == "False" and dask_faults > 200 * 200
+    took, faults = _faults({"MALLOC_TRIM_THRESHOLD_": "65536"})
+    assert took == "True" and faults < 200 * 20
+    took, _ = _faults({})
+    assert took == "False"  # not under a nanny: glibc's own dynamic thresholds stay
