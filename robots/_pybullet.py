@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+from collections.abc import Callable
 
 
 def _flush_c_stdio() -> None:
@@ -22,17 +23,22 @@ def _flush_c_stdio() -> None:
 
 
 @contextlib.contextmanager
-def quiet_fds(capture: list[str] | None = None):
-    """Silence C-level stdout/stderr inside the block; append what was printed to `capture`."""
+def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | None = None):
+    """Silence C-level stdout/stderr inside the block; append what was printed to `capture`.
+
+    ``keep``: lines (as printed, newline included) for which it is True are written back to the
+    descriptor they were printed on when the block ends, so what other threads printed meanwhile
+    (a step's message, a progress bar) is delayed, not lost.
+    """
     import tempfile
 
     sys.stdout.flush()
     sys.stderr.flush()
     saved = []
-    sink = tempfile.TemporaryFile()
     try:
         for fd in (1, 2):
-            saved.append((fd, os.dup(fd)))
+            sink = tempfile.TemporaryFile()
+            saved.append((fd, os.dup(fd), sink))
             os.dup2(sink.fileno(), fd)
     except OSError:  # no real file descriptors (some test runners): just run loudly
         pass
@@ -40,13 +46,17 @@ def quiet_fds(capture: list[str] | None = None):
         yield
     finally:
         _flush_c_stdio()
-        for fd, copy in saved:
+        for fd, copy, sink in saved:
             os.dup2(copy, fd)
             os.close(copy)
-        if capture is not None:
             sink.seek(0)
-            capture.append(sink.read().decode(errors="replace"))
-        sink.close()
+            text = sink.read().decode(errors="replace")
+            sink.close()
+            if capture is not None:
+                capture.append(text)
+            kept = "".join(line for line in text.splitlines(keepends=True) if keep(line)) if keep else ""
+            if kept:
+                os.write(fd, kept.encode())
 
 
 def pybullet():

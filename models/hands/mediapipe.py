@@ -16,6 +16,7 @@ The model bundle is built at set-up time by `make mediapipe-model`
 from __future__ import annotations
 
 import os
+import re
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -50,21 +51,26 @@ VERBOSE_ENV = "EMBODISWAP_VERBOSE"
 """Set (to anything but "" or "0") by `--verbose`: MediaPipe's native log lines then reach the terminal."""
 
 
+NATIVE_LOG_LINE = re.compile(r"^(?:[IWEF]\d{4} \d\d:\d\d:\d+\.\d+ +\d+ |INFO: \[|WARNING: (?:Logging before|All log messages before))")
+"""What MediaPipe / TensorFlow Lite's C++ loggers print (absl's `W0000 00:00:1797750570.645188  1010 file.cc:12]`,
+TFLite's `INFO: [file.cc:43]`, absl's notice that it logs to stderr before being set up)."""
+
+
 @contextmanager
-def native_logs_hidden(first: bool = True):
+def native_logs_hidden():
     """Hide what MediaPipe / TensorFlow Lite's C++ code prints (`INFO: [environment.cc...]`,
-    `W0000 ...`) inside the block, unless `EMBODISWAP_VERBOSE` is set or `first` is False.
+    `W0000 ...`) inside the block, unless `EMBODISWAP_VERBOSE` is set.
 
     Their loggers ignore GLOG_minloglevel / TF_CPP_MIN_LOG_LEVEL, so the process's stdout and
-    stderr file descriptors are pointed elsewhere for the block (kept short: model creation,
-    the first frame, closing).
+    stderr file descriptors are pointed at a file for the block; afterwards every line that is
+    not one of theirs (`NATIVE_LOG_LINE`: what other threads printed meanwhile) is written back.
     """
-    if not first or os.environ.get(VERBOSE_ENV, "") not in ("", "0"):
+    if os.environ.get(VERBOSE_ENV, "") not in ("", "0"):
         yield
         return
     from embodiswap.robots._pybullet import quiet_fds
 
-    with quiet_fds():
+    with quiet_fds(keep=lambda line: not NATIVE_LOG_LINE.match(line)):
         yield
 
 
@@ -183,7 +189,9 @@ class MediaPipeHands:
                 if scale < 1.0:
                     frame = cv2.resize(frame, (round(W * scale), round(H * scale)), interpolation=cv2.INTER_AREA)
                 image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(frame))
-                with native_logs_hidden(first=t == 0):  # the graph logs its warnings on the first frame
+                # every frame: the palm model warns on the first frame, the landmark model on the first
+                # frame with a palm, and LiteRT on the first input it finds misaligned (any frame)
+                with native_logs_hidden():
                     if self.video_mode:
                         result = landmarker.detect_for_video(image, int(round(t * 1000.0 / max(clip.fps, 1e-3))))
                     else:

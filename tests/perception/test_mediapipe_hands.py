@@ -156,3 +156,58 @@ def test_short_false_detections_are_dropped():
     per_frame[3].append(_det(3, 100.0, -0.5))  # a one-frame blip on the other side
     track = track_hands(per_frame, num_frames=8, width=640, K=K, hand="left")
     assert not track.valid.any()
+
+
+
+_NATIVE = b"W0000 00:00:1797750570.645188    1010 inference_runner_litert.cc:1433] Input tensor memory is not aligned\n"
+
+
+class _LateWarningLandmarker:
+    """Stands in for MediaPipe's landmarker: no hands, and a native warning (written to fd 2 as C
+    code does) on the third frame only, as LiteRT prints on the first misaligned input it meets."""
+
+    def __init__(self):
+        self.t = 0
+
+    def detect(self, image):
+        import os
+        from types import SimpleNamespace
+
+        if self.t == 2:
+            os.write(2, _NATIVE)
+        self.t += 1
+        return SimpleNamespace(hand_landmarks=[], hand_world_landmarks=[], handedness=[])
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("verbose", ["", "1"])
+def test_a_native_warning_on_a_later_frame_stays_hidden(monkeypatch, capfd, verbose):
+    pytest.importorskip("mediapipe")
+    monkeypatch.setenv("EMBODISWAP_VERBOSE", verbose)
+    backend = MediaPipeHands(video_mode=False)
+    monkeypatch.setattr(backend, "_landmarker", _LateWarningLandmarker)
+    frames = np.zeros((4, 48, 64, 3), np.uint8)
+    assert backend.detect(ClipFrames("c", frames, pinhole_from_fov(64, 48, 60.0), 30.0)) == [[], [], [], []]
+    err = capfd.readouterr().err
+    assert ("inference_runner_litert.cc" in err) == bool(verbose)  # shown with --verbose only
+
+
+def test_hiding_native_logs_keeps_every_other_line(monkeypatch, capfd):
+    import os
+    import threading
+
+    from embodiswap.models.hands.mediapipe import native_logs_hidden
+
+    monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
+    with native_logs_hidden():
+        os.write(2, b"INFO: [environment.cc:12] Created TensorFlow Lite XNNPACK delegate for CPU.\n")
+        os.write(2, _NATIVE)
+        other = threading.Thread(target=lambda: os.write(2, b"clip c: step ingest failed, see above\n"))
+        other.start()
+        other.join()
+        os.write(1, b"12/52 steps\r")
+    out, err = capfd.readouterr()
+    assert err == "clip c: step ingest failed, see above\n"  # another thread's message is delayed, not lost
+    assert out == "12/52 steps\r"  # on the descriptor it was printed to, partial line included
