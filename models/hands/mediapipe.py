@@ -51,9 +51,11 @@ VERBOSE_ENV = "EMBODISWAP_VERBOSE"
 """Set (to anything but "" or "0") by `--verbose`: MediaPipe's native log lines then reach the terminal."""
 
 
-NATIVE_LOG_LINE = re.compile(r"^(?:[IWEF]\d{4} \d\d:\d\d:\d+\.\d+ +\d+ |INFO: \[|WARNING: (?:Logging before|All log messages before))")
-"""What MediaPipe / TensorFlow Lite's C++ loggers print (absl's `W0000 00:00:1797750570.645188  1010 file.cc:12]`,
-TFLite's `INFO: [file.cc:43]`, absl's notice that it logs to stderr before being set up)."""
+NATIVE_LOG_LINE = re.compile(r"^(?:[IWEF]\d{4} \d\d:\d\d:\d+\.\d+ +\d+ |INFO: |WARNING: |ERROR: )")
+"""What MediaPipe / TensorFlow Lite's C++ loggers print: absl's `W0000 00:00:1797750570.645188  1010
+file.cc:12] ...` and `WARNING: Logging before InitGoogle() ...`, TFLite's `INFO: [file.cc:43] ...`,
+`INFO: Created TensorFlow Lite XNNPACK delegate for CPU.` and `WARNING: Read-only tensor ...`.
+None of our own messages starts so."""
 
 
 @contextmanager

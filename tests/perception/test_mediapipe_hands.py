@@ -202,7 +202,9 @@ def test_hiding_native_logs_keeps_every_other_line(monkeypatch, capfd):
 
     monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
     with native_logs_hidden():
-        os.write(2, b"INFO: [environment.cc:12] Created TensorFlow Lite XNNPACK delegate for CPU.\n")
+        os.write(2, b"INFO: [environment.cc:12] ...\n")
+        os.write(2, b"INFO: Created TensorFlow Lite XNNPACK delegate for CPU.\n")
+        os.write(2, b"WARNING: Read-only tensor #3 (model_1/model/up_sampling2d_1/mul) has an unaligned buffer\n")
         os.write(2, _NATIVE)
         other = threading.Thread(target=lambda: os.write(2, b"clip c: step ingest failed, see above\n"))
         other.start()
