@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from prefect import flow, task
@@ -129,20 +130,31 @@ clip_task = task(run_clip, name="clip", task_run_name="clip[{clip_id}]", cache_p
 """One clip's steps as one task of the flow's runner (`dataset_flow(clip_tasks=True)`)."""
 
 
-def _collect(ds: Dataset, submitted: dict[str, Any], on_done: Callable[[], None] | None) -> dict[str, Any]:
-    """Wait for every future; count what ran and what came from the cache.
+@dataclass(frozen=True)
+class Submitted:
+    """One clip's work handed to the runner: its steps, and how to wait for their outcomes
+    (step -> {"state", "cached", "error"}, as `run_clip` returns them)."""
 
-    ``submitted``: clip id -> {step: (future, cached_before)} (`process_clip`), or clip id ->
-    (the clip's `clip_task` future, its steps).
-    """
+    steps: tuple[str, ...]
+    outcomes: Callable[[], dict[str, dict[str, Any]]]
+
+    @classmethod
+    def steps_of(cls, futures: dict[str, Any]) -> Submitted:
+        """From `process_clip`'s step -> (future, cached_before)."""
+        return cls(tuple(futures), lambda: {step: _step_outcome(f, done) for step, (f, done) in futures.items()})
+
+    @classmethod
+    def clip(cls, ds: Dataset, clip_id: str, future: Any, steps: tuple[str, ...]) -> Submitted:
+        """From a clip's `clip_task` future."""
+        return cls(steps, lambda: _clip_outcomes(ds, clip_id, future, steps))
+
+
+def _collect(submitted: dict[str, Submitted], on_done: Callable[[], None] | None) -> dict[str, Any]:
+    """Wait for every clip's outcomes; count what ran and what came from the cache."""
     ran = cached = 0
     errors: list[dict[str, str]] = []  # failures the clips' markers could not record (disk full, a lost worker)
-    for clip_id, futures in submitted.items():
-        if isinstance(futures, tuple):
-            outcomes = _clip_outcomes(ds, clip_id, *futures)
-        else:
-            outcomes = {step: _step_outcome(fut, done_before) for step, (fut, done_before) in futures.items()}
-        for step, o in outcomes.items():
+    for clip_id, work in submitted.items():
+        for step, o in work.outcomes().items():
             if o["error"]:
                 errors.append({"clip": clip_id, "step": step, "error": o["error"]})
             if o["state"] == "completed":
@@ -234,7 +246,7 @@ def clip_flow(dataset: str, clip_id: str, source: dict[str, Any], settings: dict
     ds = Dataset.open(dataset)
     s = PipelineSettings.model_validate(settings)
     prepare_clip(ds, clip_id, source, None)
-    counts = _collect(ds, {clip_id: process_clip(ds, clip_id, source, s)}, None)
+    counts = _collect({clip_id: Submitted.steps_of(process_clip(ds, clip_id, source, s))}, None)
     return {**summarize(ds, [clip_id]), **counts}
 
 
@@ -256,7 +268,7 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
     s = PipelineSettings.model_validate(settings)
     ds = Dataset.create(dataset, attrs={"robot": s.robot})
     ds.update_attrs(pipeline=settings)
-    submitted = {}
+    submitted: dict[str, Submitted] = {}
     for entry in (largest_first(ds, clips) if clip_tasks else clips):
         cid = entry["clip_id"]
         attrs = ClipAttrs.model_validate(entry["attrs"]) if entry.get("attrs") else None
@@ -265,13 +277,14 @@ def dataset_flow(dataset: str, clips: list[dict[str, Any]], settings: dict[str, 
             if only_failed and not any(m.status == "failed" for m in ds.clip(cid).steps().values()):
                 continue
             if clip_tasks:
-                submitted[cid] = (clip_task.submit(str(ds.path), cid, entry["source"], settings), STEP_NAMES)
+                submitted[cid] = Submitted.clip(ds, cid, clip_task.submit(str(ds.path), cid, entry["source"], settings),
+                                                STEP_NAMES)
             else:
-                submitted[cid] = process_clip(ds, cid, entry["source"], s)
+                submitted[cid] = Submitted.steps_of(process_clip(ds, cid, entry["source"], s))
         except DatasetError:  # a damaged clip (unreadable zarr.json): summarize reports it, the others run
             continue
-    progress = _Progress(sum(len(f[1]) if isinstance(f, tuple) else len(f) for f in submitted.values()))
-    counts = _collect(ds, submitted, progress.advance)
+    progress = _Progress(sum(len(work.steps) for work in submitted.values()))
+    counts = _collect(submitted, progress.advance)
     progress.close()
     return {**summarize(ds, [e["clip_id"] for e in clips]), **counts, "seconds": round(time.perf_counter() - t0, 3)}
 
