@@ -51,9 +51,10 @@ def add_model_arguments(parser: argparse.ArgumentParser, model: type[BaseModel],
             continue
         ann, _ = plain_annotation(field.annotation)
         flag = "--" + name.replace("_", "-")
-        help_ = (field.description or "").strip()
+        help_ = (field.description or "").strip().replace("%", "%%")  # argparse formats help with %
         default = field.get_default(call_default_factory=True)
-        kw: dict[str, Any] = {"dest": name, "default": argparse.SUPPRESS, "help": f"{help_} (default: {default})"}
+        kw: dict[str, Any] = {"dest": name, "default": argparse.SUPPRESS,
+                              "help": f"{help_} (default: {str(default).replace('%', '%%')})"}
         if get_origin(ann) is Literal:
             kw["choices"] = list(get_args(ann))
         elif ann is bool:
