@@ -73,8 +73,8 @@ class TrainRequest(BaseModel):
     """Allow a backbone without --checkpoint to run with random weights (vjepa-tiny always may); every report says so."""
     encoder_key: Literal["encoder", "target_encoder"] = "encoder"
     """V-JEPA: which encoder of the checkpoint file (the context encoder the predictor was trained with, by default)."""
-    inputs: Literal["paper", "none", "all"] = "paper"
-    """Extra probe inputs: the paper's per-action proprioception/location table, none (placeholders, as in the backbone comparison), or all (proprioception for every action, place included; location as the paper's table)."""
+    inputs: Literal["paper", "none", "all", "progress"] = "paper"
+    """Extra probe inputs: the paper's per-action proprioception/location table, none (placeholders, as in the backbone comparison), all (proprioception for every action, place included; location as the paper's table), or progress (as all, and open, close and cut read where the action began, labels/start, in place of their placeholder location)."""
     location_frame: Literal["camera", "gripper"] = "camera"
     """The frame of the probe's location token: camera (the paper's l_0, as stored) or gripper (the same point in the current gripper frame, the frame of the label's translation)."""
     location_unit_m: float = Field(1.0, gt=0.0)
@@ -114,7 +114,17 @@ def probe_inputs(req: TrainRequest) -> ActionInputs:
     if req.inputs == "none":
         return NO_EXTRA_INPUTS
     paper = action_inputs(req.action).model_copy(update={"location_frame": req.location_frame, "location_unit_m": req.location_unit_m})
-    return paper.model_copy(update={"proprio": InputMode.USE}) if req.inputs == "all" else paper
+    if req.inputs == "paper":
+        return paper
+    extra = {"proprio": InputMode.USE}
+    if req.inputs == "progress" and paper.location is InputMode.PLACEHOLDER:
+        extra["location"] = InputMode.START
+    return paper.model_copy(update=extra)
+
+
+def location_array(inputs: ActionInputs) -> str:
+    """What the clips' `location` must hold for these inputs (`read_labelled_clip(location=...)`)."""
+    return "start" if inputs.location is InputMode.START else "location"
 
 
 def _console():
@@ -191,10 +201,12 @@ def load_trained(run: PolicyRunDir) -> tuple[Policy, dict, dict]:
 # --------------------------------------------------------------------------- training
 
 
-def read_clips(data: str, ids: list[str], frames: bool = True, images: str = "composite") -> list[LabelledClip]:
-    """Read the given clips of a dataset (`images`: "composite" frames, or the raw "source" ones)."""
+def read_clips(data: str, ids: list[str], frames: bool = True, images: str = "composite",
+               location: str = "location") -> list[LabelledClip]:
+    """Read the given clips of a dataset (`images`: "composite" frames, or the raw "source" ones;
+    `location`: see `read_labelled_clip`)."""
     ds = open_dataset(data)
-    return [read_labelled_clip(ds, c, frames=frames, images=images) for c in ids]
+    return [read_labelled_clip(ds, c, frames=frames, images=images, location=location) for c in ids]
 
 
 def label_lookahead_s(clips: list[LabelledClip]) -> float | None:
@@ -269,8 +281,9 @@ def fit(req: TrainRequest, settings: TrainSettings, split: dict, quiet: bool = F
     synthetic = all(s == "synthetic" for s in split["sources"].values())
     config.update(policy=info, synthetic=synthetic, honesty=honesty(info["pretrained"], synthetic, split["sources"]))
 
-    train_clips = read_clips(req.data, split["train"], images=req.images)
-    held_clips = read_clips(req.data, split["held_out"], images=req.images)
+    loc = location_array(spec.inputs)
+    train_clips = read_clips(req.data, split["train"], images=req.images, location=loc)
+    held_clips = read_clips(req.data, split["held_out"], images=req.images, location=loc)
     config["lookahead_s"] = label_lookahead_s(train_clips + held_clips)
     train_ds = make_frames(policy, train_clips, train=True, seed=settings.seed)
     held_ds = make_frames(policy, held_clips, train=False, seed=settings.seed)
@@ -376,7 +389,8 @@ def evaluate_run(data: str, model_dir: str, batch_size: int = 32, device: str = 
     if gone:
         raise TrainingError(f"dataset {data} lacks usable clips the model's split names ({', '.join(gone)}); "
                             f"evaluate on the dataset it was trained on ({req.data})")
-    held = read_clips(data, split["held_out"], images=config["request"].get("images", "composite"))
+    held = read_clips(data, split["held_out"], images=config["request"].get("images", "composite"),
+                      location=location_array(policy.inputs))
     train_labels = np.concatenate([c.label for c in read_clips(data, split["train"], frames=False)])
     ds = make_frames(policy, held, train=False, seed=int(config["settings"]["seed"]))
     if len(ds) == 0:

@@ -42,9 +42,10 @@ class LabelledClip:
         label: (N, 9) float32 relative pose of each valid frame: translation (m) + 6D rotation.
         proprio: (N, 4, 4) float32 current gripper pose in the camera frame, metres.
         location: (N, 3) float32 action location in the camera frame, metres (zeros where the
-            dataset stores a placeholder; see `location_kind`).
+            dataset stores a placeholder; see `location_kind`), or, read with location="start",
+            where the action began (`labels/start`).
         lookahead_frames: the label's look-ahead k in frames.
-        location_kind: what `location` holds ("placeholder", "target", "target + noise 0.02 m").
+        location_kind: what `location` holds ("placeholder", "target", "target + noise 0.02 m", "start").
         fps: the clip's frame rate (the look-ahead in seconds is lookahead_frames / fps).
     """
 
@@ -128,7 +129,8 @@ IMAGE_ARRAYS = {"composite": "composite/rgb", "source": "source/rgb"}
 """The frames a policy can learn from: the robot composites, or the raw human frames (the ablation)."""
 
 
-def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True, images: str = "composite") -> LabelledClip:
+def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True, images: str = "composite",
+                       location: str = "location") -> LabelledClip:
     """Read one clip's frames and the labels of its valid frames.
 
     Args:
@@ -138,10 +140,17 @@ def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True, imag
             are needed (the training-mean baseline).
         images: "composite" (the robot composites) or "source" (the raw human frames, for the
             ablation that trains the same recipe without the robot swapped in).
+        location: what `location` holds: "location" (`labels/location`, the action location) or
+            "start" (`labels/start`, where the action began; the "progress" inputs).
     """
     if images not in IMAGE_ARRAYS:
         raise ValueError(f"images {images!r}: use one of {', '.join(IMAGE_ARRAYS)}")
+    if location not in ("location", "start"):
+        raise ValueError(f"location {location!r}: use 'location' or 'start'")
     clip = dataset.clip(clip_id)
+    if location == "start" and not clip.has_array("labels/start"):
+        raise DatasetError(f"clip {clip_id!r} has no labels/start (its labels were made before it existed); rerun "
+                           f"`embodiswap run` on {dataset.path} to recompute the labels step, or train without --inputs progress")
     info = clip.info
     valid = np.asarray(clip.read_array("labels/valid"), dtype=bool)
     index = np.flatnonzero(valid).astype(np.int64)
@@ -160,9 +169,9 @@ def read_labelled_clip(dataset: Dataset, clip_id: str, frames: bool = True, imag
         index=index,
         label=np.asarray(clip.read_array("labels/relative_pose"), dtype=np.float32)[index],
         proprio=np.asarray(clip.read_array("labels/proprio"), dtype=np.float32)[index],
-        location=np.asarray(clip.read_array("labels/location"), dtype=np.float32)[index],
+        location=np.asarray(clip.read_array(f"labels/{location}"), dtype=np.float32)[index],
         lookahead_frames=int(attrs.get("labels_lookahead_frames", 0)),
-        location_kind=str(attrs.get("labels_location", "placeholder")),
+        location_kind="start" if location == "start" else str(attrs.get("labels_location", "placeholder")),
         fps=float(info.fps),
     )
 

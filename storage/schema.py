@@ -91,6 +91,7 @@ FAMILIES: dict[str, ArrayFamily] = {
         _f("labels/relative_pose", "float32", ("T", 9), "future-relative gripper pose: translation (3) + 6D rotation (6)"),
         _f("labels/proprio", "float32|float64", _POSE, "current gripper pose (proprioception), camera frame"),
         _f("labels/location", "float32|float64", ("T", 3), "action location input, metres"),
+        _f("labels/start", "float32", ("T", 3), "where the action began (the gripper at the first labelled frame), camera frame, metres"),
         _f("labels/valid", "bool", ("T",), "the frame has a valid label"),
     ]
 }

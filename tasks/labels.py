@@ -9,6 +9,11 @@ For frame n and look-ahead k (per action, in seconds, from settings), m = n + k:
 - `labels/location` (T, 3) float32: the action location in the current camera frame: the
   target point for place and pour (pour with seeded Gaussian noise, as in the paper); zeros
   as the paper's placeholder for open, close and cut (`labels_location` attribute says which).
+- `labels/start` (T, 3) float32: where the action began, in the current camera frame: the gripper's
+  position at the clip's first labelled frame (zeros if it has none; `labels_start_frame`). A
+  closed loop knows it as the gripper's position when the episode started; the policy's
+  "progress" inputs read it in place of the placeholder location of open, close and cut, so the
+  probe sees how far the motion has come (`models.policy.probe.InputMode.START`).
 - `labels/valid` (T,) bool and `labels/reason` (T,) uint8 (codes in the `labels_reasons`
   attribute): a label is valid only if m lies in the clip and both n and m have a hand and a
   reachable, accurate IK solution.
@@ -22,7 +27,7 @@ from embodiswap.robots.geometry import relative_pose_label
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "labels"
-VERSION = "1"
+VERSION = "2"  # 2: labels/start
 UPSTREAM = ("retarget", "ik", "camera")
 OUTPUTS = "labels"
 USES_BOUNDARY = True  # the clip's Therblig span (boundaries.json) is part of this step's key (tasks/dag.py)
@@ -81,6 +86,17 @@ def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid
     return rel, valid, reason
 
 
+def start_point(T_world_gripper: np.ndarray, valid: np.ndarray, T_world_camera: np.ndarray) -> tuple[np.ndarray, int | None]:
+    """(T, 3) the gripper's position at the first valid frame, in each frame's camera frame, and
+    that frame (zeros and None without a valid frame; pure)."""
+    T = T_world_gripper.shape[0]
+    idx = np.flatnonzero(valid)
+    if not len(idx):
+        return np.zeros((T, 3), np.float32), None
+    p_world = np.append(T_world_gripper[idx[0], :3, 3], 1.0)
+    return np.einsum("tij,j->ti", np.linalg.inv(T_world_camera), p_world)[:, :3].astype(np.float32), int(idx[0])
+
+
 def compute(ctx: StepContext) -> dict:
     info = ctx.clip.info
     s = ctx.settings.labels
@@ -113,11 +129,13 @@ def compute(ctx: StepContext) -> dict:
         location = p_cam.astype(np.float32)
     ctx.write("labels/relative_pose", rel)
     ctx.write("labels/proprio", T_camera_gripper.astype(np.float64))
+    start, start_frame = start_point(T_world_gripper, valid, T_world_camera)
     ctx.write("labels/location", location)
+    ctx.write("labels/start", start)
     ctx.write("labels/valid", valid)
     ctx.write("labels/reason", reason)
     return {"labels_lookahead_frames": k, "labels_location": kind, "labels_reasons": list(REASONS),
-            "labels_boundary": list(span) if span is not None else None,
+            "labels_boundary": list(span) if span is not None else None, "labels_start_frame": start_frame,
             "labels_valid_fraction": float(valid.mean()) if T else 0.0}
 
 

@@ -3,8 +3,9 @@
 The observation is prepared exactly as evaluation prepares a held-out frame (PAPER.md section 8:
 "a square crop of the image is fed to the network"): the centred square crop resized to the
 backbone's input size (`augment(train=False)`), the proprioception (the hand frame in the camera
-frame, as `labels/proprio` stores it) and the action location (camera frame), each fed or replaced
-by its placeholder per the action's input table, as in training.
+frame, as `labels/proprio` stores it) and the action location (camera frame; with the "progress"
+inputs, where the episode began, as `labels/start` stores it), each fed or replaced by its
+placeholder per the action's input table, as in training.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import torch
 
 from embodiswap.models.policy.augment import AugmentSettings, augment
 from embodiswap.models.policy.policy import Policy
+from embodiswap.models.policy.probe import InputMode
 from embodiswap.robots.geometry import label_to_pose
 
 
@@ -65,5 +67,6 @@ class ModelPolicy:
 
     def act(self, obs) -> np.ndarray:
         """(4, 4) relative hand pose for the next control period (current hand frame)."""
-        label = self.predict(obs.rgb, obs.K, obs.T_camera_hand, obs.location_camera)
+        start = self.policy.inputs.location is InputMode.START  # the "progress" inputs: where the episode began
+        label = self.predict(obs.rgb, obs.K, obs.T_camera_hand, obs.start_camera if start else obs.location_camera)
         return np.asarray(label_to_pose(label.astype(np.float64)))

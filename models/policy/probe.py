@@ -35,6 +35,12 @@ class InputMode(str, Enum):
     USE = "use"
     PLACEHOLDER = "placeholder"
     NOISY = "noisy"
+    START = "start"
+    """Location only: the point where the action began (the gripper's position at the clip's
+    first labelled frame, `labels/start`; in a closed loop, where the episode started) in place
+    of the action location. Not the paper's (a placeholder for open, close and cut): with the
+    current gripper pose it tells the probe how far the motion has come, which one frame of a
+    random-weight encoder does not (README, "Zero-shot results")."""
 
 
 class ActionInputs(BaseModel):
@@ -42,7 +48,8 @@ class ActionInputs(BaseModel):
 
     Attributes:
         proprio: "use" the current gripper pose, or a "placeholder".
-        location: "use" the action location, a "placeholder", or a "noisy" one.
+        location: "use" the action location, a "placeholder", a "noisy" one, or the action's
+            "start" point (`InputMode.START`).
         location_noise_m: standard deviation of the noise added to each location coordinate in
             training, metres (only with location = "noisy").
         location_frame: the frame the location token is given in: "camera" (as the dataset stores
@@ -60,14 +67,14 @@ class ActionInputs(BaseModel):
     model_config = ConfigDict(frozen=True)
 
     proprio: InputMode = Field(InputMode.USE, description="'use' the gripper pose or a 'placeholder'")
-    location: InputMode = Field(InputMode.USE, description="'use', 'placeholder' or 'noisy' location")
+    location: InputMode = Field(InputMode.USE, description="'use', 'placeholder', 'noisy' or 'start' location")
     location_noise_m: float = Field(0.02, ge=0.0, description="training noise on the location, std in metres (noisy mode)")
     location_frame: Literal["camera", "gripper"] = Field("camera", description="location token in the camera frame or the current gripper frame")
     location_unit_m: float = Field(1.0, gt=0.0, description="the location token reads the point in units of this many metres")
 
     def model_post_init(self, __context) -> None:
-        if self.proprio is InputMode.NOISY:
-            raise ValueError("proprio can be 'use' or 'placeholder', not 'noisy'")
+        if self.proprio in (InputMode.NOISY, InputMode.START):
+            raise ValueError(f"proprio can be 'use' or 'placeholder', not {self.proprio.value!r}")
 
 
 # PAPER.md section 6: the location is a placeholder for open, close and cut and a noisy estimate

@@ -86,6 +86,8 @@ class Observation:
         K: (3, 3) intrinsics, pixels.
         T_camera_hand: (4, 4) the robot's hand frame in the camera frame (the labels' proprioception).
         location_camera: (3,) the action location in the camera frame, metres (zeros: none).
+        start_camera: (3,) where the episode's hand started, in the camera frame, metres (the
+            `labels/start` of training data: the "progress" inputs read it).
         step: policy steps taken so far.
         t_s: simulated time, seconds.
     """
@@ -96,6 +98,7 @@ class Observation:
     location_camera: np.ndarray
     step: int
     t_s: float
+    start_camera: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass
@@ -129,6 +132,8 @@ class SimEpisode:
     location_world: np.ndarray | None
     location_noise: np.ndarray
     placement_report: dict = field(default_factory=dict)
+    start_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Where the hand was when the episode began (after the held pieces settled), world frame."""
     t_s: float = 0.0
     steps: int = 0
     phase: float = 0.0
@@ -193,6 +198,7 @@ class SimEpisode:
         sim_task.attach(env.T_world_hand)
         # let the held pieces settle before the first frame
         env._simulate(int(0.3 / SIM_DT), env.T_world_hand, stop_on_contact=False)
+        env.start_world = env.T_world_hand[:3, 3].copy()
         return env
 
     # -- state -------------------------------------------------------------------------------
@@ -241,7 +247,8 @@ class SimEpisode:
         if self.location_world is not None:
             loc = (T_cw @ np.append(self.location_world, 1.0))[:3] + self.location_noise
         return Observation(rgb=rgb, K=self.camera.K.copy(), T_camera_hand=T_cw @ self.T_world_hand,
-                           location_camera=loc, step=self.steps, t_s=self.t_s)
+                           location_camera=loc, step=self.steps, t_s=self.t_s,
+                           start_camera=(T_cw @ np.append(self.start_world, 1.0))[:3])
 
     # -- acting ----------------------------------------------------------------------------
 

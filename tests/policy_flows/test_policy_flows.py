@@ -236,3 +236,24 @@ def test_checkpoint_backbone_is_pretrained_and_must_match(policy_dataset, tmp_pa
     _fake_vjepa_file(weights, seed=8)  # another encoder under the same name
     assert main(["evaluate", "--data", str(policy_dataset), "--model", str(out)]) == 2
     assert "frozen backbone differs" in capsys.readouterr().err
+
+
+def test_progress_inputs_read_where_the_action_began_in_training_and_in_the_loop(trained, policy_dataset, tmp_path):
+    from types import SimpleNamespace
+
+    from embodiswap.models.policy.deploy import ModelPolicy
+
+    out = tmp_path / "progress"
+    train(policy_dataset, out, epochs=1, inputs="progress")
+    config = json.loads((out / "config.json").read_text())
+    assert config["spec"]["inputs"]["location"] == "start" and config["spec"]["inputs"]["proprio"] == "use"
+    assert np.isfinite(evaluate_cmd.execute(str(policy_dataset), str(out))["results"]["open"]["model"]["translation_m"])
+
+    rng = np.random.default_rng(0)
+    obs = SimpleNamespace(rgb=rng.integers(0, 255, (72, 96, 3), dtype=np.uint8), K=np.array([[80.0, 0, 48], [0, 80, 36], [0, 0, 1]]),
+                          T_camera_hand=np.eye(4), location_camera=np.zeros(3), start_camera=np.array([0.1, 0.0, 0.5]))
+    moved = SimpleNamespace(**{**vars(obs), "start_camera": np.array([-0.1, 0.05, 0.4])})
+    progress = ModelPolicy(load_trained(PolicyRunDir(out))[0])
+    assert not np.allclose(progress.act(obs), progress.act(moved))  # the start point reaches the probe
+    paper = ModelPolicy(load_trained(PolicyRunDir(trained[0]))[0])  # open, the paper's inputs: a placeholder location
+    np.testing.assert_array_equal(paper.act(obs), paper.act(moved))

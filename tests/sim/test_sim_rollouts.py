@@ -62,6 +62,23 @@ def test_episode_observation_matches_training_inputs(robot):
         assert mask.sum() > 200
         # the start reached the demonstration's grasp (within IK tolerance plus the grasp offset)
         assert ep.placement_report["start_ik_error_mm"] < 1.0
+        # where the episode began, as labels/start holds it: the hand's start in the camera frame
+        np.testing.assert_allclose(obs.start_camera, obs.T_camera_hand[:3, 3], atol=1e-6)
+    finally:
+        ep.close()
+
+
+def test_start_point_stays_in_the_world_while_the_hand_moves(robot):
+    ep = _episode(robot, "open", 1)
+    try:
+        start = ep.T_world_hand[:3, 3].copy()
+        policy = ScriptedPolicy()
+        policy.reset(ep)
+        for _ in range(3):
+            ep.step(ep.T_world_hand @ policy.act(ep.observe()))
+        obs = ep.observe()
+        assert np.linalg.norm(ep.T_world_hand[:3, 3] - start) > 0.005  # the hand moved
+        np.testing.assert_allclose(ep.T_world_camera() @ np.append(obs.start_camera, 1.0), np.append(start, 1.0), atol=1e-6)
     finally:
         ep.close()
 

@@ -47,3 +47,19 @@ def test_lookahead_per_action():
     assert lookahead_frames("open", 30, table) == 6
     assert lookahead_frames("pour", 30, table) == 15
     assert lookahead_frames("open", 2, table) == 1
+
+
+def test_start_point_is_the_first_labelled_gripper_position_seen_from_each_frame():
+    from embodiswap.tasks.labels import start_point
+
+    rng = np.random.default_rng(3)
+    T = 6
+    grippers = np.stack([_pose(rot_axis(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
+    cameras = np.stack([_pose(rot_axis(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
+    valid = np.array([0, 0, 1, 1, 0, 1], bool)
+    start, frame = start_point(grippers, valid, cameras)
+    assert frame == 2 and start.shape == (T, 3) and start.dtype == np.float32
+    for t in range(T):  # composed by hand: the world point of frame 2 seen from camera t
+        np.testing.assert_allclose(start[t], (np.linalg.inv(cameras[t]) @ grippers[2][:, 3])[:3], atol=1e-5)
+    none, frame = start_point(grippers, np.zeros(T, bool), cameras)
+    assert frame is None and not none.any()
