@@ -11,7 +11,7 @@ from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "hands"
-VERSION = "2"
+VERSION = "3"  # 3: the mediapipe backend's crop pass (small hands)
 UPSTREAM = ("ingest",)
 OUTPUTS = "hands"
 

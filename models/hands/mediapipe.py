@@ -9,6 +9,11 @@ it assumes a mirrored selfie image and was wrong on our real photo and synthetic
 landmarks only repeat that label), and the dominant hand of the clip is kept,
 smoothed, with short gaps filled.
 
+Small hands: the palm detector sees the frame at ~192 px, so a hand of ~30 px at 640x480 is
+missed; on frames where the whole frame finds no hand (`crop_when`), parts of the frame
+(`crop_tiles`, `crop_boxes`) are searched as images too and their hands added, one detection per
+hand (`merge_duplicates`). The segment backend's detector pass uses the same crop pass.
+
 The model bundle is built at set-up time by `make mediapipe-model`
 (`python -m embodiswap.models.hands.build_mediapipe_model`); nothing downloads at run time.
 """
@@ -76,6 +81,60 @@ def native_logs_hidden():
         yield
 
 
+CROP_TILES: tuple[tuple[float, ...], ...] = ((0.5, 0.0, 3, 0.6), (0.5, 0.4, 3))
+"""The hands backend's crops: three half-width tiles across the upper 60% of the frame and three
+across the lower 60% (the rows overlap, as the tiles of a row do, so a small hand lies whole
+inside one)."""
+
+
+def crop_boxes(width: int, height: int, tiles) -> list[tuple[int, int, int, int]]:
+    """(x0, y0, x1, y1) pixel boxes of `tiles`: per row (width fraction, top fraction, count[,
+    height fraction, default down to the bottom]), `count` tiles spread evenly across the width."""
+    boxes = []
+    for spec in tiles:
+        fw, fy, n = float(spec[0]), float(spec[1]), int(spec[2])
+        fh = float(spec[3]) if len(spec) > 3 else 1.0 - fy
+        w, y0 = int(round(fw * width)), int(round(fy * height))
+        y1 = min(height, y0 + int(round(fh * height)))
+        if w < 8 or y1 - y0 < 8 or n < 1:
+            continue
+        for x0 in np.linspace(0, width - w, n).round().astype(int):
+            boxes.append((int(x0), y0, int(x0) + w, y1))
+    return boxes
+
+
+def same_hand(a: Detection, b: Detection, overlap: float = 0.3) -> bool:
+    """Two detections of one frame are the same hand: their keypoints' bounding boxes overlap by
+    at least `overlap` of the smaller box (a crop that sees part of a large hand fits a smaller,
+    shifted hand inside it, so keypoint distances alone miss such duplicates)."""
+    lo, hi = np.maximum(a.uv.min(0), b.uv.min(0)), np.minimum(a.uv.max(0), b.uv.max(0))
+    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
+    area = min(float(np.prod(np.ptp(d.uv, axis=0) + 1.0)) for d in (a, b))
+    return inter >= overlap * area
+
+
+def merge_duplicates(first: list[Detection], more: list[Detection]) -> list[Detection]:
+    """One detection per hand: `first` (the whole frame's) as they are, then of `more` (the
+    crops') the best scored of each hand that none kept so far is (`same_hand`). The whole
+    frame's detection of a hand wins over a crop's: on the synthetic clips a crop that sees part
+    of a large hand often fits a smaller hand into it with a higher score."""
+    kept = list(first)
+    for d in sorted(more, key=lambda d: -d.score):
+        if not any(same_hand(d, k) for k in kept):
+            kept.append(d)
+    return kept
+
+
+def cut_by_crop(uv: np.ndarray, box: tuple[int, int, int, int], width: int, height: int, margin: float = 0.1) -> bool:
+    """The hand's keypoints reach (within `margin` of its size) an edge of the crop that is not
+    the frame's: the crop cut the hand, and another crop or the whole frame sees it whole."""
+    x0, y0, x1, y1 = box
+    m = margin * max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+    lo, hi = uv.min(0), uv.max(0)
+    return bool((x0 > 0 and lo[0] < x0 + m) or (y0 > 0 and lo[1] < y0 + m)
+                or (x1 < width and hi[0] > x1 - 1 - m) or (y1 < height and hi[1] > y1 - 1 - m))
+
+
 class MissingModelError(FileNotFoundError):
     """The MediaPipe hand landmarker bundle has not been built."""
 
@@ -113,6 +172,22 @@ class MediaPipeHands:
         depth_smooth_sigma_frames: Gaussian smoothing of the hand's distance along the track,
             after a running median of `depth_median_frames` (`lifting.smooth_hand_depth`; 0 and
             1 turn them off).
+        crop_tiles: the landmarker also looks at parts of each frame (`crop_boxes`: (width
+            fraction, top as a fraction of the height, count[, height fraction]) per row of
+            tiles spread across the width), in image mode, where a hand too small for the palm
+            detector's ~192 px view of the whole frame is larger; crop detections join the
+            whole frame's before tracking, one per hand (`merge_duplicates`). () turns it off.
+        crop_when: "missing": crops only on frames where the whole frame finds no hand;
+            "always": on every frame. On the synthetic clips (seed 5, 640x480) "missing" took the
+            hands found from 44% to 100% (open) and 36% to 42% (close), pour and place as before,
+            cut 0% -> 8% (misfits); "always" the same but cut 0%, and on the real kitchen clip its
+            upper crops added false hands that moved the dominant hand from the right to the
+            left and put a false detection into its track ("missing": still right).
+        crop_one_per_hand: drop a crop's hands that reach one of its inner edges (`cut_by_crop`:
+            a hand the crop cut, fitted smaller inside it; the crops overlap by half a tile, so a
+            small hand lies whole in another) and merge duplicates (`merge_duplicates`). False
+            keeps every crop detection as found (the segment backend's pass, which masks every
+            part of a hand it finds).
     """
 
     def __init__(
@@ -133,7 +208,15 @@ class MediaPipeHands:
         orientation_flip_deg: float = 90.0,
         depth_smooth_sigma_frames: float = 3.0,
         depth_median_frames: int = 7,
+        crop_tiles: tuple[tuple[float, ...], ...] = CROP_TILES,
+        crop_when: str = "missing",
+        crop_one_per_hand: bool = True,
     ) -> None:
+        if crop_when not in ("always", "missing"):
+            raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
+        self.crop_tiles = tuple(tuple(x) for x in (crop_tiles or ()))
+        self.crop_when = crop_when
+        self.crop_one_per_hand = crop_one_per_hand
         self.depth_smooth_sigma_frames = depth_smooth_sigma_frames
         self.depth_median_frames = depth_median_frames
         self.fix_chirality = fix_chirality
@@ -153,7 +236,7 @@ class MediaPipeHands:
 
     # ------------------------------------------------------------------ detector
 
-    def _landmarker(self):
+    def _landmarker(self, video_mode: bool | None = None):
         require("mediapipe", what="the 'mediapipe' hands backend")
         from mediapipe.tasks.python import vision
         from mediapipe.tasks.python.core import base_options
@@ -168,7 +251,7 @@ class MediaPipeHands:
         det, pres, trk = self.thresholds
         options = vision.HandLandmarkerOptions(
             base_options=base_options.BaseOptions(model_asset_path=str(self.model_path)),
-            running_mode=vision.RunningMode.VIDEO if self.video_mode else vision.RunningMode.IMAGE,
+            running_mode=vision.RunningMode.VIDEO if (self.video_mode if video_mode is None else video_mode) else vision.RunningMode.IMAGE,
             num_hands=self.num_hands,
             min_hand_detection_confidence=det,
             min_hand_presence_confidence=pres,
@@ -177,45 +260,68 @@ class MediaPipeHands:
         return vision.HandLandmarker.create_from_options(options)
 
     def detect(self, clip: ClipFrames) -> list[list[Detection]]:
-        """Every hand of every frame, lifted to the camera frame (no tracking yet)."""
-        import mediapipe as mp
-
+        """Every hand of every frame, lifted to the camera frame (no tracking yet): the whole
+        frame's (video mode if `video_mode`) and, with `crop_tiles`, the crops' (image mode),
+        one detection per hand."""
         W, H = clip.size
         K = np.asarray(clip.K, dtype=np.float64)
-        scale = min(1.0, self.max_side_px / max(W, H))
+        boxes = crop_boxes(W, H, self.crop_tiles)
         per_frame: list[list[Detection]] = []
         with native_logs_hidden():
             landmarker = self._landmarker()
+            cropper = None
+            if boxes:
+                cropper = self._landmarker(video_mode=False) if self.video_mode else landmarker
         try:
             for t, frame in enumerate(clip.rgb):
-                if scale < 1.0:
-                    frame = cv2.resize(frame, (round(W * scale), round(H * scale)), interpolation=cv2.INTER_AREA)
-                image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(frame))
-                # every frame: the palm model warns on the first frame, the landmark model on the first
-                # frame with a palm, and LiteRT on the first input it finds misaligned (any frame)
-                with native_logs_hidden():
-                    if self.video_mode:
-                        result = landmarker.detect_for_video(image, int(round(t * 1000.0 / max(clip.fps, 1e-3))))
-                    else:
-                        result = landmarker.detect(image)
-                dets = []
-                for lms, world, label in zip(result.hand_landmarks, result.hand_world_landmarks, result.handedness):
-                    # normalised image coordinates -> pixels with centres at integers (K's convention)
-                    uv = np.array([[p.x * W - 0.5, p.y * H - 0.5] for p in lms], dtype=np.float64)
-                    world_m = np.array([[p.x, p.y, p.z] for p in world], dtype=np.float64)
-                    lift = lift_to_camera(uv, world_m, K, refine_rotation=self.refine_rotation)
-                    if not np.isfinite(lift.reprojection_px):
-                        continue
-                    hand_px = np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST]) + 1e-6
-                    fit = 1.0 / (1.0 + (lift.reprojection_px / (0.25 * hand_px)) ** 2)
-                    score = float(label[0].score) if label else 1.0
-                    dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W),
-                                          dorsal_cue(uv), world_m))
+                frame = np.asarray(frame)
+                stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3))) if self.video_mode else None
+                dets = self._detect_in(landmarker, frame, (0, 0, W, H), t, stamp_ms, K)
+                if boxes and (self.crop_when == "always" or not dets):
+                    more = [d for box in boxes for d in self._detect_in(cropper, frame, box, t, None, K)
+                            if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
+                    dets = merge_duplicates(dets, more) if self.crop_one_per_hand else dets + more
                 per_frame.append(dets)
         finally:
             with native_logs_hidden():
                 landmarker.close()
+                if cropper is not None and cropper is not landmarker:
+                    cropper.close()
         return per_frame
+
+    def _detect_in(self, landmarker, frame: np.ndarray, box: tuple[int, int, int, int], t: int,
+                   stamp_ms: int | None, K: np.ndarray) -> list[Detection]:
+        """The landmarker's hands in the crop `box` (x0, y0, x1, y1; the whole frame or a part) of
+        frame t (video mode at `stamp_ms`, image mode for None), in the whole frame's pixels, lifted
+        with the whole frame's K (the same as the crop's K with its principal point shifted by the
+        crop's offset)."""
+        import mediapipe as mp
+
+        x0, y0, x1, y1 = box
+        part = frame[y0:y1, x0:x1]
+        scale = min(1.0, self.max_side_px / max(x1 - x0, y1 - y0))
+        if scale < 1.0:
+            part = cv2.resize(part, (round((x1 - x0) * scale), round((y1 - y0) * scale)), interpolation=cv2.INTER_AREA)
+        image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(part))
+        # every frame: the palm model warns on the first frame, the landmark model on the first
+        # frame with a palm, and LiteRT on the first input it finds misaligned (any frame)
+        with native_logs_hidden():
+            result = landmarker.detect(image) if stamp_ms is None else landmarker.detect_for_video(image, stamp_ms)
+        W = frame.shape[1]
+        dets = []
+        for lms, world, label in zip(result.hand_landmarks, result.hand_world_landmarks, result.handedness):
+            # normalised image coordinates -> pixels with centres at integers (K's convention)
+            uv = np.array([[p.x * (x1 - x0) - 0.5 + x0, p.y * (y1 - y0) - 0.5 + y0] for p in lms], dtype=np.float64)
+            world_m = np.array([[p.x, p.y, p.z] for p in world], dtype=np.float64)
+            lift = lift_to_camera(uv, world_m, K, refine_rotation=self.refine_rotation)
+            if not np.isfinite(lift.reprojection_px):
+                continue
+            hand_px = np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST]) + 1e-6
+            fit = 1.0 / (1.0 + (lift.reprojection_px / (0.25 * hand_px)) ** 2)
+            score = float(label[0].score) if label else 1.0
+            dets.append(Detection(t, uv, lift.keypoints_3d, score * fit, chirality(world_m), side_cue(uv, W),
+                                  dorsal_cue(uv), world_m))
+        return dets
 
     # ------------------------------------------------------------------ clip
 

@@ -302,24 +302,15 @@ class GrabCutMask:
 
     def _detect(self, clip: ClipFrames, rgb: np.ndarray, tiles: bool = False) -> list:
         """Per frame, the detector's hands with a score of at least `detect_score`; with `tiles`
-        also those found in the parts of the frame of `detect_tiles`."""
+        also those found in the parts of the frame of `detect_tiles` (the hands backend's crop
+        pass, `MediaPipeHands.detect`, on every frame; every detection kept as found, duplicates
+        and hands a tile cuts too: whatever part of a hand the detector finds is to be masked)."""
         from embodiswap.models.hands.mediapipe import MediaPipeHands
 
         det = MediaPipeHands(video_mode=False, num_hands=4, min_detection_confidence=self.detect_score,
-                             min_presence_confidence=self.detect_score)
+                             min_presence_confidence=self.detect_score, crop_tiles=self.detect_tiles if tiles else (),
+                             crop_when="always", crop_one_per_hand=False)
         found = det.detect(ClipFrames(clip.clip_id, rgb, clip.K, clip.fps))
-        H, W = rgb.shape[1:3]
-        for fw, fy, n in self.detect_tiles if tiles else ():
-            w, y0 = int(round(fw * W)), int(round(fy * H))
-            for x0 in np.linspace(0, W - w, int(n)).round().astype(int):
-                K = np.array(clip.K, dtype=np.float64)
-                K[0, 2] -= x0
-                K[1, 2] -= y0
-                part = det.detect(ClipFrames(clip.clip_id, np.ascontiguousarray(rgb[:, y0:, x0:x0 + w]), K, clip.fps))
-                for t, ds in enumerate(part):
-                    for d in ds:
-                        d.uv = d.uv + np.array([x0, y0])
-                        found[t].append(d)
         return [[d for d in ds if d.score >= self.detect_score] for ds in found]
 
     def detected_hands(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, dominant: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
