@@ -24,7 +24,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
@@ -73,12 +73,14 @@ class ZeroShotSettings(BaseModel):
     """Peak learning rate (the paper's)."""
     train: str = "predictor+probe"
     """What is trained: predictor+probe (the paper's robot recipe; the encoder is frozen), probe, or all (end to end)."""
-    inputs: str = "all"
-    """Probe inputs: all (proprioception for every action, place included), paper (the paper's table: none for place), none."""
+    inputs: Literal["progress", "all", "paper", "none"] = "progress"
+    """Probe inputs: progress (proprioception for every action; open, close and cut read where the action began, labels/start, in place of the paper's placeholder location), all (the same with the placeholder), paper (the paper's table: no proprioception for place), none."""
     location_frame: str = "gripper"
-    """The probe's location token (place, pour): in the current gripper frame, the frame of the label's translation (camera: the paper's l_0 as stored)."""
-    location_unit_m: float = 0.1
-    """Units of the location token, metres (0.1: decimetres, so the point's variation is not lost beside the layer's bias)."""
+    """The probe's location token: in the current gripper frame, the frame of the label's translation (camera: the paper's l_0 as stored)."""
+    location_unit_m: float = 0.02
+    """Units of the location token, metres (0.02: the start point moves a few centimetres in a demonstration, which in metres is lost beside the layer's bias)."""
+    label_norm: Literal["standardise", "none"] = "standardise"
+    """The probe regresses the labels standardised per number (standardise) or as they are (none: the paper's L1)."""
     held_out: float = 0.2
     """Fraction of each action's clips held out of training for the forecasting errors."""
     threads: int = 1
@@ -214,7 +216,7 @@ def train_stage(s: ZeroShotSettings, action: str, variant: str) -> dict:
     req = TrainRequest(data=str(s.data), action=action, out=str(out), backbone=s.backbone, images=VARIANTS[variant],
                        inputs=s.inputs, location_frame=s.location_frame,
                        location_unit_m=s.location_unit_m, held_out=s.held_out, threads=s.threads, device=s.device)
-    settings = TrainSettings(epochs=s.epochs, batch_size=s.batch_size, lr=s.lr, train=s.train)
+    settings = TrainSettings(epochs=s.epochs, batch_size=s.batch_size, lr=s.lr, train=s.train, label_norm=s.label_norm)
     stage = _Stage(s, f"train-{action}-{variant}", run_key([ZERO_SHOT_VERSION, req.model_dump(), settings.model_dump()]))
     model = out / "model.pt"
     if (done := stage.cached()) is not None and model.is_file() and done.get("model_hash") == _file_hash(model):
