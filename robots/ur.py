@@ -145,6 +145,7 @@ class URRobot:
             self.control, self.receive = connect_rtde(host)
         self.steps, self.failure, self.seed = 0, "", 0
         self._renderer = None
+        self._start_world: np.ndarray | None = None  # where the hand was at the first observation
         from embodiswap.robots.sim.env import EpisodeSettings
 
         self.settings = EpisodeSettings(control_dt_s=self.control_dt_s)
@@ -195,8 +196,13 @@ class URRobot:
             self._renderer = RobotRenderer(self.robot, PinholeCamera(np.asarray(K, float), W, H))
         r_rgb, _, mask = self._renderer.render(self.q, float(np.mean(self.robot.gripper.aperture_range_m)), self.T_world_base, T_wc)
         frame = np.where(mask[..., None], r_rgb, rgb).astype(np.uint8)
-        return Observation(rgb=frame, K=np.asarray(K, float), T_camera_hand=invert_pose(T_wc) @ self.T_world_hand,
-                           location_camera=np.zeros(3), step=self.steps, t_s=self.steps * self.control_dt_s)
+        T_world_hand = self.T_world_hand
+        if self._start_world is None:  # the episode begins at the first observation (the "progress" inputs)
+            self._start_world = T_world_hand[:3, 3].copy()
+        T_cw = invert_pose(T_wc)
+        return Observation(rgb=frame, K=np.asarray(K, float), T_camera_hand=T_cw @ T_world_hand,
+                           location_camera=np.zeros(3), step=self.steps, t_s=self.steps * self.control_dt_s,
+                           start_camera=(T_cw @ np.append(self._start_world, 1.0))[:3])
 
     # -- acting ----------------------------------------------------------------------------
 

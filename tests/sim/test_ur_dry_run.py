@@ -31,6 +31,16 @@ def test_dry_run_logs_a_move(robot):
     np.testing.assert_allclose(arm.T_world_hand[:3, 3], rec.T_world_hand_target[:3, 3], atol=1e-3)
 
 
+def test_the_start_point_is_where_the_hand_was_at_the_first_observation(robot):
+    arm = _arm(robot, task="open")
+    start = arm.T_world_hand[:3, 3].copy()
+    np.testing.assert_allclose(arm.observe().start_camera, start, atol=1e-9)  # the camera pose is the identity here
+    arm.step(_shift(arm, [0.0, -0.02, 0.0]))
+    obs = arm.observe()
+    assert np.linalg.norm(obs.T_camera_hand[:3, 3] - start) > 0.015  # the hand moved, the start did not
+    np.testing.assert_allclose(obs.start_camera, start, atol=1e-9)
+
+
 def test_compliant_tasks_use_force_mode(robot):
     arm = _arm(robot, task="open")
     arm.step(_shift(arm, [0.0, -0.02, 0.0]))
