@@ -86,15 +86,20 @@ def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid
     return rel, valid, reason
 
 
-def start_point(T_world_gripper: np.ndarray, valid: np.ndarray, T_world_camera: np.ndarray) -> tuple[np.ndarray, int | None]:
-    """(T, 3) the gripper's position at the first valid frame, in each frame's camera frame, and
-    that frame (zeros and None without a valid frame; pure)."""
+def seen_from_cameras(p_world: np.ndarray, T_camera_world: np.ndarray) -> np.ndarray:
+    """(T, 3) float64: one world point in each frame's camera frame (pure)."""
+    return np.einsum("tij,j->ti", T_camera_world, np.append(np.asarray(p_world, np.float64), 1.0))[:, :3]
+
+
+def start_point(T_world_gripper: np.ndarray, valid: np.ndarray, T_camera_world: np.ndarray) -> tuple[np.ndarray, int | None]:
+    """(T, 3) the gripper's position at the first valid frame, in each frame's camera frame
+    (``T_camera_world``: the inverse camera poses), and that frame (zeros and None without a
+    valid frame; pure)."""
     T = T_world_gripper.shape[0]
     idx = np.flatnonzero(valid)
     if not len(idx):
         return np.zeros((T, 3), np.float32), None
-    p_world = np.append(T_world_gripper[idx[0], :3, 3], 1.0)
-    return np.einsum("tij,j->ti", np.linalg.inv(T_world_camera), p_world)[:, :3].astype(np.float32), int(idx[0])
+    return seen_from_cameras(T_world_gripper[idx[0], :3, 3], T_camera_world).astype(np.float32), int(idx[0])
 
 
 def compute(ctx: StepContext) -> dict:
@@ -112,13 +117,13 @@ def compute(ctx: StepContext) -> dict:
             raise ValueError(f"boundaries.json: clip {ctx.clip.id} ends at frame {span[1]} but has frames 0..{info.num_frames - 1}; "
                              f"set its end to at most {info.num_frames - 1} (embodiswap boundaries, or the dashboard's clip page)")
     rel, valid, reason = compute_labels(T_world_gripper, ctx.read("retarget/valid"), ctx.read("ik/valid"), k, span)
+    T_camera_world = np.linalg.inv(T_world_camera)
 
     T = rel.shape[0]
     location = np.zeros((T, 3), dtype=np.float32)
     kind = "placeholder"
     if info.action in TARGET_ACTIONS and ctx.clip.has_array("annotations/target_point"):
-        p_world = np.append(ctx.read("annotations/target_point").astype(np.float64), 1.0)
-        p_cam = np.einsum("tij,j->ti", np.linalg.inv(T_world_camera), p_world)[:, :3]
+        p_cam = seen_from_cameras(ctx.read("annotations/target_point"), T_camera_world)
         sigma = s.location_noise_m.get(info.action, 0.0)
         if sigma > 0:
             rng = np.random.default_rng([s.noise_seed, int.from_bytes(ctx.clip.id.encode()[:8].ljust(8, b"\0"), "little")])
@@ -129,7 +134,7 @@ def compute(ctx: StepContext) -> dict:
         location = p_cam.astype(np.float32)
     ctx.write("labels/relative_pose", rel)
     ctx.write("labels/proprio", T_camera_gripper.astype(np.float64))
-    start, start_frame = start_point(T_world_gripper, valid, T_world_camera)
+    start, start_frame = start_point(T_world_gripper, valid, T_camera_world)
     ctx.write("labels/location", location)
     ctx.write("labels/start", start)
     ctx.write("labels/valid", valid)

@@ -57,9 +57,9 @@ def test_start_point_is_the_first_labelled_gripper_position_seen_from_each_frame
     grippers = np.stack([_pose(rot_axis(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
     cameras = np.stack([_pose(rot_axis(rng.normal(size=3), rng.uniform(0, 2)), rng.normal(size=3)) for _ in range(T)])
     valid = np.array([0, 0, 1, 1, 0, 1], bool)
-    start, frame = start_point(grippers, valid, cameras)
+    start, frame = start_point(grippers, valid, np.linalg.inv(cameras))
     assert frame == 2 and start.shape == (T, 3) and start.dtype == np.float32
     for t in range(T):  # composed by hand: the world point of frame 2 seen from camera t
         np.testing.assert_allclose(start[t], (np.linalg.inv(cameras[t]) @ grippers[2][:, 3])[:3], atol=1e-5)
-    none, frame = start_point(grippers, np.zeros(T, bool), cameras)
+    none, frame = start_point(grippers, np.zeros(T, bool), np.linalg.inv(cameras))
     assert frame is None and not none.any()
