@@ -577,9 +577,12 @@ class Dataset:
         if path.exists() and not path.is_dir():
             raise DatasetError(f"{path} is a file, not a dataset folder: choose a new path")
         # zarr writes zarr.json as "zarr.<uuid>.partial" and renames it: another process may be
-        # creating this very dataset
+        # creating this very dataset. List the folder before looking for zarr.json: a creator
+        # writes zarr.json before anything else, so what was there before a missing zarr.json is
+        # not its work (the other order races with a creator that adds `clips/` in between)
+        entries = list(path.iterdir()) if path.exists() else []
         if path.exists() and _read_node(path) is None and any(
-            not fnmatch.fnmatch(p.name, "zarr.*.partial") and p.name != LOCK_FILE for p in path.iterdir()
+            not fnmatch.fnmatch(p.name, "zarr.*.partial") and p.name != LOCK_FILE for p in entries
         ):
             raise DatasetError(
                 f"{path} exists and is not a dataset (no zarr.json): choose a new path or remove it"

@@ -510,3 +510,25 @@ def test_write_arrays_checks_all_before_writing_any(tmp_path, make_attrs, make_a
         clip.write_arrays(changed)
     assert tree_bytes(tmp_path / "d.zarr") == before, "no array of a rejected group may be written"
     assert clip.read_arrays("ik") == {}
+
+
+def test_create_while_another_process_creates_the_same_dataset(tmp_path, monkeypatch):
+    """The other creator writes zarr.json, then `clips/`, between our look for zarr.json and
+    our look at the folder: that is its dataset being made, not a foreign folder."""
+    from embodiswap.storage import dataset as dataset_module
+
+    path = tmp_path / "d.zarr"
+    path.mkdir()
+    real_read_node = dataset_module._read_node
+    raced = []
+
+    def read_node_while_another_creates(folder):
+        node = real_read_node(folder)
+        if folder == path and not raced:
+            raced.append(True)
+            Dataset.create(path, attrs={"robot": "panda"})  # the other process, all at once
+        return node
+
+    monkeypatch.setattr(dataset_module, "_read_node", read_node_while_another_creates)
+    ds = Dataset.create(path, attrs={"robot": "panda"})
+    assert raced and ds.attrs["robot"] == "panda" and ds.clip_ids() == []
