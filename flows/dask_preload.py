@@ -22,12 +22,6 @@ threshold to 64 MiB: frame-sized arrays reuse the heap, what a worker keeps beyo
 arrays is bounded by 64 MiB, and clip-sized arrays are still mmapped and returned when freed.
 `EMBODISWAP_WORKER_MALLOC=dask` keeps Dask's setting.
 
-The same nanny sets OMP_NUM_THREADS=1 (and MKL's and OpenBLAS's) so that a worker's native
-libraries use the threads it was given, not every core: torch follows it, OpenCV does not (its
-own pool starts one thread per core, 2 here). With one worker per core, each worker's OpenCV
-calls then ran on both cores beside the other worker's, and its pool waits actively for a while
-after each call. The preload (`opencv_threads_like_omp`) sets OpenCV's pool to OMP_NUM_THREADS.
-
 Which robots are warmed: `EMBODISWAP_PRELOAD_ROBOTS` (comma-separated built-in names or URDF
 paths; default the pipeline's default robot, "" for none). A robot that fails to load is
 reported in the worker's log and skipped: the run that needs it gives the clear error.
@@ -99,22 +93,6 @@ def heap_for_frames() -> bool:
     return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
 
 
-def opencv_threads_like_omp() -> int | None:
-    """OpenCV's thread count set to OMP_NUM_THREADS, as Dask's nanny sets it for the BLAS and
-    OpenMP pools (see the module's docstring); the count set, or None where the variable is unset
-    or not a positive whole number (then OpenCV keeps one thread per core)."""
-    try:
-        n = int(os.environ.get("OMP_NUM_THREADS", ""))
-    except ValueError:
-        return None
-    if n < 1:
-        return None
-    import cv2
-
-    cv2.setNumThreads(n)
-    return cv2.getNumThreads()
-
-
 def import_modules(names: tuple[str, ...]) -> float:
     """Import what can be imported of ``names``; the seconds it took."""
     t = time.perf_counter()
@@ -134,8 +112,6 @@ def dask_setup(server=None) -> None:
         print(f"embodiswap preload (scheduler): imports {import_modules(SCHEDULER_MODULES):.1f} s", file=sys.stderr, flush=True)
         return
     heap = heap_for_frames()
-    cv_threads = opencv_threads_like_omp()
     times = warm()
     print("embodiswap preload: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
-          + (", heap thresholds for frames set" if heap else "")
-          + (f", OpenCV threads {cv_threads}" if cv_threads is not None else ""), file=sys.stderr, flush=True)
+          + (", heap thresholds for frames set" if heap else ""), file=sys.stderr, flush=True)

@@ -68,23 +68,3 @@ def test_a_nanny_worker_reuses_the_heap_for_frame_sized_arrays():
     assert took == "True" and faults < 200 * 20
     took, _ = _faults({})
     assert took == "False"  # not under a nanny: glibc's own dynamic thresholds stay
-
-
-def _opencv_threads(env: dict[str, str]) -> list[str]:
-    import os
-    import subprocess
-    import sys
-
-    code = ("import cv2; from embodiswap.flows import dask_preload; "
-            "print(dask_preload.opencv_threads_like_omp(), cv2.getNumThreads())")
-    base = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env={**base, **env})
-    assert p.returncode == 0, p.stderr[-2000:]
-    return p.stdout.split()
-
-
-def test_a_nanny_worker_gives_opencv_the_threads_it_gives_openmp():
-    assert _opencv_threads({"OMP_NUM_THREADS": "1"}) == ["1", "1"]  # what Dask's nanny sets
-    assert _opencv_threads({"OMP_NUM_THREADS": "2"}) == ["2", "2"]
-    assert _opencv_threads({})[0] == "None"  # not under a nanny: OpenCV keeps its own pool
-    assert _opencv_threads({"OMP_NUM_THREADS": "lots"})[0] == "None"
