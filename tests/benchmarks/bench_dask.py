@@ -162,4 +162,10 @@ def test_two_dask_workers_against_one(prefect_server, tmp_path, monkeypatch):
     print(f"speed-up, two workers against one (mean wall): {one / two:.2f}x (goal 1.7x); every dask run's arrays equal "
           "the threads run's bit for bit. 'step s' is the steps' own time (summed), 'rest s' the wall time the steps "
           "do not explain (cluster and flow start, the flow process's robot load, steps waiting on their upstream)")
+    # the CPU a two-worker run needs in all (its workers, the flow process, the Prefect server, the
+    # scheduler, the rest of the machine) spread over every core is a floor on its wall time, and so
+    # one worker's wall over that floor bounds the speed-up on this machine
+    floor = np.mean([sum(r[2].values()) / os.cpu_count() for k, r in results.items() if "2 workers" in k])
+    print(f"bound on this machine: {one / floor:.2f}x (two-worker runs need {floor * os.cpu_count():.1f} CPU s in all, "
+          f"at least {floor:.1f} s of wall on {os.cpu_count()} cores, against one worker's {one:.1f} s of wall)")
     assert np.isfinite(one / two)
