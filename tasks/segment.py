@@ -15,7 +15,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "3"
+VERSION = "4"
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 

@@ -76,9 +76,14 @@ class GrabCutMask:
         recheck_grow: margin of a re-found hand's keypoint hull, fraction of its hand size.
         detect_tiles: the first pass also looks at parts of the lower image, where the detector
             finds hands too small for it in the whole frame: (width fraction, top as a fraction
-            of the height, count) per row of tiles spread across the width; the default (two
-            tiles 60% wide below 35%, three 40% wide below 50%) found both hands of the GIF
-            clip in most frames, the whole frame in none. () turns it off.
+            of the height, count) per row of tiles spread across the width. The default: two
+            tiles 60% wide below 35%, three 40% wide below 50% (they found both hands of the GIF
+            clip in most frames, the whole frame in none), and the hands backend's own lower
+            row (`CROP_TILES`: three half-width tiles below 40%), so this pass looks wherever
+            the backend's crop pass, which the residual check uses, finds a small hand. With
+            that row, hands found again on valid composite frames where the actor was (the
+            mediapipe backend on the composite, keypoints inside the actor mask grown 15 px):
+            kitchen 13 -> 5 %, Ego4D spray 32 -> 28 %, GIF 38 -> 25 %. () turns it off.
     """
 
     def __init__(
@@ -101,7 +106,7 @@ class GrabCutMask:
         detect_covered: float = 0.6,
         recheck: int = 1,
         recheck_grow: float = 0.35,
-        detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3)),
+        detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3), (0.5, 0.4, 3)),
     ) -> None:
         if detector not in ("mediapipe", None):
             raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
