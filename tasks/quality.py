@@ -10,6 +10,12 @@ With the `annotations` backends these are (near) exact; with real backends they 
 Every clip, with ground truth or not, gets how well the robot takes the human arm's place:
 `robot_actor_coverage` (share of the dominant arm's mask the robot covers) and
 `robot_actor_area_ratio` (robot area over that mask's), medians over the IK-valid frames.
+With `quality.hands_left` (auto: real-video runs, whose hands backend is `mediapipe`), also
+whether the actor is gone: the hand detector (the `mediapipe` backend as the hands step runs it:
+the whole frame, crops where it finds none) on every valid composite frame, and a hand counted as
+left when at least half of its keypoints lie on the actor's place (`segment/mask` grown by
+`HANDS_LEFT_GROW` of the frame width) and fewer than half on the robot: `hands_left_share` of the
+valid frames, and the frames. A detection elsewhere is the detector's on the untouched scene.
 """
 
 from __future__ import annotations
@@ -20,15 +26,79 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "quality"
-VERSION = "2"
+VERSION = "3"
 UPSTREAM = ("blend", "labels", "camera", "segment")
 OUTPUTS = ""
 IOU_FRAMES = 6  # render-at-true-pose costs an IK solve and a render per frame: a sample is enough
 
 
+HANDS_LEFT_GROW = 0.025
+"""The actor's place, for hands left: its mask grown by this share of the frame width (16 px at
+640: motion blur and the mask's soft edge)."""
+
+
 def settings_of(settings) -> dict:
     return {"robot": robot_identity(settings.robot), "retarget": settings.retarget.model_dump(),
-            "labels": settings.labels.model_dump(), "renderer": settings.render.renderer}
+            "labels": settings.labels.model_dump(), "renderer": settings.render.renderer,
+            "hands_left": looks_for_hands_left(settings)}
+
+
+def looks_for_hands_left(settings) -> bool:
+    mode = settings.quality.hands_left
+    return mode == "on" or (mode == "auto" and settings.hands.name == "mediapipe")
+
+
+def hands_left_frames(detections: list, actor_place: np.ndarray, robot: np.ndarray) -> list[bool]:
+    """Per frame, whether a detected hand is left where the actor was (see the module docstring).
+
+    Args:
+        detections: per frame, the detector's hands (each with `uv` (21, 2) pixels).
+        actor_place: (N, H, W) bool, the actor's mask grown; robot: (N, H, W) bool, the robot's.
+    """
+    out = []
+    for dets, place, rob in zip(detections, actor_place, robot):
+        H, W = place.shape
+        left = False
+        for d in dets:
+            u = np.clip(np.round(d.uv).astype(int), 0, [W - 1, H - 1])
+            if place[u[:, 1], u[:, 0]].mean() >= 0.5 and rob[u[:, 1], u[:, 0]].mean() < 0.5:
+                left = True
+        out.append(left)
+    return out
+
+
+def hands_left(ctx: StepContext) -> dict:
+    """`hands_left_share` of the valid composite frames and `hands_left_frames` (module docstring);
+    {"hands_left_share": None, "hands_left_note": why} where the detector cannot run."""
+    import cv2
+
+    from embodiswap.models.hands.mediapipe import MediaPipeHands, MissingModelError
+    from embodiswap.models.protocols import ClipFrames
+
+    clip = ctx.clip
+    info = clip.info
+    valid = ctx.read("composite/valid").astype(bool)
+    if info.K is None or not valid.any() or not clip.has_array("segment/mask"):
+        return {"hands_left_share": None, "hands_left_note": "no valid composite frame, intrinsics or actor mask"}
+    detector = MediaPipeHands()
+    r = max(1, round(HANDS_LEFT_GROW * info.size[0]))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    left: list[int] = []
+    try:
+        for sel in ctx.chunks():
+            idx = np.arange(sel.start, sel.stop)[valid[sel]]
+            if not len(idx):
+                continue
+            rel = idx - sel.start
+            rgb = ctx.read("composite/rgb", frames=sel)[rel]
+            place = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in ctx.read("segment/mask", frames=sel)[rel]])
+            robot = ctx.read("render/mask", frames=sel)[rel].astype(bool)
+            found = detector.detect(ClipFrames(clip.id, rgb, np.asarray(info.K, dtype=np.float64), info.fps))
+            left += [int(t) for t, f in zip(idx, hands_left_frames(found, place, robot)) if f]
+    except (MissingModelError, ImportError) as exc:
+        return {"hands_left_share": None, "hands_left_note": str(exc).split(". ")[0]}
+    return {"hands_left_share": round(len(left) / int(valid.sum()), 4), "hands_left_frames": left,
+            "hands_left_checked": int(valid.sum())}
 
 
 def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,6 +186,8 @@ def compute(ctx: StepContext) -> dict:
     counts = [frame_overlaps(ctx.read("render/mask", frames=sel), ctx.read(actor_name, frames=sel)) for sel in ctx.chunks()]
     act, inter, area = (np.concatenate([c[i] for c in counts]) if counts else np.zeros(0, np.int64) for i in range(3))
     cover = coverage_from_counts(act, inter, area, ctx.read("ik/valid"))
+    if looks_for_hands_left(ctx.settings):
+        cover.update(hands_left(ctx))
     if not clip.has_array("annotations/keypoints_3d"):
         return {"quality": cover}
     info = clip.info

@@ -75,6 +75,13 @@ class InspectSettings(_Settings):
     """JPEG quality of the images in the recording."""
 
 
+class QualitySettings(_Settings):
+    hands_left: Literal["auto", "on", "off"] = "auto"
+    """Look for human hands left on the composites: the `mediapipe` hand detector on every valid
+    composite frame, a hand counted where the actor was (quality's `hands_left_share`). auto: when
+    the hands backend is `mediapipe` (real video; it needs the detector's model bundle)."""
+
+
 class StreamSettings(_Settings):
     """How the steps go through a clip; changes no result, so it is part of no cache key."""
 
@@ -104,6 +111,8 @@ class PipelineSettings(_Settings):
     """Base placement per clip (`placement.cover_actor`: cover the actor mask); part of the ik step's key."""
     render: RenderSettings = RenderSettings()
     labels: LabelSettings = LabelSettings()
+    quality: QualitySettings = QualitySettings()
+    """What the quality step measures beyond the ground truth (`quality.hands_left`)."""
     inspect: InspectSettings = InspectSettings()
     pipeline: StreamSettings = StreamSettings()
     """Chunking of every step along time (`pipeline.chunk_frames`); in no step's key."""

@@ -94,7 +94,7 @@ def _coverage(attrs: dict[str, Any]) -> dict[str, Any] | None:
     if "robot_actor_coverage" not in q:
         return None
     return {"coverage": q["robot_actor_coverage"], "area_ratio": q.get("robot_actor_area_ratio"),
-            "frames": q.get("coverage_frames", 0)}
+            "frames": q.get("coverage_frames", 0), "hands_left": q.get("hands_left_share")}
 
 
 def _pipeline_order(names: set[str]) -> list[str]:
@@ -148,12 +148,14 @@ def _print_tables(report: dict[str, Any]) -> None:
     console.print(table)
     covered = [(c["id"], c["robot_over_actor"]) for c in report["clips"] if c.get("robot_over_actor")]
     if covered:
-        cover = Table(title="robot over the human arm (quality step; median over IK-valid frames)")
-        for column in ("clip", "coverage of the arm", "area ratio robot/arm", "frames"):
+        cover = Table(title="robot over the human arm (quality step; median over IK-valid frames), and valid "
+                            "composite frames where a hand detector still finds a hand where the actor was")
+        for column in ("clip", "coverage of the arm", "area ratio robot/arm", "frames", "hands left"):
             cover.add_column(column, justify="left" if column == "clip" else "right")
         for cid, q in covered:
             cover.add_row(cid, "-" if q["coverage"] is None else f"{q['coverage']:.0%}",
-                          "-" if q["area_ratio"] is None else f"{q['area_ratio']:.2f}", str(q["frames"]))
+                          "-" if q["area_ratio"] is None else f"{q['area_ratio']:.2f}", str(q["frames"]),
+                          "-" if q.get("hands_left") is None else f"{q['hands_left']:.0%}")
         console.print(cover)
     if problems:
         failed = Table(title="failures")

@@ -317,12 +317,13 @@ def print_summary(summary: dict) -> None:
         cols = [("gripper_pos_err_mm", "gripper mm"), ("gripper_rot_err_deg", "gripper deg"), ("robot_mask_iou", "robot IoU"),
                 ("inpaint_psnr_db", "inpaint PSNR dB"), ("label_trans_err_mm", "label mm"), ("label_rot_err_deg", "label deg"),
                 ("camera_rot_err_deg", "camera deg"), ("robot_actor_coverage", "robot/actor cover"),
-                ("robot_actor_area_ratio", "robot/actor area")]
+                ("robot_actor_area_ratio", "robot/actor area"), ("hands_left_share", "hands left")]
         q.add_column("clip")
         for _, name in cols:
             q.add_column(name, justify="right")
         for cid, v in quality:
-            q.add_row(cid, *("-" if v.get(k) is None else f"{v[k]:.3g}" for k, _ in cols))
+            q.add_row(cid, *("-" if v.get(k) is None else f"{v[k]:.0%}" if k == "hands_left_share" else f"{v[k]:.3g}"
+                             for k, _ in cols))
         console.print(q)
 
 

@@ -9,7 +9,8 @@ def test_info_reports_robot_over_actor(tmp_path):
     K = [[100.0, 0, 16], [0, 100.0, 12], [0, 0, 1]]
     for cid in ("a", "b"):
         ds.create_clip(cid, ClipAttrs(source="test", action="place", hand="right", fps=30.0, K=K, size=(32, 24), num_frames=2))
-    ds.clip("a").update_attrs(quality={"robot_actor_coverage": 0.71, "robot_actor_area_ratio": 1.3, "coverage_frames": 2})
+    ds.clip("a").update_attrs(quality={"robot_actor_coverage": 0.71, "robot_actor_area_ratio": 1.3, "coverage_frames": 2,
+                                       "hands_left_share": 0.05})
     clips = {c["id"]: c for c in describe(Dataset.open(ds.path, mode="r"))["clips"]}
-    assert clips["a"]["robot_over_actor"] == {"coverage": 0.71, "area_ratio": 1.3, "frames": 2}
+    assert clips["a"]["robot_over_actor"] == {"coverage": 0.71, "area_ratio": 1.3, "frames": 2, "hands_left": 0.05}
     assert clips["b"]["robot_over_actor"] is None
