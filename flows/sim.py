@@ -130,8 +130,8 @@ def rollout(task: str, policy: str, trials: int = 5, seed: int = 0, max_steps: i
         {"task", "policy", "trials": [per-trial outcome], "successes", "success_rate", "wilson_95",
          "seconds", "timing": {part: seconds per step}}
     """
-    from embodiswap.robots.robot import load_robot
     from embodiswap.robots.sim.env import EpisodeSettings, SimEpisode
+    from embodiswap.tasks.robot_io import robot_for
     from embodiswap.robots.sim.policies import run_trial
 
     if task not in SIM_TASKS:
@@ -139,7 +139,7 @@ def rollout(task: str, policy: str, trials: int = 5, seed: int = 0, max_steps: i
     if trials < 1:
         raise SimError(f"--trials must be at least 1, got {trials}")
     pol = load_policy(policy, task, device)
-    arm = load_robot(robot)
+    arm = robot_for(robot)  # loaded once per process: a zero-shot run calls this once per trial
     noise = 0.02 if task == "pour" else 0.0  # the paper's noisy pour location (the labels step's default)
     # one step spans the look-ahead the model's labels had (its dataset's), else the labels' default
     dt = getattr(pol, "control_dt_s", None) or control_dt_s(task)

@@ -194,16 +194,29 @@ def _wrap_near(q: np.ndarray, ref: np.ndarray, limits: np.ndarray) -> np.ndarray
     return q
 
 
+def _disconnect(pb, client: int) -> None:
+    if pb.isConnected(client):
+        pb.disconnect(client)
+
+
 class _Solver:
-    """Per-robot IK state: the PyBullet client for tracking and the revolute mask."""
+    """Per-robot IK state: the PyBullet client for tracking and the revolute mask.
+
+    The client is disconnected when the solver is closed or garbage-collected with its robot:
+    PyBullet keeps a connected client's world (the robot's meshes, about 44 MB for the UR10e)
+    until it is disconnected, so a process that loaded a robot per trial grew by that much a trial.
+    """
 
     def __init__(self, robot: Robot):
+        import weakref
+
         from embodiswap.robots._pybullet import load_urdf, pybullet
 
         pb = pybullet()
-        self.robot = robot
-        self.pb = pb
+        self.pb = pb  # (no reference to the robot: the robot holds the solver, and a cycle would
+        # keep the client's world alive until a full garbage collection)
         self.client = pb.connect(pb.DIRECT)
+        self._release = weakref.finalize(self, _disconnect, pb, self.client)
         self.body = load_urdf(pb, self.client, str(robot.urdf.path), useFixedBase=True)
         names = {}
         for i in range(pb.getNumJoints(self.body, physicsClientId=self.client)):
@@ -215,7 +228,7 @@ class _Solver:
         link_index = {child: i for i, _, child in names.values()}
         self.tool = link_index[robot.tool_link]
         self.revolute = np.array([j.type != "prismatic" for j in robot.arm_joints])
-        lim = robot.joint_limits
+        lim = self.limits = robot.joint_limits
         n = len(self.movable)
         self.lower, self.upper = np.full(n, -2 * np.pi), np.full(n, 2 * np.pi)
         self.lower[self.arm_slot], self.upper[self.arm_slot] = lim[:, 0], lim[:, 1]
@@ -224,8 +237,7 @@ class _Solver:
         self.T_root_base = robot.T_root_base
 
     def close(self) -> None:
-        if self.client is not None and self.pb.isConnected(self.client):
-            self.pb.disconnect(self.client)
+        self._release()
         self.client = None
 
     def set_q(self, q: np.ndarray) -> None:
@@ -255,7 +267,7 @@ class _Solver:
             restPoses=rest.tolist(), maxNumIterations=iterations, residualThreshold=1e-7, physicsClientId=self.client,
         )
         q = np.asarray(sol, dtype=np.float64)[self.arm_slot]
-        lim = self.robot.joint_limits
+        lim = self.limits
         q = np.where(self.revolute, _wrap_near(q, q_seed, lim), q)
         return np.clip(q, lim[:, 0], lim[:, 1])
 

@@ -166,3 +166,23 @@ def test_init_solves_and_resume_give_the_full_solve(robots):
     assert np.array_equal(resumed.joints, res.joints) and np.array_equal(resumed.valid, res.valid)
     assert resumed.reason == res.reason and resumed.method == res.method
     assert np.array_equal(np.nan_to_num(resumed.error, nan=-1), np.nan_to_num(res.error, nan=-1))
+
+
+def test_a_dropped_robot_frees_its_ik_client():
+    # PyBullet keeps a connected client's world (the robot's meshes) until it is disconnected: a
+    # process that loaded a robot per simulated trial grew by about 44 MB a trial
+    from embodiswap.robots._pybullet import pybullet
+    from embodiswap.robots.ik import _solver
+    from embodiswap.robots.robot import load_robot
+
+    pb = pybullet()
+    robot = load_robot("ur10_2f85")
+    client = _solver(robot).client
+    assert pb.isConnected(client)
+    del robot  # no garbage collection: nothing holds the robot in a cycle
+    assert not pb.isConnected(client)
+    robot = load_robot("ur10_2f85")
+    s = _solver(robot)
+    second = s.client
+    s.close()
+    assert not pb.isConnected(second) and _solver(robot).client is not None  # closed, a new one on next use
