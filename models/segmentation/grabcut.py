@@ -69,7 +69,7 @@ class GrabCutMask:
         detector: "mediapipe" (the hand landmarker on each frame, see the module docstring; skipped
             with a warning when its model bundle is not built) or None (the tracks only).
         detect_score: a detection counts as a hand from this score (the hands backend's
-            detection threshold, and the one the residual-hand check uses).
+            detection threshold).
         detect_covered: a detected hand with at least this fraction of its keypoints inside
             the mask is already masked.
         recheck: detector passes on the filled frame (0 = none).
@@ -80,9 +80,9 @@ class GrabCutMask:
             tiles 60% wide below 35%, three 40% wide below 50% (they found both hands of the GIF
             clip in most frames, the whole frame in none), and the hands backend's own lower
             row (`CROP_TILES`: three half-width tiles below 40%), so this pass looks wherever
-            the backend's crop pass, which the residual check uses, finds a small hand. With
-            that row, hands found again on valid composite frames where the actor was (the
-            mediapipe backend on the composite, keypoints inside the actor mask grown 15 px):
+            the backend's crop pass finds a small hand (the quality step's hands-left check
+            runs that backend on the composites). With that row, valid composite frames where
+            the backend finds a hand where the actor was (keypoints on the actor mask grown 15 px):
             kitchen 13 -> 5 %, Ego4D spray 32 -> 28 %, GIF 38 -> 25 %. () turns it off.
     """
 
