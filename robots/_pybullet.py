@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 from collections.abc import Callable
 
 
@@ -22,6 +23,12 @@ def _flush_c_stdio() -> None:
         pass
 
 
+_quiet_lock = threading.Lock()
+_quiet: dict | None = None
+"""The process's one redirection of fds 1 and 2 while any thread is inside `quiet_fds`: its depth,
+the (fd, copy of the real descriptor, sink) triples and how far each sink has been handled."""
+
+
 @contextlib.contextmanager
 def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | None = None):
     """Silence C-level stdout/stderr inside the block; append what was printed to `capture`.
@@ -29,34 +36,58 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
     ``keep``: lines (as printed, newline included) for which it is True are written back to the
     descriptor they were printed on when the block ends, so what other threads printed meanwhile
     (a step's message, a progress bar) is delayed, not lost.
+
+    File descriptors belong to the process, so blocks in several threads at once (two clips'
+    steps) share one redirection: the first block in redirects, the last one out restores the
+    real descriptors, and each block, as it ends, handles what the sinks took since the last
+    block ended (its `keep` decides). Redirecting per block instead let two overlapping blocks
+    restore each other's sink as stdout, and everything printed afterwards was lost.
     """
+    global _quiet
     import tempfile
 
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = []
-    try:
-        for fd in (1, 2):
-            sink = tempfile.TemporaryFile()
-            saved.append((fd, os.dup(fd), sink))
-            os.dup2(sink.fileno(), fd)
-    except OSError:  # no real file descriptors (some test runners): just run loudly
-        pass
+    with _quiet_lock:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        if _quiet is None:
+            saved = []
+            try:
+                for fd in (1, 2):
+                    sink = tempfile.TemporaryFile()
+                    saved.append((fd, os.dup(fd), sink))
+                    os.dup2(sink.fileno(), fd)
+            except OSError:  # no real file descriptors (some test runners): just run loudly
+                pass
+            _quiet = {"depth": 0, "saved": saved, "done": {fd: 0 for fd, _, _ in saved}}
+        state = _quiet
+        state["depth"] += 1
+        start = {fd: os.fstat(sink.fileno()).st_size for fd, _, sink in state["saved"]}
     try:
         yield
     finally:
-        _flush_c_stdio()
-        for fd, copy, sink in saved:
-            os.dup2(copy, fd)
-            os.close(copy)
-            sink.seek(0)
-            text = sink.read().decode(errors="replace")
-            sink.close()
-            if capture is not None:
-                capture.append(text)
-            kept = "".join(line for line in text.splitlines(keepends=True) if keep(line)) if keep else ""
-            if kept:
-                os.write(fd, kept.encode())
+        with _quiet_lock:
+            _flush_c_stdio()
+            for fd, copy, sink in state["saved"]:
+                end = os.fstat(sink.fileno()).st_size
+                if capture is not None:
+                    capture.append(_read(sink, start[fd], end))
+                text = _read(sink, state["done"][fd], end)
+                state["done"][fd] = end
+                kept = "".join(line for line in text.splitlines(keepends=True) if keep(line)) if keep else ""
+                if kept:
+                    os.write(copy, kept.encode())
+            state["depth"] -= 1
+            if state["depth"] == 0:
+                for fd, copy, sink in state["saved"]:
+                    os.dup2(copy, fd)
+                    os.close(copy)
+                    sink.close()
+                _quiet = None
+
+
+def _read(sink, a: int, b: int) -> str:
+    # pread: the sink's file offset is shared with fds 1 and 2, which other threads write through
+    return os.pread(sink.fileno(), max(0, b - a), a).decode(errors="replace")
 
 
 def pybullet():

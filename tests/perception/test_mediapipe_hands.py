@@ -213,3 +213,38 @@ def test_hiding_native_logs_keeps_every_other_line(monkeypatch, capfd):
     out, err = capfd.readouterr()
     assert err == "clip c: step ingest failed, see above\n"  # another thread's message is delayed, not lost
     assert out == "12/52 steps\r"  # on the descriptor it was printed to, partial line included
+
+
+def test_quiet_blocks_in_two_threads_at_once_leave_stdout_working(capfd):
+    # block A opens, block B opens, A closes, B closes: with a redirection per block, B put A's
+    # sink back as stdout and everything printed afterwards was lost (a run's --json summary)
+    import os
+    import threading
+
+    from embodiswap.robots._pybullet import quiet_fds
+
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+
+    def block_a():
+        with quiet_fds():
+            os.write(1, b"native A\n")
+            a_in.set()
+            b_in.wait(10)
+        a_out.set()
+
+    def block_b():
+        a_in.wait(10)
+        with quiet_fds(keep=lambda line: line.startswith("ours")):
+            b_in.set()
+            a_out.wait(10)
+            os.write(1, b"native B\nours: kept\n")
+
+    threads = [threading.Thread(target=block_a), threading.Thread(target=block_b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    os.write(1, b"after both\n")
+    out = capfd.readouterr().out
+    assert "after both" in out and "ours: kept" in out
+    assert "native A" not in out and "native B" not in out
