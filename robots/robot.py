@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -78,6 +79,10 @@ def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
     # The gripper's base, not a point between the fingertips: a URDF rarely has a TCP link, and
     # where it has one (or the hand frame sits elsewhere) the spec or --tool-link names it.
     return link
+
+
+_CHAIN_LOCK = threading.Lock()
+"""Serialises building kinematic chains (`Robot.chain`) between threads."""
 
 
 @dataclass
@@ -173,7 +178,14 @@ class Robot:
 
     @property
     def chain(self):
-        """The pytorch-kinematics serial chain base -> tool (float64, CPU)."""
+        """The pytorch-kinematics serial chain base -> tool (float64, CPU); built once, under a
+        lock (a warm-up thread may be building it while a step asks for it)."""
+        if self._chain is not None:
+            return self._chain
+        with _CHAIN_LOCK:
+            return self._build_chain()
+
+    def _build_chain(self):
         if self._chain is None:
             import pytorch_kinematics as pk
             import torch

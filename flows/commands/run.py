@@ -214,15 +214,24 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
     from embodiswap.storage.dataset import dataset_lock
 
     flow = dataset_flow.with_options(task_runner=task_runner(req.runner, req.workers, req.dask_address))
-    with dataset_lock(out, wait_s=lock_wait_s), shared_api_for_workers(req.runner):
-        repaired = repair_damaged(out, entries) if repair else None
-        if req.source not in ("dataset", "existing"):
-            from embodiswap.storage.dataset import Dataset
+    warming = None
+    if req.runner != "dask":  # the steps run in this process: its kinematics load while the flow starts
+        from embodiswap.tasks.robot_io import warm_kinematics
 
-            # kept so that `--repair` (and the dashboard's resume) can replay the request
-            Dataset.create(out, attrs={"request": req.model_dump(mode="json")})
-        summary = flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed,
-                       clip_tasks=req.runner == "dask")  # a Dask task per clip: its round trip costs more than a small step
+        warming = warm_kinematics(settings.robot)
+    try:
+        with dataset_lock(out, wait_s=lock_wait_s), shared_api_for_workers(req.runner):
+            repaired = repair_damaged(out, entries) if repair else None
+            if req.source not in ("dataset", "existing"):
+                from embodiswap.storage.dataset import Dataset
+
+                # kept so that `--repair` (and the dashboard's resume) can replay the request
+                Dataset.create(out, attrs={"request": req.model_dump(mode="json")})
+            summary = flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed,
+                           clip_tasks=req.runner == "dask")  # a Dask task per clip: its round trip costs more than a small step
+    finally:
+        if warming is not None:
+            warming.join()  # a daemon thread still importing torch at exit can crash the interpreter
     if repaired is not None:
         summary["repaired"] = repaired
     return summary
