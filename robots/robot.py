@@ -200,15 +200,17 @@ class Robot:
                 )
             finally:
                 core.on_error = saved
-            self._chain = chain.to(dtype=torch.float64)
+            chain = chain.to(dtype=torch.float64)
             # Continuous joints come with infinite limits, which turn the solver's limit
             # handling into NaNs; give it the same one-turn range the sampler uses.
             lim = torch.from_numpy(self.joint_limits)
-            self._chain.low, self._chain.high = lim[:, 0].clone(), lim[:, 1].clone()
-            names = self._chain.get_joint_parameter_names(exclude_fixed=True)
+            chain.low, chain.high = lim[:, 0].clone(), lim[:, 1].clone()
+            names = chain.get_joint_parameter_names(exclude_fixed=True)
             if list(names) != self.joint_names:
                 raise URDFError(self.urdf.source, f"pytorch-kinematics reads the chain joints as {names}, expected {self.joint_names}",
                                 "report this URDF as a bug")
+            # published last, whole: `chain` reads it without the lock
+            self._chain = chain
         return self._chain
 
     def fk(self, q: np.ndarray) -> np.ndarray:
