@@ -22,7 +22,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, Literal
 
 import numpy as np
@@ -257,6 +257,21 @@ def failure_reason(exc: BaseException, clip: Clip, step: str, previous: StepMark
     return one_line(exc), None
 
 
+@lru_cache(maxsize=1)
+def _ik_and_upstream() -> frozenset[str]:
+    """The ik step and every step it depends on: when one of them computes, ik's key has changed
+    and ik will compute too."""
+    from embodiswap.tasks.dag import upstream
+
+    out, todo = set(), ["ik"]
+    while todo:
+        step = todo.pop()
+        if step not in out:
+            out.add(step)
+            todo += list(upstream(step))
+    return frozenset(out)
+
+
 def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], outputs: str) -> StepRef:
     """Run `compute` for one clip unless its marker already holds `job.key`.
 
@@ -273,6 +288,10 @@ def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], output
     clip.clear_step(job.step)
     if outputs:
         clip.delete(outputs)
+    if job.step in _ik_and_upstream():  # ik will run: its kinematics load beside this step
+        from embodiswap.tasks.robot_io import warm_once
+
+        warm_once(str(job.settings.get("robot") or PipelineSettings().robot))
     t0 = time.perf_counter()
     try:
         ctx = StepContext(clip=clip, settings=PipelineSettings.model_validate(job.settings), job=job)

@@ -41,3 +41,27 @@ def warm_kinematics(name_or_urdf: str) -> threading.Thread:
     thread = threading.Thread(target=work, name="embodiswap-warm-kinematics", daemon=True)
     thread.start()
     return thread
+
+
+_WARMING: dict[str, threading.Thread] = {}
+_WARMING_LOCK = threading.Lock()
+
+
+def warm_once(name_or_urdf: str) -> None:
+    """`warm_kinematics` for this robot, once per process. The step runner calls it when ik or a
+    step upstream of it is about to compute (`tasks.base.run_step`): on a run whose steps all come
+    from the cache nothing is warmed; on a fresh run, or one whose settings changed the ik step's
+    key, the imports overlap the steps before ik. Where the chain is built already (a Dask worker
+    with the preload, a second run in one process) the thread finds it and ends at once."""
+    with _WARMING_LOCK:
+        if name_or_urdf not in _WARMING:
+            _WARMING[name_or_urdf] = warm_kinematics(name_or_urdf)
+
+
+def join_warm_ups() -> None:
+    """Wait for the warm-ups this process started (before it exits: a daemon thread still
+    importing torch at interpreter shutdown can crash it)."""
+    with _WARMING_LOCK:
+        threads = list(_WARMING.values())
+    for thread in threads:
+        thread.join()

@@ -214,11 +214,6 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
     from embodiswap.storage.dataset import dataset_lock
 
     flow = dataset_flow.with_options(task_runner=task_runner(req.runner, req.workers, req.dask_address))
-    warming = None
-    if req.runner != "dask" and ik_may_run(out, entries):  # the steps run here: the kinematics load while the flow starts
-        from embodiswap.tasks.robot_io import warm_kinematics
-
-        warming = warm_kinematics(settings.robot)
     try:
         with dataset_lock(out, wait_s=lock_wait_s), shared_api_for_workers(req.runner):
             repaired = repair_damaged(out, entries) if repair else None
@@ -230,31 +225,12 @@ def execute(req: RunRequest, overrides: dict | None = None, *, verbose: bool = F
             summary = flow(dataset=str(out), clips=entries, settings=settings.model_dump(mode="json"), only_failed=req.only_failed,
                            clip_tasks=req.runner == "dask")  # a Dask task per clip: its round trip costs more than a small step
     finally:
-        if warming is not None:
-            warming.join()  # a daemon thread still importing torch at exit can crash the interpreter
+        from embodiswap.tasks.robot_io import join_warm_ups
+
+        join_warm_ups()  # the steps' kinematics warm-up (`tasks.robot_io.warm_once`), if one started here
     if repaired is not None:
         summary["repaired"] = repaired
     return summary
-
-
-def ik_may_run(out: Path, entries: list[dict]) -> bool:
-    """False when every clip of the run has its ik step done already (a resumed or repeated run,
-    whose steps come from the cache: warming the kinematics there cost 1.8 s of a 12 s rerun); True
-    otherwise, or when the dataset cannot be read (the run reports that itself)."""
-    from embodiswap.storage.dataset import Dataset
-
-    if not (out / "zarr.json").is_file():
-        return True
-    try:
-        ds = Dataset.open(out, "r")
-        for entry in entries:
-            cid = entry["clip_id"]
-            marker = ds.clip(cid).step("ik") if ds.has_clip(cid) else None
-            if marker is None or marker.status != "done":
-                return True
-    except Exception:  # noqa: BLE001 - a damaged dataset: warm, and let the run say what is wrong
-        return True
-    return False
 
 
 def repair_damaged(out: Path, entries: list[dict], *, say=None) -> dict[str, list[str]]:
