@@ -241,19 +241,13 @@ def failure_reason(exc: BaseException, clip: Clip, step: str, previous: StepMark
         return (f"input {exc.array} is damaged ({where}{exc.problem}); fix: embodiswap run --out {exc.dataset} --repair "
                 f"(recomputes step {writer})")[:300], None
     if isinstance(exc, DatasetError) and "has no array" in str(exc):
-        from embodiswap.tasks.dag import upstream
+        from embodiswap.tasks.dag import ancestors
 
         markers = clip.steps()
-        todo, seen = list(upstream(step)), set()
-        while todo:
-            u = todo.pop(0)
-            if u in seen:
-                continue
-            seen.add(u)
+        for u in ancestors(step):
             m = markers.get(u)
             if m is not None and m.status == "failed":
                 return f"upstream step {u} failed: {m.reason}"[:300], None
-            todo += list(upstream(u))
     return one_line(exc), None
 
 
@@ -261,15 +255,9 @@ def failure_reason(exc: BaseException, clip: Clip, step: str, previous: StepMark
 def _ik_and_upstream() -> frozenset[str]:
     """The ik step and every step it depends on: when one of them computes, ik's key has changed
     and ik will compute too."""
-    from embodiswap.tasks.dag import upstream
+    from embodiswap.tasks.dag import ancestors
 
-    out, todo = set(), ["ik"]
-    while todo:
-        step = todo.pop()
-        if step not in out:
-            out.add(step)
-            todo += list(upstream(step))
-    return frozenset(out)
+    return frozenset({"ik", *ancestors("ik")})
 
 
 def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], outputs: str) -> StepRef:
@@ -288,13 +276,13 @@ def run_step(job: StepJob, compute: Callable[[StepContext], dict | None], output
     clip.clear_step(job.step)
     if outputs:
         clip.delete(outputs)
-    if job.step in _ik_and_upstream():  # ik will run: its kinematics load beside this step
-        from embodiswap.tasks.robot_io import warm_once
-
-        warm_once(str(job.settings.get("robot") or PipelineSettings().robot))
     t0 = time.perf_counter()
     try:
         ctx = StepContext(clip=clip, settings=PipelineSettings.model_validate(job.settings), job=job)
+        if job.step in _ik_and_upstream():  # ik will run: its kinematics load beside this step
+            from embodiswap.tasks.robot_io import warm_once
+
+            warm_once(ctx.settings.robot)
         extra = compute(ctx) or {}
         if extra:
             clip.update_attrs(**extra)

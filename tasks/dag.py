@@ -41,6 +41,18 @@ def upstream(step: str) -> tuple[str, ...]:
     return tuple(step_module(step).UPSTREAM)
 
 
+def ancestors(step: str) -> tuple[str, ...]:
+    """Every step `step` depends on, directly or not, nearest first (breadth first)."""
+    out: list[str] = []
+    todo = list(upstream(step))
+    while todo:
+        u = todo.pop(0)
+        if u not in out:
+            out.append(u)
+            todo += upstream(u)
+    return tuple(out)
+
+
 def downstream(step: str) -> set[str]:
     """Every step that depends on `step`, directly or not."""
     out: set[str] = set()

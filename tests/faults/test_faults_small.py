@@ -131,6 +131,20 @@ def test_a_failed_step_keeps_its_first_reason(small_ds):
     assert m.error["repeats"] == 2 and "has no array" in m.error["latest"]["message"]
 
 
+def test_a_step_missing_its_input_names_the_nearest_failed_upstream_step(small_ds):
+    from embodiswap.tasks.base import StepFailed, StepJob, run_step
+    from embodiswap.tasks.dag import ancestors
+
+    assert ancestors("labels")[:2] == ("retarget", "ik") and ancestors("labels")[-1] == "depth"  # nearest first
+    cid = Dataset.open(small_ds).clip_ids()[0]
+    clip = Dataset.open(small_ds).clip(cid)
+    clip.mark_step("hands", key="h", status="failed", reason="no hand model")
+    clip.mark_step("retarget", key="r", status="failed", reason="degenerate palm")
+    job = StepJob(dataset=str(small_ds), clip_id=cid, step="labels", key="labels-k2", settings={})
+    with pytest.raises(StepFailed, match="upstream step retarget failed: degenerate palm"):
+        run_step(job, lambda ctx: ctx.read("nothing/here"), "")
+
+
 def test_disk_full_leaves_the_dataset_intact_and_a_write_with_space_succeeds(small_ds):
     """A writer whose files may not grow past 20 kB (RLIMIT_FSIZE, as a full disk): the write fails
     with EFBIG, nothing half-written is visible, every earlier file is as it was."""
