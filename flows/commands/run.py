@@ -319,16 +319,16 @@ def print_summary(summary: dict) -> None:
     quality = [(cid, c["quality"]) for cid, c in summary["clips"].items() if c.get("quality")]
     if quality:
         q = Table(title="quality: errors against the ground truth (where a clip has it), robot over actor", title_justify="left")
-        cols = [("gripper_pos_err_mm", "gripper mm"), ("gripper_rot_err_deg", "gripper deg"), ("robot_mask_iou", "robot IoU"),
-                ("inpaint_psnr_db", "inpaint PSNR dB"), ("label_trans_err_mm", "label mm"), ("label_rot_err_deg", "label deg"),
-                ("camera_rot_err_deg", "camera deg"), ("robot_actor_coverage", "robot/actor cover"),
-                ("robot_actor_area_ratio", "robot/actor area"), ("hands_left_share", "hands left")]
+        cols = [("gripper_pos_err_mm", "gripper mm", ".3g"), ("gripper_rot_err_deg", "gripper deg", ".3g"),
+                ("robot_mask_iou", "robot IoU", ".3g"), ("inpaint_psnr_db", "inpaint PSNR dB", ".3g"),
+                ("label_trans_err_mm", "label mm", ".3g"), ("label_rot_err_deg", "label deg", ".3g"),
+                ("camera_rot_err_deg", "camera deg", ".3g"), ("robot_actor_coverage", "robot/actor cover", ".3g"),
+                ("robot_actor_area_ratio", "robot/actor area", ".3g"), ("hands_left_share", "hands left", ".0%")]
         q.add_column("clip")
-        for _, name in cols:
+        for _, name, _ in cols:
             q.add_column(name, justify="right")
         for cid, v in quality:
-            q.add_row(cid, *("-" if v.get(k) is None else f"{v[k]:.0%}" if k == "hands_left_share" else f"{v[k]:.3g}"
-                             for k, _ in cols))
+            q.add_row(cid, *("-" if v.get(k) is None else format(v[k], fmt) for k, _, fmt in cols))
         console.print(q)
 
 
