@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import threading
 from functools import lru_cache
 from pathlib import Path
@@ -55,12 +56,16 @@ def warm_once(name_or_urdf: str) -> None:
     with the preload, a second run in one process) the thread finds it and ends at once."""
     with _WARMING_LOCK:
         if name_or_urdf not in _WARMING:
+            if not _WARMING:
+                # every caller of the step runner, not only `embodiswap run`: the zero-shot
+                # command's datasets, a notebook, a process that stops before its ik step
+                atexit.register(join_warm_ups)
             _WARMING[name_or_urdf] = warm_kinematics(name_or_urdf)
 
 
 def join_warm_ups() -> None:
-    """Wait for the warm-ups this process started (before it exits: a daemon thread still
-    importing torch at interpreter shutdown can crash it)."""
+    """Wait for the warm-ups this process started. A daemon thread still importing torch when the
+    interpreter finalises can crash it, so `warm_once` also registers this to run at exit."""
     with _WARMING_LOCK:
         threads = list(_WARMING.values())
     for thread in threads:

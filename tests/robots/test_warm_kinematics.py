@@ -36,3 +36,21 @@ def test_a_broken_robot_in_the_warm_up_is_left_to_the_step(tmp_path):
     thread = warm_kinematics(str(tmp_path / "missing.urdf"))
     thread.join(timeout=60)
     assert not thread.is_alive()  # no exception escaped the thread; the ik step will name the problem
+
+
+def test_a_process_that_exits_while_warming_waits_for_the_warm_up_and_exits_cleanly():
+    # a caller other than `embodiswap run` (which joins explicitly) that stops right away
+    import subprocess
+    import sys
+
+    code = (
+        "import atexit\n"
+        "from embodiswap.tasks import robot_io\n"
+        # registered first, so it runs after the join `warm_once` registers (atexit is LIFO)
+        "atexit.register(lambda: print('warming at exit:', robot_io._WARMING['ur10_2f85'].is_alive()))\n"
+        "robot_io.warm_once('ur10_2f85')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    assert "Fatal Python error" not in out.stderr
+    assert "warming at exit: False" in out.stdout
