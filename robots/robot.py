@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from embodiswap.robots.spec import GripperSpec, RobotSpec
-from embodiswap.robots.urdf import JointInfo, ResolvedURDF, URDFError, resolve_urdf
+from embodiswap.robots.urdf import JointInfo, ResolvedURDF, URDFError, kinematic_xml, resolve_urdf
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 # Continuous joints have no limits; sampling and IK use one turn each way.
@@ -196,8 +196,13 @@ class Robot:
             saved, core.on_error = core.on_error, lambda *a, **k: None
             try:
                 chain = pk.build_serial_chain_from_urdf(
-                    self.urdf.path.read_bytes(), end_link_name=self.tool_link, root_link_name=self.base_link
+                    kinematic_xml(self.urdf.path), end_link_name=self.tool_link, root_link_name=self.base_link
                 )
+            except Exception as e:  # noqa: BLE001 - its parser raises its own types; name the file
+                raise URDFError(self.urdf.source, f"pytorch-kinematics cannot read its links and joints ({type(e).__name__}: "
+                                f"{str(e).strip().splitlines()[0] if str(e).strip() else e!r})",
+                                "check the joints' <origin> and <axis> values are numbers; report the URDF as a bug "
+                                "if `embodiswap robots check` passes it otherwise") from e
             finally:
                 core.on_error = saved
             chain = chain.to(dtype=torch.float64)

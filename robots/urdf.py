@@ -297,6 +297,32 @@ def _indent(elem: ET.Element, level: int = 0) -> None:
         elem.tail = pad
 
 
+# What the kinematics reads of a joint; everything else (dynamics, safety controllers,
+# calibration) and every other element (transmissions, gazebo, visuals) it does not need.
+_KINEMATIC_JOINT_TAGS = ("parent", "child", "origin", "axis", "mimic")
+
+
+def kinematic_xml(path: str | os.PathLike) -> str:
+    """The links and joints of a URDF, nothing else: what a kinematics library needs.
+
+    pytorch-kinematics parses every element it knows (its copy of urdf_parser_py) and fails on
+    any it cannot read, such as a `<transmission>` whose `<mechanicalReduction>` is a leftover
+    name, or a visual it does not model, though none of them moves a joint. Links keep only
+    their name, joints their parent, child, origin, axis and mimic. Joint limits are left out
+    too: the robot sets the chain's limits from its own (`Robot.joint_limits`).
+    """
+    root = ET.fromstring(Path(path).read_text(encoding="utf-8"))
+    for child in list(root):
+        if child.tag not in ("link", "joint"):
+            root.remove(child)
+        else:
+            keep = _KINEMATIC_JOINT_TAGS if child.tag == "joint" else ()
+            for part in list(child):
+                if part.tag not in keep:
+                    child.remove(part)
+    return ET.tostring(root, encoding="unicode")
+
+
 def cache_dir() -> Path:
     """Folder for resolved URDF copies (EMBODISWAP_CACHE, else the system temp folder)."""
     base = os.environ.get("EMBODISWAP_CACHE") or os.path.join(tempfile.gettempdir(), "embodiswap")

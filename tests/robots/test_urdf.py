@@ -132,3 +132,37 @@ def test_mesh_scales_are_applied(fixtures):
     assert abs((c1 - c0 + 1) - 2 * (project([0.04, 0.04, 0])[0] - 320)) < 3
     # Seen from above its top face: from the far top edge down to the near bottom edge.
     assert abs((r1 - r0 + 1) - (project([0.04, 0, -0.02])[1] - project([-0.04, 0, 0.02])[1])) < 3
+
+
+def test_parts_the_kinematics_does_not_need_do_not_stop_the_chain(fixtures, tmp_path):
+    # a transmission whose reduction is a leftover name (as in pybullet_data's xarm6), a joint's
+    # <dynamics> with a non-number: yourdfpy reads past them, pytorch-kinematics' parser did not
+    text = (fixtures / "mini_arm.urdf").read_text()
+    extra = (
+        '<transmission name="t1"><type>transmission_interface/SimpleTransmission</type>'
+        '<joint name="j1"><hardwareInterface>PositionJointInterface</hardwareInterface></joint>'
+        '<actuator name="m1"><mechanicalReduction>reduction</mechanicalReduction></actuator></transmission>'
+        '<gazebo reference="hand"><material>Gazebo/Grey</material></gazebo>'
+    )
+    text = text.replace("</robot>", extra + "</robot>")
+    text = text.replace('<joint name="j2" type="revolute">', '<joint name="j2" type="revolute"><dynamics damping="d"/>', 1)
+    assert '<dynamics damping="d"/>' in text
+    (tmp_path / "mini_arm.urdf").write_text(text)
+    (tmp_path / "meshes").symlink_to(fixtures / "meshes")
+    robot, plain = load_robot(tmp_path / "mini_arm.urdf"), load_robot(fixtures / "mini_arm.urdf")
+    q = plain.sample_joints(16, np.random.default_rng(0))
+    np.testing.assert_allclose(robot.fk(q), plain.fk(q), atol=1e-12)
+
+
+def test_the_kinematic_copy_moves_the_tool_as_the_whole_urdf_does(robots):
+    # FK from the links-and-joints copy against pytorch-kinematics on the whole resolved file
+    import pytorch_kinematics as pk
+    import torch
+
+    for name in ("ur10_2f85", "panda"):
+        robot = load_robot(name)
+        whole = pk.build_serial_chain_from_urdf(robot.urdf.path.read_bytes(), end_link_name=robot.tool_link,
+                                                root_link_name=robot.base_link).to(dtype=torch.float64)
+        q = robot.sample_joints(32, np.random.default_rng(1))
+        expected = whole.forward_kinematics(torch.from_numpy(q)).get_matrix().numpy()
+        np.testing.assert_allclose(robot.fk(q), expected, atol=1e-12)
