@@ -809,6 +809,13 @@ class Clip:
         except ValueError as exc:
             raise DatasetError(f"clip {self.id!r} in {self.dataset.path} has bad attributes: {exc}") from None
 
+    @property
+    def acting_hand(self) -> str:
+        """The hand the robot replaces: the hands step's dominant hand where it has run (a video
+        source asked for `auto` stores "right" in `info.hand` until then), else the source's."""
+        attrs = self.attrs
+        return str(attrs.get("hands_dominant") or attrs.get("hand") or "right")
+
     def update_attrs(self, **kv: Any) -> None:
         """Merge ``kv`` into the clip's attributes; `ClipAttrs` fields are validated.
 

@@ -33,7 +33,7 @@ def read_track(ctx: StepContext) -> HandTrack:
         keypoints_3d=ctx.read("hands/keypoints_3d"),
         valid=valid,
         camera_pose=ctx.read("hands/camera_pose"),
-        hand=ctx.clip.attrs.get("hands_dominant", ctx.clip.info.hand),
+        hand=ctx.clip.acting_hand,
         confidence=ctx.read("hands/confidence") if ctx.clip.has_array("hands/confidence") else valid.astype(np.float32),
     )
 

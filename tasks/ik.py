@@ -61,7 +61,7 @@ def compute(ctx: StepContext) -> dict:
     placement_settings = robot.spec.placement
     if s.base is not None:
         placement_settings = placement_settings.model_copy(update={"T_world_base": s.base})
-    hand = ctx.clip.attrs.get("hands_dominant") or ctx.clip.info.hand
+    hand = ctx.clip.acting_hand
     image = image_inputs(ctx) if ctx.settings.placement.cover_actor else {}
     # the base goes to the acting hand's side, and the first frame starts from the arm pose the
     # placement chose (elbow out, away from the camera; with the image, over the human arm), not

@@ -22,7 +22,7 @@ def compute(ctx: StepContext) -> None:
 
     kp3 = ctx.read("hands/keypoints_3d").astype(np.float64)
     valid = ctx.read("hands/valid")
-    hand = ctx.clip.attrs.get("hands_dominant") or ctx.clip.info.hand
+    hand = ctx.clip.acting_hand
     robot = robot_for(ctx.settings.robot)
     res = rt.retarget_hand(kp3, hand, valid, aperture_range_m=robot.gripper.aperture_range_m,
                            smoothing=ctx.settings.retarget, fps=ctx.clip.info.fps)

@@ -59,7 +59,7 @@ def describe(dataset: Dataset) -> dict[str, Any]:
         entry: dict[str, Any] = {"id": clip.id}
         try:
             info = clip.info
-            entry.update(source=info.source, action=info.action, hand=info.hand, size=list(info.size), num_frames=info.num_frames)
+            entry.update(source=info.source, action=info.action, hand=clip.acting_hand, size=list(info.size), num_frames=info.num_frames)
             entry["robot_over_actor"] = _coverage(clip.attrs)
             entry["steps"] = {
                 name: {"status": m.status, "reason": m.reason, "seconds": round(m.seconds, 3)}

@@ -144,7 +144,7 @@ def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
     frames = {kind: clip.has_array(arr) for kind, arr in FRAME_ARRAYS.items()}
     return {
         "dataset": name, "clip": clip_id,
-        "action": attrs.get("action"), "hand": attrs.get("hand"), "fps": attrs.get("fps"),
+        "action": attrs.get("action"), "hand": clip.acting_hand, "fps": attrs.get("fps"),
         "size": attrs.get("size"), "num_frames": attrs.get("num_frames"), "source": attrs.get("source"),
         "quality": attrs.get("quality"), "steps": steps, "frames": frames,
         "recording": recording_path(clip.dataset.path, clip_id).is_file(),

@@ -125,7 +125,7 @@ def read_episode(ds: Dataset, clip_id: str, *, valid_only: bool = False) -> Epis
                    # frames without a gripper pose (no hand) hold NaN in labels/proprio: 0 here (label_valid is False)
                    state=np.nan_to_num(proprio[keep].reshape(len(keep), 16), nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32),
                    action_label=rel[keep], valid=valid[keep], source_index=keep.astype(np.int64),
-                   extra={"source": info.source, "hand": info.hand, "size": list(info.size), **info.extra})
+                   extra={"source": info.source, "hand": clip.acting_hand, "size": list(info.size), **info.extra})
 
 
 def common_fps(ds: Dataset, clip_ids: list[str]) -> int:

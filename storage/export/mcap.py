@@ -100,7 +100,8 @@ def write_clip(ds: Dataset, clip_id: str, path: Path, *, valid_only: bool = Fals
             if progress is not None:
                 progress.advance(1)
         writer.add_metadata("embodiswap", {"clip_id": clip_id, "action": ep.action, "fps": str(ep.fps), "camera_pose": pose_from,
-                                           "source": str(ep.extra.get("source", "")), "valid_only": str(valid_only)})
+                                           "source": str(ep.extra.get("source", "")), "hand": str(ep.extra.get("hand", "")),
+                                           "valid_only": str(valid_only)})
         writer.finish()
     return {"frames": ep.length, "messages": counts}
 

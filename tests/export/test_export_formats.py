@@ -166,6 +166,9 @@ def test_mcap_every_message_decodes(exports, epic_dataset):
                 elif decoded.child_frame_id == "gripper":
                     assert np.allclose([decoded.translation.x, decoded.translation.y, decoded.translation.z],
                                        proprio[t, :3, 3], atol=1e-6)
+        with open(root / f"{cid}.mcap", "rb") as fh:
+            meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}["embodiswap"]
+        assert meta["clip_id"] == cid and meta["hand"] == clip.acting_hand  # the hand the robot replaced
         n_valid = int(clip.read_array("labels/valid").sum())
         assert counts["/camera/source"] == counts["/camera/composite"] == counts["/camera/calibration"] == T
         posed = int(np.isfinite(proprio[:, 3, 3]).sum())

@@ -532,3 +532,14 @@ def test_create_while_another_process_creates_the_same_dataset(tmp_path, monkeyp
     monkeypatch.setattr(dataset_module, "_read_node", read_node_while_another_creates)
     ds = Dataset.create(path, attrs={"robot": "panda"})
     assert raced and ds.attrs["robot"] == "panda" and ds.clip_ids() == []
+
+
+def test_acting_hand_is_the_hands_steps_choice_once_it_ran(tmp_path):
+    # a video asked for `--hand auto` stores "right" as its source hand until the hands step chose
+    ds = Dataset.create(tmp_path / "d.zarr")
+    attrs = ClipAttrs(source="video:x.mp4", action="place", hand="right", fps=30.0, K=np.eye(3).tolist(),
+                      size=(W, H), num_frames=T, extra={"hand_requested": "auto"})
+    clip = ds.create_clip("c", attrs)
+    assert clip.acting_hand == "right"
+    clip.update_attrs(hands_dominant="left")
+    assert clip.acting_hand == "left" and clip.info.hand == "right"
