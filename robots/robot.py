@@ -29,6 +29,17 @@ def builtin_robots() -> dict[str, Path]:
     return {p.parent.name: p.parent for p in sorted(ASSETS.glob("*/robot.json"))}
 
 
+def builtin_spec_files(name: str) -> list[Path]:
+    """The files that define built-in robot `name` (its robot.json and URDF), [] for no such robot."""
+    folder = builtin_robots().get(name)
+    if folder is None:
+        return []
+    try:
+        return [folder / "robot.json", _builtin_spec(name)[1]]
+    except (ValueError, OSError):
+        return [folder / "robot.json"]
+
+
 def _builtin_spec(name: str) -> tuple[RobotSpec, Path]:
     folder = builtin_robots()[name]
     spec = RobotSpec.model_validate(json.loads((folder / "robot.json").read_text()))

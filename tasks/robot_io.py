@@ -19,9 +19,18 @@ def robot_for(name_or_urdf: str):
 
 
 def robot_identity(name_or_urdf: str) -> str:
-    """What a step's cache key records of the robot: the built-in name, or the URDF's bytes."""
+    """What a step's cache key records of the robot: a URDF's bytes, or a built-in robot's name
+    with the bytes of its robot.json (calibration: tool link, hand-to-tool transform, gripper
+    curve) and URDF, so a new calibration of a built-in robot recomputes its steps."""
     p = Path(name_or_urdf)
-    return f"urdf:{file_digest(p)}" if p.is_file() else f"builtin:{name_or_urdf}"
+    if p.is_file():
+        return f"urdf:{file_digest(p)}"
+    from embodiswap.robots.robot import builtin_spec_files
+
+    files = builtin_spec_files(name_or_urdf)
+    if not files:  # not a robot: the ik step's load names the problem
+        return f"builtin:{name_or_urdf}"
+    return f"builtin:{name_or_urdf}:" + ":".join(file_digest(f) for f in files)
 
 
 def warm_kinematics(name_or_urdf: str) -> threading.Thread:
