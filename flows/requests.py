@@ -43,7 +43,8 @@ class RunRequest(BaseModel):
     out: str
     """Path of the Zarr dataset to create or continue (e.g. data/kitchen.zarr)."""
     robot: str = "ur10_2f85"
-    """Built-in robot name (see `embodiswap robots list`) or a path to a URDF."""
+    """Built-in robot name (see `embodiswap robots list`), a path to a URDF, or a robot.json (a URDF with
+    its calibration, as in robots/assets/NAME/)."""
     source: Literal["synthetic", "video", "existing", "epic", "manifest"] = "synthetic"
     """Where clips come from: procedural synthetic demonstrations, a video file or image folder, EPIC-KITCHENS, a manifest, or the clips already in this dataset (existing)."""
     actions: list[str] = Field(default_factory=lambda: ["open", "close", "pour", "cut", "place"])

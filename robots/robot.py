@@ -29,29 +29,53 @@ def builtin_robots() -> dict[str, Path]:
     return {p.parent.name: p.parent for p in sorted(ASSETS.glob("*/robot.json"))}
 
 
-def builtin_spec_files(name: str) -> list[Path]:
-    """The files that define built-in robot `name` (its robot.json and URDF), [] for no such robot."""
-    folder = builtin_robots().get(name)
-    if folder is None:
+def is_spec_file(name_or_path: str | os.PathLike) -> bool:
+    """True for a robot spec file (`robot.json`, the format of a built-in robot's folder) given by path."""
+    p = Path(name_or_path)
+    return p.suffix.lower() == ".json" and p.is_file()
+
+
+def spec_files(name_or_path: str | os.PathLike) -> list[Path]:
+    """The files that define a built-in robot or a spec file's robot (the spec and its URDF), [] for
+    anything else (a URDF path, an unknown name)."""
+    key = str(name_or_path)
+    folder = builtin_robots().get(key)
+    spec_path = folder / "robot.json" if folder is not None else Path(key) if is_spec_file(key) else None
+    if spec_path is None:
         return []
     try:
-        return [folder / "robot.json", _builtin_spec(name)[1]]
+        return [spec_path, read_spec_file(spec_path)[1]]
     except (ValueError, OSError):
-        return [folder / "robot.json"]
+        return [spec_path]
 
 
-def _builtin_spec(name: str) -> tuple[RobotSpec, Path]:
-    folder = builtin_robots()[name]
-    spec = RobotSpec.model_validate(json.loads((folder / "robot.json").read_text()))
+def read_spec_file(path: str | os.PathLike) -> tuple[RobotSpec, Path]:
+    """A robot spec file and the URDF it names (relative to the file, or `pybullet_data:REL/PATH`).
+
+    Raises:
+        URDFError: not readable JSON, fields that are not a RobotSpec's, or no `urdf`.
+    """
+    path = Path(path)
+    try:
+        spec = RobotSpec.model_validate(json.loads(path.read_text()))
+    except (OSError, ValueError) as e:
+        problem = str(e).splitlines()[0] if isinstance(e, json.JSONDecodeError | OSError) else \
+            "; ".join(f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in e.errors()[:4])
+        raise URDFError(path, f"not a robot spec ({problem})",
+                        "give a JSON file with the fields of a built-in robot's robot.json (see robots/assets/*/robot.json)") from None
     if spec.urdf is None:
-        raise URDFError(folder / "robot.json", "built-in robot has no 'urdf' field", "add the URDF path to robot.json")
+        raise URDFError(path, "the robot spec has no 'urdf' field", "add the URDF path (relative to the spec file) to it")
     if spec.urdf.startswith("pybullet_data:"):
         import pybullet_data
 
         urdf = Path(pybullet_data.getDataPath()) / spec.urdf.split(":", 1)[1]
     else:
-        urdf = folder / spec.urdf
+        urdf = path.parent / spec.urdf
     return spec, urdf
+
+
+def _builtin_spec(name: str) -> tuple[RobotSpec, Path]:
+    return read_spec_file(builtin_robots()[name] / "robot.json")
 
 
 def _subtree_depth(urdf: ResolvedURDF, link: str, count_mimic: bool) -> int:
@@ -316,7 +340,8 @@ def load_robot(
     """Load a built-in robot by name or any URDF by path.
 
     Args:
-        name_or_urdf: a name from `builtin_robots()` or a URDF path.
+        name_or_urdf: a name from `builtin_robots()`, a robot spec file (`robot.json`: the URDF
+            and its calibration, as in a built-in robot's folder) or a URDF path.
         spec: settings. For a built-in robot, the fields set in `spec` override its own
             `robot.json` and the others are kept (so `RobotSpec(ik=IKSettings(...))` changes
             only the IK settings).
@@ -330,8 +355,8 @@ def load_robot(
         URDFError: the URDF cannot be used (the message names the file and the fix).
     """
     key = str(name_or_urdf)
-    if key in builtin_robots():
-        base_spec, urdf_path = _builtin_spec(key)
+    if key in builtin_robots() or is_spec_file(key):
+        base_spec, urdf_path = _builtin_spec(key) if key in builtin_robots() else read_spec_file(key)
         # Fields the caller set override the built-in spec; the rest (tool link, gripper curve,
         # hand-to-tool transform) stay as the robot folder defines them.
         spec = base_spec if spec is None else base_spec.model_copy(

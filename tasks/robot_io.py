@@ -19,18 +19,19 @@ def robot_for(name_or_urdf: str):
 
 
 def robot_identity(name_or_urdf: str) -> str:
-    """What a step's cache key records of the robot: a URDF's bytes, or a built-in robot's name
-    with the bytes of its robot.json (calibration: tool link, hand-to-tool transform, gripper
-    curve) and URDF, so a new calibration of a built-in robot recomputes its steps."""
+    """What a step's cache key records of the robot: a URDF's bytes, or a built-in robot's name (a
+    spec file's name) with the bytes of its robot.json (calibration: tool link, hand-to-tool
+    transform, gripper curve) and URDF, so a new calibration recomputes the robot's steps."""
+    from embodiswap.robots.robot import spec_files
+
+    files = spec_files(name_or_urdf)
+    if files:  # a built-in robot or a spec file: the spec and its URDF
+        kind = "spec" if Path(name_or_urdf).suffix.lower() == ".json" else "builtin"
+        return f"{kind}:{Path(name_or_urdf).name}:" + ":".join(file_digest(f) for f in files)
     p = Path(name_or_urdf)
     if p.is_file():
         return f"urdf:{file_digest(p)}"
-    from embodiswap.robots.robot import builtin_spec_files
-
-    files = builtin_spec_files(name_or_urdf)
-    if not files:  # not a robot: the ik step's load names the problem
-        return f"builtin:{name_or_urdf}"
-    return f"builtin:{name_or_urdf}:" + ":".join(file_digest(f) for f in files)
+    return f"builtin:{name_or_urdf}"  # not a robot: the ik step's load names the problem
 
 
 def warm_kinematics(name_or_urdf: str) -> threading.Thread:

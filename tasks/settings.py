@@ -93,7 +93,7 @@ class PipelineSettings(_Settings):
     """Everything that decides the pipeline's outputs, step by step (`pipeline` only how they are made)."""
 
     robot: str = "ur10_2f85"
-    """Built-in robot name or a path to a URDF."""
+    """Built-in robot name, a path to a URDF, or a robot.json (a URDF with its calibration)."""
     segment: BackendChoice = BackendChoice(name="annotations")
     """Body segmentation backend."""
     hands: BackendChoice = BackendChoice(name="annotations")

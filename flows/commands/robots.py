@@ -13,7 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     sub.add_parser("list", help="list the built-in robots").add_argument("--json", action="store_true", help="print JSON")
     check = sub.add_parser("check", help="load a robot, solve IK on random reachable poses, render a preview")
-    check.add_argument("robot", metavar="URDF_OR_NAME", help="a built-in robot name or a URDF path")
+    check.add_argument("robot", metavar="URDF_OR_NAME", help="a built-in robot name, a URDF path or a robot.json (URDF and calibration)")
     check.add_argument("--tool-link", default=None, help="the link IK drives (default: end of the longest movable chain)")
     check.add_argument("--package-path", action="append", default=[], metavar="DIR",
                        help="folder to search for package://NAME/ meshes (repeatable)")

@@ -166,3 +166,30 @@ def test_the_kinematic_copy_moves_the_tool_as_the_whole_urdf_does(robots):
         q = robot.sample_joints(32, np.random.default_rng(1))
         expected = whole.forward_kinematics(torch.from_numpy(q)).get_matrix().numpy()
         np.testing.assert_allclose(robot.fk(q), expected, atol=1e-12)
+
+
+def test_a_robot_spec_file_brings_a_urdf_with_its_calibration(fixtures, tmp_path):
+    import json
+
+    (tmp_path / "arm").mkdir()
+    (tmp_path / "arm" / "mini_arm.urdf").write_text((fixtures / "mini_arm.urdf").read_text())
+    (tmp_path / "arm" / "meshes").symlink_to(fixtures / "meshes")
+    T = [[0, 1, 0, 0], [0, 0, 1, -0.02], [1, 0, 0, 0.1], [0, 0, 0, 1]]
+    spec = tmp_path / "arm" / "robot.json"
+    spec.write_text(json.dumps({"urdf": "mini_arm.urdf", "tool_link": "hand", "T_tool_hand": T}))  # relative to the spec
+    robot = load_robot(spec)
+    assert robot.tool_link == "hand" and robot.joint_names == load_robot(fixtures / "mini_arm.urdf").joint_names
+    np.testing.assert_allclose(robot.T_tool_hand, T)
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("{not json", "not a robot spec"),
+    ('{"urdf": "mini_arm.urdf", "T_tool_hand": 3}', "T_tool_hand"),
+    ('{"tool_link": "hand"}', "no 'urdf' field"),
+])
+def test_a_bad_robot_spec_file_names_the_problem(tmp_path, text, problem):
+    spec = tmp_path / "robot.json"
+    spec.write_text(text)
+    with pytest.raises(URDFError) as e:
+        load_robot(spec)
+    assert str(spec) in str(e.value) and problem in str(e.value) and "fix:" in str(e.value)

@@ -28,3 +28,14 @@ def test_a_urdf_path_is_known_by_its_name_and_bytes(tmp_path):
     assert robot_identity(str(a)) == robot_identity(str(b))
     b.write_text("<robot name='y'/>")
     assert robot_identity(str(a)) != robot_identity(str(b))
+
+
+def test_a_spec_file_is_known_by_its_calibration_and_its_urdf(tmp_path):
+    (tmp_path / "arm.urdf").write_text("<robot name='x'/>")
+    spec = tmp_path / "robot.json"
+    spec.write_text(json.dumps({"urdf": "arm.urdf"}))
+    before = robot_identity(str(spec))
+    spec.write_text(json.dumps({"urdf": "arm.urdf", "tool_link": "b"}))
+    after = robot_identity(str(spec))
+    (tmp_path / "arm.urdf").write_text("<robot name='y'/>")
+    assert len({before, after, robot_identity(str(spec))}) == 3
