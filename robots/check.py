@@ -39,6 +39,7 @@ class CheckReport:
     render_size: tuple[int, int]
     render_ms: float
     robot_pixels: int
+    warnings: list[str]
 
     def as_dict(self) -> dict:
         """Plain dict for JSON output."""
@@ -70,6 +71,19 @@ def preview_pose(robot: Robot, seed: int = 0) -> np.ndarray:
         frames = robot.chain.forward_kinematics(torch.from_numpy(q), end_only=False)
     z = np.mean([m.get_matrix().numpy()[:, 2, 3] for m in frames.values()], axis=0)
     return q[int(np.argmax(z))]
+
+
+def robot_warnings(robot: Robot) -> list[str]:
+    """What this robot cannot do that a run would otherwise show only as failed frames."""
+    out = []
+    if robot.dof < 6:
+        out.append(f"{robot.dof} arm joints between {robot.base_link!r} and {robot.tool_link!r}: with fewer than 6 the tool "
+                   "cannot take every position and orientation, so hand poses it cannot match fail IK "
+                   "(the random poses above are the arm's own, always reachable)")
+    if not robot.gripper_joints:
+        out.append("no gripper joints below the tool link: the gripper is drawn closed in every frame "
+                   "(pass --tool-link if the arm ends higher up)")
+    return out
 
 
 def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, int] = (640, 480),
@@ -108,6 +122,7 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
         note = status.note
     preview = np.where(mask[..., None], rgb, np.uint8(200)).astype(np.uint8)
     report = CheckReport(
+        warnings=robot_warnings(robot),
         robot=robot.name, urdf=str(robot.urdf.source), dof=robot.dof, joints=robot.joint_names, tool_link=robot.tool_link,
         gripper_joints=list(robot.gripper_joints), aperture_range_m=tuple(round(v, 5) for v in robot.gripper.aperture_range_m),
         ik_poses=poses, ik_success_rate=float(ok.mean()),

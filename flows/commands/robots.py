@@ -96,6 +96,8 @@ def _check(args) -> int:
     t.add_row("render", f"{d['render_ms']:.1f} ms at {d['render_size'][0]}x{d['render_size'][1]} ({d['renderer']})")
     t.add_row("renderer note", d["render_note"])
     t.add_row("preview", d["preview"])
+    for w in d["warnings"]:
+        t.add_row("[yellow]warning[/yellow]", w)
     Console().print(t)
     return 0
 

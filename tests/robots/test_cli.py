@@ -41,3 +41,18 @@ def test_check_the_shared_ur10e_urdf(capsys, shared_data, tmp_path):
     assert out["dof"] == 6 and out["ik_poses"] == 200
     assert out["ik_success_rate"] >= 0.99
     assert out["gripper_joints"] == ["finger_joint"]
+
+
+def test_check_warns_of_an_arm_with_fewer_than_six_joints(capsys, fixtures, tmp_path):
+    code = main(["robots", "check", str(fixtures / "sphere_arm.urdf"), "--poses", "10", "--json", "--renderer", "tiny",
+                 "--preview", str(tmp_path / "p.png")])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["dof"] < 6 and any("fewer than 6" in w for w in out["warnings"])
+    assert any("no gripper joints" in w for w in out["warnings"])
+
+
+def test_check_of_a_six_joint_arm_with_a_gripper_warns_of_nothing(capsys, fixtures, tmp_path):
+    assert main(["robots", "check", str(fixtures / "mini_arm.urdf"), "--poses", "10", "--json", "--renderer", "tiny",
+                 "--preview", str(tmp_path / "p.png")]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == []
