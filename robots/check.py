@@ -81,7 +81,7 @@ def robot_warnings(robot: Robot) -> list[str]:
                    "cannot take every position and orientation, so hand poses it cannot match fail IK "
                    "(the random poses above are the arm's own, always reachable)")
     if not robot.gripper_joints:
-        out.append("no gripper joints below the tool link: the gripper is drawn closed in every frame "
+        out.append("no gripper joints below the tool link: nothing opens or closes in the composites "
                    "(pass --tool-link if the arm ends higher up)")
     return out
 
