@@ -167,6 +167,9 @@ def request_from_payload(payload: dict[str, Any], root: DataRoot) -> RunRequest:
         robot = data.get("robot")
         if robot and str(robot) not in _builtin_robots():
             data["robot"] = str(root.resolve(str(robot), must_exist=True, what="robot URDF"))
+            for what, value in _robot_paths(data["robot"]).items():
+                if not root.inside(Path(value)):
+                    raise FormError(f"{what} {value} is outside the data root {root.root}")
         if "only_failed" in data and not isinstance(data["only_failed"], bool):
             raise FormError("only_failed: must be true or false")
         req = RunRequest.model_validate(data)
@@ -206,11 +209,27 @@ def resume_request(root: DataRoot, name: str, *, only_failed: bool) -> tuple[Run
     return req, (settings if isinstance(settings, dict) else None)
 
 
+def _robot_paths(robot: str) -> dict[str, str]:
+    """The files a robot that is not built in reads: its URDF, or a robot.json and the URDF it names."""
+    from embodiswap.robots.robot import is_spec_file, read_spec_file
+    from embodiswap.robots.urdf import URDFError
+
+    paths = {"robot": robot}
+    if is_spec_file(robot):
+        try:
+            spec, urdf = read_spec_file(robot)
+        except URDFError as exc:
+            raise FormError(str(exc)) from None
+        if not str(spec.urdf).startswith("pybullet_data:"):
+            paths["robot spec's URDF"] = str(urdf)
+    return paths
+
+
 def check_paths(req: RunRequest, root: DataRoot) -> None:
     """Raise `FormError` unless every path the request reads or writes lies inside the root."""
     paths = {"out": req.out, **{f: getattr(req, f) for f in PATH_FIELDS}}
     if req.robot not in _builtin_robots():
-        paths["robot"] = req.robot
+        paths |= _robot_paths(req.robot)
     for what, value in paths.items():
         if value and not root.inside(Path(value)):
             raise FormError(f"{what} {value} is outside the data root {root.root}")

@@ -167,6 +167,20 @@ def test_form_validation_uses_the_cli_model(data_root, outside):
         assert needle in str(info.value), (what, str(info.value))
 
 
+def test_a_robot_spec_in_the_root_may_not_name_a_urdf_outside_it(data_root, tmp_path):
+    import json
+
+    root = DataRoot(data_root)
+    (tmp_path / "elsewhere.urdf").write_text("<robot name='x'/>")
+    (data_root / "robot.json").write_text(json.dumps({"urdf": str(tmp_path / "elsewhere.urdf")}))
+    with pytest.raises(FormError) as info:
+        request_from_payload({"out": "n", "robot": "robot.json"}, root)
+    assert "robot spec's URDF" in str(info.value) and "outside the data root" in str(info.value)
+    (data_root / "arm.urdf").write_text("<robot name='x'/>")
+    (data_root / "robot.json").write_text(json.dumps({"urdf": "arm.urdf"}))  # beside it: fine
+    assert request_from_payload({"out": "n", "robot": "robot.json"}, root).robot == str((data_root / "robot.json").resolve())
+
+
 def test_form_errors_are_shown_on_the_page(client):
     r = client.post("/new", data={"out": "fresh", "size": "160by120", "actions": ["open"]})
     assert r.status_code == 400
