@@ -59,8 +59,9 @@ def read_spec_file(path: str | os.PathLike) -> tuple[RobotSpec, Path]:
     try:
         spec = RobotSpec.model_validate(json.loads(path.read_text()))
     except (OSError, ValueError) as e:
-        problem = str(e).splitlines()[0] if isinstance(e, json.JSONDecodeError | OSError) else \
-            "; ".join(f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in e.errors()[:4])
+        errors = getattr(e, "errors", None)  # pydantic's: one line per field
+        problem = "; ".join(f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in errors()[:4]) if callable(errors) \
+            else (str(e).splitlines() or [type(e).__name__])[0]
         raise URDFError(path, f"not a robot spec ({problem})",
                         "give a JSON file with the fields of a built-in robot's robot.json (see robots/assets/*/robot.json)") from None
     if spec.urdf is None:
