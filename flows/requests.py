@@ -6,6 +6,7 @@ becomes the list of clips to process and the `PipelineSettings` of the run.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Literal
 
@@ -23,6 +24,9 @@ DEFAULT_BACKENDS: dict[str, dict[str, str]] = {
 }
 
 DEFAULT_BACKENDS["epic"] = DEFAULT_BACKENDS["manifest"] = DEFAULT_BACKENDS["video"]  # real video, by another door
+
+INPUT_PATH_FIELDS = ("video", "intrinsics", "epic_root", "annotations", "verb_classes", "video_info", "manifest")
+"""The request's fields that name files or folders it reads."""
 
 
 def parse_size(text: str | None) -> tuple[int, int] | None:
@@ -128,6 +132,26 @@ class RunRequest(BaseModel):
             if why:
                 raise ValueError(why)
         return data
+
+    @model_validator(mode="before")
+    @classmethod
+    def _absolute_paths(cls, data: Any) -> Any:
+        """Input paths as absolute paths, so the request recorded in the dataset replays from any
+        folder (a later run with only --out takes them from there). A robot is a path only when
+        it is not a built-in name and the file exists (else its check names the problem)."""
+        if not isinstance(data, dict):
+            return data
+        out = dict(data)
+        for key in INPUT_PATH_FIELDS:
+            if out.get(key):
+                out[key] = os.path.abspath(os.path.expanduser(str(out[key])))
+        robot = out.get("robot")
+        if robot:
+            from embodiswap.robots.robot import builtin_robots
+
+            if str(robot) not in builtin_robots() and os.path.exists(os.path.expanduser(str(robot))):
+                out["robot"] = os.path.abspath(os.path.expanduser(str(robot)))
+        return out
 
     @field_validator("actions")
     @classmethod

@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from embodiswap.flows.cli_models import add_model_arguments, model_from_args
+from embodiswap.flows.cli_models import add_model_arguments
 from embodiswap.flows.requests import RunRequest
 
 
@@ -276,6 +276,62 @@ def repair_damaged(out: Path, entries: list[dict], *, say=None) -> dict[str, lis
 REPLAYABLE = {"out", "runner", "workers", "dask_address"}
 """Options that may come with a bare `--repair`; anything else means the user gave the request."""
 
+NOT_INHERITED = {"out", "runner", "workers", "dask_address", "only_failed"}
+"""Request fields about this execution, not about the dataset: never taken from the recorded request."""
+
+
+def recorded_step_settings(out: str) -> dict:
+    """The step settings of the dataset's last run (its ``pipeline`` attribute: what its `--set`
+    made them) without the robot and the backends, which come from the request; {} when there is
+    none or it no longer validates (settings renamed since)."""
+    from embodiswap.storage.dataset import Dataset, DatasetError
+    from embodiswap.tasks.settings import BACKEND_STEPS, PipelineSettings
+
+    try:
+        recorded = Dataset.open(out, "r").attrs.get("pipeline")
+        if not isinstance(recorded, dict):
+            return {}
+        PipelineSettings.model_validate(recorded)
+    except (DatasetError, ValueError):
+        return {}
+    return {k: v for k, v in recorded.items() if k != "robot" and k not in BACKEND_STEPS}
+
+
+def inherited_request(given: dict) -> tuple[dict, list[str]]:
+    """The request of a run on a dataset that exists: the options not given come from the request it
+    was made with (its ``request`` attribute), not from the defaults, so running again with only
+    --out (or with a new --set) continues the same dataset (its clips, robot and backends) instead
+    of adding default synthetic clips or recomputing with the default robot.
+
+    - no --source given: the whole recorded request, the given options on top;
+    - --source existing, or the recorded source again: its robot and backends where not given;
+    - another source (new clips of another kind): its robot where not given.
+
+    Returns:
+        (the request's fields, the names taken from the recorded request).
+    """
+    stored = stored_request(given["out"], {})
+    if not stored:
+        return given, []
+    same_kind = given.get("source") in (None, "existing", stored.get("source"))
+    if "source" not in given:
+        keys = [k for k in stored if k not in NOT_INHERITED]
+    else:
+        keys = ["robot", "backend"] if same_kind else ["robot"]
+    taken = [k for k in keys if k not in given and k in RunRequest.model_fields]
+    fields = {**given, **{k: stored[k] for k in taken}}
+    if "backend" in keys:
+        # the backends the clips were made with (the recorded source's defaults and its --backend:
+        # an `existing` run's own defaults are the synthetic ground truth), the given ones on top
+        try:
+            made_with = RunRequest.model_validate({k: v for k, v in stored.items() if k not in NOT_INHERITED} | {"out": given["out"]})
+            fields["backend"] = [f"{k}={v}" for k, v in made_with.backend_choices().items()] + list(given.get("backend", []))
+        except ValueError:
+            pass
+        if "backend" not in taken:
+            taken.append("backend")
+    return fields, taken
+
 
 def stored_request(out: str, given: dict) -> dict | None:
     """The request a dataset was made with (its ``request`` attribute), with ``given`` on top, or None."""
@@ -340,8 +396,19 @@ def run(args: argparse.Namespace) -> int:
             replay = replay or {**given, "source": "existing"}
             print(f"embodiswap run --repair: replaying the request {args.out} was made with "
                   f"(source {replay.get('source')})", file=sys.stderr)
-        req = RunRequest.model_validate(replay) if replay else model_from_args(RunRequest, args)
+        if replay:
+            req = RunRequest.model_validate(replay)
+        else:
+            fields, taken = inherited_request(given)
+            req = RunRequest.model_validate(fields)
+            if taken:
+                shown = ", ".join(f"{k} {getattr(req, k)!r}" for k in taken if k in ("source", "robot", "video", "backend")
+                                  and getattr(req, k) not in (None, []))
+                print(f"embodiswap run: continuing {args.out} with the request it was made with"
+                      f"{' (' + shown + ')' if shown else ''}; the options given replace its own", file=sys.stderr)
         overrides = parse_overrides(args.set)
+        if not replay and "backend" in taken:  # continuing the same clips: their step settings too
+            overrides = _merge(recorded_step_settings(args.out), overrides)
     except Exception as exc:  # pydantic's message names the field and the problem
         print(f"embodiswap run: {exc}", file=sys.stderr)
         return 2

@@ -96,6 +96,21 @@ def test_second_run_recomputes_nothing(finished):
     assert again["steps_cached"] == 2 * len(STEP_NAMES)
 
 
+def test_a_run_with_only_out_continues_the_dataset_as_it_was_made(finished, tmp_path):
+    """Options not given come from the dataset's recorded request, not from the defaults (which
+    would add the five default synthetic actions, or run `existing` clips with other backends)."""
+    out, first = finished
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(out, copy)
+    for extra in ([], ["--source", "existing"]):
+        proc = subprocess.run([EXE, "run", "--out", str(copy), *extra, "--json"], capture_output=True, text=True, timeout=900)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert "continuing" in proc.stderr and "the request it was made with" in proc.stderr
+        summary = json.loads(proc.stdout[proc.stdout.index("{"):])
+        assert sorted(summary["clips"]) == sorted(first["clips"])  # the same clips, no new default ones
+        assert summary["steps_ran"] == 0 and summary["steps_cached"] == 2 * len(STEP_NAMES)
+
+
 def test_changing_one_setting_recomputes_only_its_dependents(finished, tmp_path):
     out, _ = finished
     copy = tmp_path / "copy.zarr"

@@ -53,3 +53,14 @@ def test_a_video_clip_keeps_its_frames_spec(shared_data, options, spec, n):
         pytest.skip(f"{video} is not here")
     (entry,) = video_clips(RunRequest(out="d.zarr", source="video", video=str(video), fov_deg=70.0, **options))
     assert entry["source"]["frames"] == spec and entry["attrs"]["num_frames"] == n
+
+
+def test_input_paths_are_recorded_absolute(tmp_path, monkeypatch):
+    """So a later run with only --out replays the request from any folder."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "arm.urdf").write_text("<robot name='x'/>")
+    req = RunRequest(out="d.zarr", source="video", video="clips/v.mp4", intrinsics="k.json", robot="arm.urdf")
+    assert req.video == str(tmp_path / "clips" / "v.mp4") and req.intrinsics == str(tmp_path / "k.json")
+    assert req.robot == str(tmp_path / "arm.urdf")
+    assert RunRequest(out="d.zarr", robot="panda").robot == "panda"  # a built-in name stays a name
+    assert RunRequest(out="d.zarr", robot="missing.urdf").robot == "missing.urdf"  # its check names the problem
