@@ -217,7 +217,8 @@ def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
             clips[cid] = {"state": "failed", "action": None, "failed_step": "ingest", "reason": str(exc)[:300],
                           "steps": {s: {"status": "failed" if s == "ingest" else "pending", "seconds": 0.0, "reason": ""}
                                     for s in STEP_NAMES},
-                          "hand_detection_rate": None, "quality": None}
+                          "hand_detection_rate": None, "ik_valid_fraction": None, "labels_valid_fraction": None,
+                          "quality": None}
             continue
         steps = {}
         failed = None
@@ -235,6 +236,9 @@ def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
             "state": state, "action": attrs.get("action"), "steps": steps,
             "failed_step": failed[0] if failed else None, "reason": failed[1] if failed else "",
             "hand_detection_rate": attrs.get("hands_detection_rate"),
+            # of all frames, as the hands' rate: the robot drawn (IK valid), a label written
+            "ik_valid_fraction": attrs.get("ik_valid_fraction"),
+            "labels_valid_fraction": attrs.get("labels_valid_fraction"),
             "quality": attrs.get("quality"),
         }
     return {"dataset": str(ds.path), "clips": clips, "clip_states": states, "per_step": per_step}

@@ -344,6 +344,15 @@ def stored_request(out: str, given: dict) -> dict | None:
     return {**RunRequest.upgraded(stored), **given} if isinstance(stored, dict) else None
 
 
+def reach_note(clip: dict) -> str:
+    """A done clip whose robot reaches under half of the frames with a hand: say so (else "")."""
+    hands, ik = clip.get("hand_detection_rate"), clip.get("ik_valid_fraction")
+    if clip.get("state") != "done" or not hands or ik is None or ik >= 0.5 * hands:
+        return ""
+    return (f"the robot reaches {ik / hands:.0%} of the frames with a hand: the rest are out of its reach "
+            "(ik/reason says why per frame; an arm with a longer reach gets more)")
+
+
 def print_summary(summary: dict) -> None:
     """Two small tables: steps (how many clips are done, failed, pending, and their time) and clips."""
     from rich.console import Console
@@ -360,13 +369,13 @@ def print_summary(summary: dict) -> None:
         steps.add_row(step, str(counts["done"]), f"[red]{counts['failed']}[/]" if counts["failed"] else "0",
                       str(counts["pending"]), f"{secs:.1f}")
     clips = Table(title="clips", title_justify="left")
-    for col in ("clip", "action", "state", "hands found", "why"):
+    for col in ("clip", "action", "state", "hands found", "robot drawn", "labelled", "why"):
         clips.add_column(col)
     for cid, c in summary["clips"].items():
-        rate = c.get("hand_detection_rate")
-        why = f"{c['failed_step']}: {c['reason']}" if c["state"] == "failed" else ""
+        rates = ["" if c.get(k) is None else f"{c[k]:.0%}" for k in ("hand_detection_rate", "ik_valid_fraction", "labels_valid_fraction")]
+        why = f"{c['failed_step']}: {c['reason']}" if c["state"] == "failed" else reach_note(c)
         color = {"done": "green", "failed": "red"}.get(c["state"], "yellow")
-        clips.add_row(cid, c["action"] or "", f"[{color}]{c['state']}[/]", "" if rate is None else f"{rate:.0%}", why)
+        clips.add_row(cid, c["action"] or "", f"[{color}]{c['state']}[/]", *rates, why)
     console.print(steps)
     console.print(clips)
     st = summary["clip_states"]

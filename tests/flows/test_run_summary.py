@@ -1,0 +1,24 @@
+"""The run's clip table: how much of each clip has a hand, a robot drawn and a label."""
+
+from embodiswap.flows.commands.run import print_summary, reach_note
+
+
+def _summary(**clip):
+    base = {"state": "done", "action": "place", "failed_step": None, "reason": "", "quality": None,
+            "steps": {"ik": {"status": "done", "seconds": 1.0, "reason": ""}}}
+    return {"dataset": "d.zarr", "clips": {"c": {**base, **clip}}, "clip_states": {"done": 1, "failed": 0, "partial": 0},
+            "per_step": {"ik": {"done": 1, "failed": 0, "pending": 0}}, "steps_ran": 1, "steps_cached": 0}
+
+
+def test_a_clip_whose_robot_reaches_few_hand_frames_says_so(capsys):
+    s = _summary(hand_detection_rate=0.48, ik_valid_fraction=0.02, labels_valid_fraction=0.0)
+    assert "reaches 4% of the frames with a hand" in reach_note(s["clips"]["c"])
+    print_summary(s)
+    out = capsys.readouterr().out
+    assert "robot drawn" in out and "labelled" in out and "48%" in out and "reaches" in out
+
+
+def test_a_clip_the_robot_follows_has_no_note():
+    assert reach_note(_summary(hand_detection_rate=0.8, ik_valid_fraction=0.79)["clips"]["c"]) == ""
+    assert reach_note(_summary(hand_detection_rate=0.0, ik_valid_fraction=0.0)["clips"]["c"]) == ""  # no hand: nothing to reach
+    assert reach_note(_summary(state="failed", hand_detection_rate=0.5, ik_valid_fraction=0.0)["clips"]["c"]) == ""
