@@ -61,6 +61,7 @@ def describe(dataset: Dataset) -> dict[str, Any]:
             info = clip.info
             entry.update(source=info.source, action=info.action, hand=clip.acting_hand, size=list(info.size), num_frames=info.num_frames)
             entry["robot_over_actor"] = _coverage(clip.attrs)
+            entry["yield"] = _yield(clip.attrs)
             entry["steps"] = {
                 name: {"status": m.status, "reason": m.reason, "seconds": round(m.seconds, 3)}
                 for name, m in sorted(clip.steps().items())
@@ -95,6 +96,15 @@ def _coverage(attrs: dict[str, Any]) -> dict[str, Any] | None:
         return None
     return {"coverage": q["robot_actor_coverage"], "area_ratio": q.get("robot_actor_area_ratio"),
             "frames": q.get("coverage_frames", 0), "hands_left": q.get("hands_left_share")}
+
+
+def _yield(attrs: dict[str, Any]) -> dict[str, Any] | None:
+    """Shares of the clip's frames with a hand found, the robot drawn (IK valid) and a label, or None
+    before the hands step ran."""
+    if attrs.get("hands_detection_rate") is None:
+        return None
+    return {"hands": attrs.get("hands_detection_rate"), "robot": attrs.get("ik_valid_fraction"),
+            "labels": attrs.get("labels_valid_fraction")}
 
 
 def _pipeline_order(names: set[str]) -> list[str]:
@@ -146,6 +156,14 @@ def _print_tables(report: dict[str, Any]) -> None:
         w, h = clip["size"]
         table.add_row(clip["id"], clip["action"], clip["hand"], f"{w}x{h}", str(clip["num_frames"]), *cells)
     console.print(table)
+    yields = [(c["id"], c["yield"]) for c in report["clips"] if c.get("yield")]
+    if yields:
+        table = Table(title="frames with a hand found, the robot drawn (IK valid) and a label (share of the clip's frames)")
+        for column in ("clip", "hand found", "robot drawn", "labelled"):
+            table.add_column(column, justify="left" if column == "clip" else "right")
+        for cid, y in yields:
+            table.add_row(cid, *("-" if y[k] is None else f"{y[k]:.0%}" for k in ("hands", "robot", "labels")))
+        console.print(table)
     covered = [(c["id"], c["robot_over_actor"]) for c in report["clips"] if c.get("robot_over_actor")]
     if covered:
         cover = Table(title="robot over the human arm (quality step; median over IK-valid frames), and valid "
