@@ -56,6 +56,8 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 MAX_CLIP_RAW_BYTES = 64 * 2**30
+LARGE_FRAME_PX = 1280
+"""A video wider or taller than this, with no --size, gets a note: the run will be slow."""
 """The steps stream a clip in chunks of frames (`pipeline.chunk_frames`), so memory no longer
 bounds its length; more than 64 GiB of raw RGB (about 10,000 frames at 1080p) is refused as a
 likely mistake in --frames or --size (the dataset would take hours and tens of GB of disk)."""
@@ -192,6 +194,13 @@ def prepare(req: RunRequest, overrides: dict | None = None):
     entries = clip_entries(req)
     for e in entries:
         a = e.get("attrs")
+        if a and req.size is None and max(a["size"]) > LARGE_FRAME_PX and req.source in ("video", "epic", "manifest"):
+            W, H = a["size"]
+            w, h = round(W * 960 / max(W, H) / 2) * 2, round(H * 960 / max(W, H) / 2) * 2
+            print(f"embodiswap run: clip {e['clip_id']} is processed at its own {W}x{H} ({W * H / (w * h):.0f}x the pixels of "
+                  f"{w}x{h}): the steps that work on every pixel (inpaint, render, blend, storage) take longer in "
+                  f"proportion. --size {w}x{h} is enough for the CPU backends (the hand detector looks at 960 px at most)",
+                  file=sys.stderr)
         if a:
             raw = int(a["num_frames"]) * int(a["size"][0]) * int(a["size"][1]) * 3
             if raw > MAX_CLIP_RAW_BYTES:

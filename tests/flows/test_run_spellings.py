@@ -64,3 +64,17 @@ def test_input_paths_are_recorded_absolute(tmp_path, monkeypatch):
     assert req.robot == str(tmp_path / "arm.urdf")
     assert RunRequest(out="d.zarr", robot="panda").robot == "panda"  # a built-in name stays a name
     assert RunRequest(out="d.zarr", robot="missing.urdf").robot == "missing.urdf"  # its check names the problem
+
+
+def test_a_large_video_without_size_gets_a_note(shared_data, tmp_path, capsys):
+    from embodiswap.flows.commands.run import prepare
+
+    video = shared_data / "video" / "hawor_kitchen_plate.mp4"  # 1920x1080
+    intrinsics = shared_data / "camera" / "hd1080_intrinsics.json"
+    prepare(RunRequest(out=str(tmp_path / "a.zarr"), source="video", video=str(video), intrinsics=str(intrinsics), frames=1))
+    err = capsys.readouterr().err
+    assert "1920x1080" in err and "--size 960x540" in err
+    prepare(RunRequest(out=str(tmp_path / "b.zarr"), source="video", video=str(video), intrinsics=str(intrinsics), frames=1,
+                       size="640x360"))
+    assert "--size" not in capsys.readouterr().err
+    assert not (tmp_path / "a.zarr").exists()  # prepare writes nothing
