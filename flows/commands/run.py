@@ -353,13 +353,20 @@ def stored_request(out: str, given: dict) -> dict | None:
     return {**RunRequest.upgraded(stored), **given} if isinstance(stored, dict) else None
 
 
-def reach_note(clip: dict) -> str:
-    """A done clip whose robot reaches under half of the frames with a hand: say so (else "")."""
-    hands, ik = clip.get("hand_detection_rate"), clip.get("ik_valid_fraction")
-    if clip.get("state") != "done" or not hands or ik is None or ik >= 0.5 * hands:
+def yield_note(clip: dict) -> str:
+    """Why a done clip has few robot frames or no label, where the numbers tell (else "")."""
+    hands, ik, labels = clip.get("hand_detection_rate"), clip.get("ik_valid_fraction"), clip.get("labels_valid_fraction")
+    if clip.get("state") != "done" or not hands or ik is None:
         return ""
-    return (f"the robot reaches {ik / hands:.0%} of the frames with a hand: the rest are out of its reach "
-            "(ik/reason says why per frame; an arm with a longer reach gets more)")
+    if ik < 0.5 * hands:
+        return (f"the robot reaches {ik / hands:.0%} of the frames with a hand: the rest are out of its reach "
+                "(ik/reason says why per frame; an arm with a longer reach gets more)")
+    k, n = clip.get("labels_lookahead_frames"), clip.get("num_frames")
+    if labels == 0 and k and n and n <= k:
+        action = clip.get("action") or "ACTION"
+        return (f"no label: the clip's {n} frames are not more than its look-ahead ({k} frames); a longer clip, or "
+                f"--set labels.lookahead_s.{action}=SECONDS")
+    return ""
 
 
 def print_summary(summary: dict) -> None:
@@ -382,7 +389,7 @@ def print_summary(summary: dict) -> None:
         clips.add_column(col)
     for cid, c in summary["clips"].items():
         rates = ["" if c.get(k) is None else f"{c[k]:.0%}" for k in ("hand_detection_rate", "ik_valid_fraction", "labels_valid_fraction")]
-        why = f"{c['failed_step']}: {c['reason']}" if c["state"] == "failed" else reach_note(c)
+        why = f"{c['failed_step']}: {c['reason']}" if c["state"] == "failed" else yield_note(c)
         color = {"done": "green", "failed": "red"}.get(c["state"], "yellow")
         clips.add_row(cid, c["action"] or "", f"[{color}]{c['state']}[/]", *rates, why)
     console.print(steps)

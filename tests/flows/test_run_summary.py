@@ -1,6 +1,6 @@
 """The run's clip table: how much of each clip has a hand, a robot drawn and a label."""
 
-from embodiswap.flows.commands.run import print_summary, reach_note
+from embodiswap.flows.commands.run import print_summary, yield_note
 
 
 def _summary(**clip):
@@ -12,13 +12,21 @@ def _summary(**clip):
 
 def test_a_clip_whose_robot_reaches_few_hand_frames_says_so(capsys):
     s = _summary(hand_detection_rate=0.48, ik_valid_fraction=0.02, labels_valid_fraction=0.0)
-    assert "reaches 4% of the frames with a hand" in reach_note(s["clips"]["c"])
+    assert "reaches 4% of the frames with a hand" in yield_note(s["clips"]["c"])
     print_summary(s)
     out = capsys.readouterr().out
     assert "robot drawn" in out and "labelled" in out and "48%" in out and "reaches" in out
 
 
 def test_a_clip_the_robot_follows_has_no_note():
-    assert reach_note(_summary(hand_detection_rate=0.8, ik_valid_fraction=0.79)["clips"]["c"]) == ""
-    assert reach_note(_summary(hand_detection_rate=0.0, ik_valid_fraction=0.0)["clips"]["c"]) == ""  # no hand: nothing to reach
-    assert reach_note(_summary(state="failed", hand_detection_rate=0.5, ik_valid_fraction=0.0)["clips"]["c"]) == ""
+    assert yield_note(_summary(hand_detection_rate=0.8, ik_valid_fraction=0.79)["clips"]["c"]) == ""
+    assert yield_note(_summary(hand_detection_rate=0.0, ik_valid_fraction=0.0)["clips"]["c"]) == ""  # no hand: nothing to reach
+    assert yield_note(_summary(state="failed", hand_detection_rate=0.5, ik_valid_fraction=0.0)["clips"]["c"]) == ""
+
+
+def test_a_clip_shorter_than_its_look_ahead_says_why_it_has_no_label():
+    c = _summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, labels_valid_fraction=0.0, labels_lookahead_frames=15,
+                 num_frames=12)["clips"]["c"]
+    assert "12 frames are not more than its look-ahead (15 frames); a longer clip, or --set labels.lookahead_s.place=" in yield_note(c)
+    c["num_frames"] = 40
+    assert yield_note(c) == ""  # long enough: the labels are missing for another reason (frame by frame in labels/reason)
