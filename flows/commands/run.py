@@ -427,8 +427,8 @@ def run(args: argparse.Namespace) -> int:
             fields, taken = inherited_request(given)
             req = RunRequest.model_validate(fields)
             if taken:
-                shown = ", ".join(f"{k} {getattr(req, k)!r}" for k in taken if k in ("source", "robot", "video", "backend")
-                                  and getattr(req, k) not in (None, []))
+                shown = ", ".join([f"{k} {getattr(req, k)}" for k in ("source", "video", "robot") if k in taken
+                                   and getattr(req, k) not in (None, [])] + (["its backends"] if "backend" in taken else []))
                 print(f"embodiswap run: continuing {args.out} with the request it was made with"
                       f"{' (' + shown + ')' if shown else ''}; the options given replace its own", file=sys.stderr)
         overrides = parse_overrides(args.set)
