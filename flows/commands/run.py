@@ -56,11 +56,11 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 MAX_CLIP_RAW_BYTES = 64 * 2**30
-LARGE_FRAME_PX = 1280
-"""A video wider or taller than this, with no --size, gets a note: the run will be slow."""
 """The steps stream a clip in chunks of frames (`pipeline.chunk_frames`), so memory no longer
 bounds its length; more than 64 GiB of raw RGB (about 10,000 frames at 1080p) is refused as a
 likely mistake in --frames or --size (the dataset would take hours and tens of GB of disk)."""
+LARGE_FRAME_PX = 1280
+"""A video wider or taller than this, with no --size, gets a note: the run will be slow."""
 
 
 class RunInputError(ValueError):
