@@ -192,15 +192,17 @@ def prepare(req: RunRequest, overrides: dict | None = None):
     _check_finite(settings.model_dump(mode="python"), "")
     check_robot(settings.robot, req.dask_address if req.runner == "dask" else None)
     entries = clip_entries(req)
+    large = [e for e in entries if e.get("attrs") and max(e["attrs"]["size"]) > LARGE_FRAME_PX]
+    if large and req.size is None and req.source in ("video", "epic", "manifest"):
+        W, H = large[0]["attrs"]["size"]
+        w, h = round(W * 960 / max(W, H) / 2) * 2, round(H * 960 / max(W, H) / 2) * 2
+        more = f" (and {len(large) - 1} more clips over {LARGE_FRAME_PX} px)" if len(large) > 1 else ""
+        print(f"embodiswap run: clip {large[0]['clip_id']}{more} is processed at its own {W}x{H} ({W * H / (w * h):.0f}x the "
+              f"pixels of {w}x{h}): the steps that work on every pixel (inpaint, render, blend, storage) take longer in "
+              f"proportion. --size {w}x{h} is enough for the CPU backends (the hand detector looks at 960 px at most)",
+              file=sys.stderr)
     for e in entries:
         a = e.get("attrs")
-        if a and req.size is None and max(a["size"]) > LARGE_FRAME_PX and req.source in ("video", "epic", "manifest"):
-            W, H = a["size"]
-            w, h = round(W * 960 / max(W, H) / 2) * 2, round(H * 960 / max(W, H) / 2) * 2
-            print(f"embodiswap run: clip {e['clip_id']} is processed at its own {W}x{H} ({W * H / (w * h):.0f}x the pixels of "
-                  f"{w}x{h}): the steps that work on every pixel (inpaint, render, blend, storage) take longer in "
-                  f"proportion. --size {w}x{h} is enough for the CPU backends (the hand detector looks at 960 px at most)",
-                  file=sys.stderr)
         if a:
             raw = int(a["num_frames"]) * int(a["size"][0]) * int(a["size"][1]) * 3
             if raw > MAX_CLIP_RAW_BYTES:
