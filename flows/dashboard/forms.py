@@ -116,7 +116,7 @@ def form_fields() -> list[FormField]:
             default = RunRequest.model_fields["actions"].get_default(call_default_factory=True)
             out.append(FormField(f.name, f.label, "checkboxes", f.help.removesuffix(" Comma-separated."), list(default), ACTIONS))
         elif f.name == "robot":
-            out.append(replace(f, help=f.help + " A URDF is a path relative to the data root.", suggestions=_builtin_robots()))
+            out.append(replace(f, help=f.help + " A URDF or robot.json is a path relative to the data root.", suggestions=_builtin_robots()))
         elif f.name in PATH_FIELDS:
             out.append(replace(f, help=f.help + " (relative to the data root)"))
         else:
