@@ -72,6 +72,28 @@ def parse_size(spec: str | None) -> tuple[int, int] | None:
 # ----------------------------------------------------------------------------- reading
 
 
+def upright(frame, image: np.ndarray | None = None) -> np.ndarray:
+    """A decoded PyAV frame as RGB the way a player shows it: turned by the rotation in its
+    container's display matrix (`VideoFrame.rotation`, degrees counter-clockwise). Phones
+    store a portrait video as landscape frames with a 90-degree display matrix; taken as
+    decoded, its frames (and the hand, the forearm and the intrinsics with them) would lie on
+    their side. Flips in the matrix are rare in video and are not applied."""
+    rgb = frame.to_ndarray(format="rgb24") if image is None else image
+    k = int(round(float(getattr(frame, "rotation", 0) or 0) / 90.0)) % 4
+    return np.ascontiguousarray(np.rot90(rgb, k)) if k else rgb
+
+
+def display_size(path: str | Path) -> tuple[int, int, int]:
+    """(width, height, rotation degrees) of a video's first frame as shown (`upright`)."""
+    import av
+
+    with av.open(str(path)) as c:
+        frame = next(c.decode(video=0))
+        rotation = int(round(float(getattr(frame, "rotation", 0) or 0) / 90.0)) % 4 * 90
+        w, h = frame.width, frame.height
+    return (h, w, rotation) if rotation in (90, 270) else (w, h, rotation)
+
+
 def _resize(frame: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     if size is None or (frame.shape[1], frame.shape[0]) == tuple(size):
         return frame
@@ -234,7 +256,7 @@ def _decode_av(path: Path, frames: slice | None):
                 if stop is not None and index >= stop:
                     break
                 if index >= start and (index - start) % step == 0:
-                    yield frame.to_ndarray(format="rgb24")
+                    yield upright(frame)
         except av.error.FFmpegError as exc:
             raise SourceError(path, f"decoding failed after frame {index} ({exc}); the file is damaged or truncated", "re-download or re-encode the video") from exc
     decoded = index + 1
@@ -401,7 +423,10 @@ def _decode_av_range(path: Path, start: int, stop: int, size, stats: dict):
                 if index >= stop:
                     break
                 kept += 1
-                yield _resize(frame.to_ndarray(format="rgb24"), size)
+                image = upright(frame)
+                if kept == 1:  # the size as shown (a display rotation turns it)
+                    stats["source_size"] = (int(image.shape[1]), int(image.shape[0]))
+                yield _resize(image, size)
         except av.error.FFmpegError as exc:
             raise SourceError(path, f"decoding failed near frame {start + kept} ({exc}); the file is damaged or truncated",
                               "re-download or re-encode the video") from exc

@@ -144,3 +144,38 @@ def test_spec_parsers():
             parse_frames(bad)
     with pytest.raises(SourceError):
         parse_size("640")
+
+
+def _phone_video(path, upright_frames, rotation):
+    """Frames stored turned, with the display matrix that shows them upright, as phones write portrait video."""
+    import av
+
+    k = {90: -1, -90: 1, 180: 2}[rotation]  # stored = upright turned against the display rotation
+    stored = [np.ascontiguousarray(np.rot90(f, k)) for f in upright_frames]
+    h, w = stored[0].shape[:2]
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=25)
+        s.width, s.height, s.pix_fmt = w, h, "yuv420p"
+        s.set_display_rotation(rotation)
+        for f in stored:
+            for p in s.encode(av.VideoFrame.from_ndarray(f, format="rgb24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return path
+
+
+@pytest.mark.parametrize("rotation", [90, -90, 180])
+def test_a_phone_video_is_read_upright(tmp_path, rotation):
+    from embodiswap.storage.sources.video_source import probe_source
+    from embodiswap.storage.video import read_frame_range
+
+    frames = np.zeros((6, 48, 96, 3), np.uint8)
+    frames[:, :16, :24] = 255  # a white block at the top left: which way up is plain to see
+    path = _phone_video(tmp_path / "phone.mp4", frames, rotation)
+    rgb, _ = read_video(path)
+    assert rgb.shape == (6, 48, 96, 3)
+    assert rgb[:, :12, :18].mean() > 200 and rgb[:, -12:, -18:].mean() < 50
+    part = read_frame_range(path, 2, 5)
+    assert part.rgb.shape == (3, 48, 96, 3) and part.source_size == (96, 48)
+    assert probe_source(path)[:2] == (96, 48)  # width and height as shown
