@@ -40,6 +40,7 @@ class CheckReport:
     render_ms: float
     robot_pixels: int
     warnings: list[str]
+    reach_m: tuple[float, float]
 
     def as_dict(self) -> dict:
         """Plain dict for JSON output."""
@@ -121,8 +122,11 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
     else:
         note = status.note
     preview = np.where(mask[..., None], rgb, np.uint8(200)).astype(np.uint8)
+    from embodiswap.robots.placement import workspace
+
+    ws = workspace(robot)
     report = CheckReport(
-        warnings=robot_warnings(robot),
+        warnings=robot_warnings(robot), reach_m=(round(ws.r_min, 3), round(ws.r_max, 3)),
         robot=robot.name, urdf=str(robot.urdf.source), dof=robot.dof, joints=robot.joint_names, tool_link=robot.tool_link,
         gripper_joints=list(robot.gripper_joints), aperture_range_m=tuple(round(v, 5) for v in robot.gripper.aperture_range_m),
         ik_poses=poses, ik_success_rate=float(ok.mean()),

@@ -23,6 +23,8 @@ def test_check_a_fixture_urdf(capsys, fixtures, tmp_path):
     assert out["dof"] == 6 and out["tool_link"] == "hand" and out["renderer"] == "tiny"
     assert out["ik_success_rate"] >= 0.9
     assert out["render_ms"] > 0 and out["robot_pixels"] > 100
+    lo, hi = out["reach_m"]
+    assert 0 <= lo < hi < 2.0  # the test arm's wrist around its shoulder, metres
     assert png.stat().st_size > 1000
 
 
