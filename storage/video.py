@@ -72,14 +72,19 @@ def parse_size(spec: str | None) -> tuple[int, int] | None:
 # ----------------------------------------------------------------------------- reading
 
 
-def upright(frame, image: np.ndarray | None = None) -> np.ndarray:
+def _quarter_turns(frame) -> int:
+    """Counter-clockwise quarter turns (0-3) of a PyAV frame's display matrix (`VideoFrame.rotation`)."""
+    return int(round(float(getattr(frame, "rotation", 0) or 0) / 90.0)) % 4
+
+
+def upright(frame) -> np.ndarray:
     """A decoded PyAV frame as RGB the way a player shows it: turned by the rotation in its
     container's display matrix (`VideoFrame.rotation`, degrees counter-clockwise). Phones
     store a portrait video as landscape frames with a 90-degree display matrix; taken as
     decoded, its frames (and the hand, the forearm and the intrinsics with them) would lie on
     their side. Flips in the matrix are rare in video and are not applied."""
-    rgb = frame.to_ndarray(format="rgb24") if image is None else image
-    k = int(round(float(getattr(frame, "rotation", 0) or 0) / 90.0)) % 4
+    rgb = frame.to_ndarray(format="rgb24")
+    k = _quarter_turns(frame)
     return np.ascontiguousarray(np.rot90(rgb, k)) if k else rgb
 
 
@@ -89,9 +94,8 @@ def display_size(path: str | Path) -> tuple[int, int, int]:
 
     with av.open(str(path)) as c:
         frame = next(c.decode(video=0))
-        rotation = int(round(float(getattr(frame, "rotation", 0) or 0) / 90.0)) % 4 * 90
-        w, h = frame.width, frame.height
-    return (h, w, rotation) if rotation in (90, 270) else (w, h, rotation)
+        k, w, h = _quarter_turns(frame), frame.width, frame.height
+    return (h, w, 90 * k) if k % 2 else (w, h, 90 * k)
 
 
 def _resize(frame: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
