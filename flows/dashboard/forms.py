@@ -167,12 +167,10 @@ def request_from_payload(payload: dict[str, Any], root: DataRoot) -> RunRequest:
         robot = data.get("robot")
         if robot and str(robot) not in _builtin_robots():
             data["robot"] = str(root.resolve(str(robot), must_exist=True, what="robot URDF"))
-            for what, value in _robot_paths(data["robot"]).items():
-                if not root.inside(Path(value)):
-                    raise FormError(f"{what} {value} is outside the data root {root.root}")
         if "only_failed" in data and not isinstance(data["only_failed"], bool):
             raise FormError("only_failed: must be true or false")
         req = RunRequest.model_validate(data)
+        check_paths(req, root)  # and what a robot.json names
         req.pipeline_settings()  # backend names are checked by the pipeline's settings, as `embodiswap run` does
         return req
     except OutsideDataRoot as exc:
