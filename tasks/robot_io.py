@@ -22,11 +22,11 @@ def robot_identity(name_or_urdf: str) -> str:
     """What a step's cache key records of the robot: a URDF's bytes, or a built-in robot's name (a
     spec file's name) with the bytes of its robot.json (calibration: tool link, hand-to-tool
     transform, gripper curve) and URDF, so a new calibration recomputes the robot's steps."""
-    from embodiswap.robots.robot import spec_files
+    from embodiswap.robots.robot import is_spec_file, spec_files
 
     files = spec_files(name_or_urdf)
     if files:  # a built-in robot or a spec file: the spec and its URDF
-        kind = "spec" if Path(name_or_urdf).suffix.lower() == ".json" else "builtin"
+        kind = "spec" if is_spec_file(name_or_urdf) else "builtin"
         return f"{kind}:{Path(name_or_urdf).name}:" + ":".join(file_digest(f) for f in files)
     p = Path(name_or_urdf)
     if p.is_file():
