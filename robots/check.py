@@ -14,6 +14,7 @@ import numpy as np
 
 from embodiswap.robots.camera import PinholeCamera, look_at
 from embodiswap.robots.ik import solve_poses
+from embodiswap.robots.placement import workspace
 from embodiswap.robots.render import RobotRenderer, egl_status
 from embodiswap.robots.robot import Robot
 
@@ -122,8 +123,6 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
     else:
         note = status.note
     preview = np.where(mask[..., None], rgb, np.uint8(200)).astype(np.uint8)
-    from embodiswap.robots.placement import workspace
-
     ws = workspace(robot)
     report = CheckReport(
         warnings=robot_warnings(robot), reach_m=(round(ws.r_min, 3), round(ws.r_max, 3)),
