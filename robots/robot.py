@@ -88,12 +88,31 @@ def _subtree_depth(urdf: ResolvedURDF, link: str, count_mimic: bool) -> int:
     return best
 
 
+JAW_WORDS = ("gripper", "jaw", "finger", "claw", "grasp", "pinch")
+"""Words that name a gripper's moving jaw in a URDF (in the joint's or its child link's name)."""
+
+
+def jaw_joint(urdf: ResolvedURDF, joint: JointInfo) -> bool:
+    """True when `joint` is a single moving jaw: movable, nothing movable below it, and named as a
+    gripper part (`JAW_WORDS`, in its own or its child link's name).
+
+    A gripper with one moving jaw against a fixed one (the SO-100/SO-101, the Unitree Z1, many
+    low-cost arms) has no pair of symmetric finger branches, so without this the longest chain
+    runs into the jaw and the jaw would be driven as the arm's last joint.
+    """
+    if not joint.movable or _subtree_depth(urdf, joint.child, count_mimic=True) > 0:
+        return False
+    names = f"{joint.name} {joint.child}".lower()
+    return any(w in names for w in JAW_WORDS)
+
+
 def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
     """The end of the longest movable chain: where the arm stops and the gripper begins.
 
     Walk down from the base, always into the child with the most movable joints below it, and
     stop at a link whose two deepest movable branches are equally deep (fingers of a gripper
-    are symmetric; the arm against a side branch is not) or below which nothing moves.
+    are symmetric; the arm against a side branch is not), below which nothing moves, or whose
+    only movable joint below is a single moving jaw (`jaw_joint`).
     """
     link = base_link or urdf.root
     while True:
@@ -107,6 +126,9 @@ def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
         branches.sort(key=lambda b: -b[0])
         if len(branches) >= 2 and branches[0][0] == branches[1][0]:
             break
+        if branches[0][0] == 1 and jaw_joint(urdf, branches[0][1]) and \
+                any(j.movable and j.mimic is None for j in urdf.path_to(link)):
+            break  # the jaw belongs to the gripper; the arm ends where it hinges
         link = branches[0][1].child
     path = [j for j in urdf.path_to(link) if j.movable and j.mimic is None]
     if not path:
@@ -270,9 +292,69 @@ class Robot:
         return rng.uniform(lo + pad, hi - pad, size=(n, self.dof))
 
 
-def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str) -> GripperSpec:
+def _link_vertices(model, links: set[str]) -> dict[str, np.ndarray]:
+    """Convex-hull vertices (n, 3) of each of `links`' visual geometry, in the link's own frame
+    (a yourdfpy model loaded with its meshes); links without geometry are left out."""
+    scene = model.scene
+    parents = scene.graph.transforms.parents
+    out: dict[str, list[np.ndarray]] = {}
+    for node in scene.graph.nodes_geometry:
+        link = parents.get(node)
+        if link not in links:
+            continue
+        T_root_geom, geom_name = scene.graph.get(node)
+        T_link_geom = np.linalg.inv(scene.graph.get(link)[0]) @ T_root_geom
+        v = np.asarray(scene.geometry[geom_name].convex_hull.vertices, dtype=np.float64)
+        out.setdefault(link, []).append(v @ T_link_geom[:3, :3].T + T_link_geom[:3, 3])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[np.ndarray]) -> np.ndarray | None:
+    """(S,) opening of a single moving jaw at each of the joint configurations `cfgs`, from its
+    meshes: the jaw point that travels farthest over the sweep (its tip), measured from where it
+    is at the sweep's closed end, the configuration where the tip comes nearest to the gripper's
+    fixed parts (the links under `tool_link` that the gripper joints do not move). None without
+    readable meshes."""
+    import yourdfpy
+
+    try:
+        model = yourdfpy.URDF.load(str(urdf.path), load_meshes=True, build_collision_scene_graph=False,
+                                   load_collision_meshes=False)
+    except (OSError, ValueError):
+        return None
+    below = {lk for lk in urdf.links if lk == tool_link or tool_link in {j.child for j in urdf.path_to(lk)}}
+    moved = {lk for lk in below if any(j.name in joints or j.mimic in joints for j in urdf.path_to(lk))}
+    try:
+        verts = _link_vertices(model, below)
+    except (ValueError, KeyError, AttributeError):
+        return None
+    if not any(lk in verts for lk in moved):
+        return None
+    tips, fixed = [], None
+    for cfg in cfgs:
+        model.update_cfg(cfg)
+        pos = [verts[lk] @ T[:3, :3].T + T[:3, 3] for lk in sorted(moved & set(verts))
+               for T in [model.get_transform(lk, tool_link)]]
+        tips.append(np.concatenate(pos))
+        if fixed is None:
+            fixed = [verts[lk] @ T[:3, :3].T + T[:3, 3] for lk in sorted(set(verts) - moved)
+                     for T in [model.get_transform(lk, tool_link)]]
+    P = np.stack(tips)  # (S, N, 3)
+    tip = int(np.argmax(np.linalg.norm(P - P[:1], axis=-1).max(axis=0)))
+    path = P[:, tip]
+    if fixed:
+        F = np.concatenate(fixed)
+        closed = int(np.argmin([np.linalg.norm(F - p, axis=1).min() for p in path]))
+    else:
+        closed = 0
+    return np.linalg.norm(path - path[closed], axis=1)
+
+
+def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str, tool_link: str | None = None) -> GripperSpec:
     """Aperture curve from forward kinematics: sweep the gripper joints from lower to upper limit
-    and take the distance between the two moving leaf links whose distance changes most."""
+    and take the distance between the two moving leaf links whose distance changes most. A single
+    moving jaw (nothing to measure it against but fixed parts) is measured on its meshes
+    (`_jaw_gap`)."""
     if not joints:
         return GripperSpec(kind=kind, joints=[], curve=[(0.0, []), (0.1, [])])
     import yourdfpy
@@ -291,10 +373,12 @@ def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str) -> Grip
     ts = np.linspace(0.0, 1.0, 17)
     names = model.actuated_joint_names
     pos = np.zeros((len(ts), len(leaves), 3))
+    cfgs = []
     for i, t in enumerate(ts):
         cfg = np.zeros(len(names))
         for n, (lo, hi) in zip(joints, lims):
             cfg[names.index(n)] = lo + t * (hi - lo)
+        cfgs.append(cfg)
         model.update_cfg(cfg)
         for k, lk in enumerate(leaves):
             pos[i, k] = model.get_transform(lk, urdf.root)[:3, 3]
@@ -304,6 +388,9 @@ def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str) -> Grip
             d = np.linalg.norm(pos[:, a] - pos[:, b], axis=-1)
             if d.max() - d.min() > best_range:
                 best, best_range, best_d = (a, b), d.max() - d.min(), d
+    if (best_d is None or best_range < 1e-4) and tool_link is not None:
+        best_d = _jaw_gap(urdf, joints, tool_link, cfgs)
+        best_range = -1.0 if best_d is None else float(best_d.max() - best_d.min())
     if best_d is None or best_range < 1e-4:
         raise URDFError(urdf.source, f"gripper joints {joints} do not move any two links apart",
                         "give the gripper curve in the robot spec (gripper.curve)")
@@ -405,7 +492,7 @@ def load_robot(
         if n not in urdf.joints:
             raise URDFError(urdf.source, f"gripper joint {n!r} is not in the URDF", "fix gripper.joints in the robot spec")
     if not gripper.curve:
-        gripper = _calibrate_gripper(urdf, joints, gripper.kind)
+        gripper = _calibrate_gripper(urdf, joints, gripper.kind, tool)
     elif not gripper.joints:
         gripper = gripper.model_copy(update={"joints": joints})
     for a, q in gripper.curve:

@@ -88,7 +88,9 @@ def _check(args) -> int:
     t.add_row("URDF", d["urdf"])
     t.add_row("dof", str(d["dof"]))
     t.add_row("tool link", d["tool_link"])
-    t.add_row("gripper joints", ", ".join(d["gripper_joints"]) or "-")
+    lo, hi = d["aperture_range_m"]
+    t.add_row("gripper joints", f"{', '.join(d['gripper_joints'])} (opening {lo * 1000:.0f}-{hi * 1000:.0f} mm)"
+              if d["gripper_joints"] else "-")
     t.add_row("reach", f"wrist {d['reach_m'][0]:.2f}-{d['reach_m'][1]:.2f} m from its shoulder (2nd-99.5th percentile of its "
               "poses; a human arm: about 0.55-0.6 m shoulder to wrist). The placement puts the base behind and below "
               "the camera, so a short arm misses the clip's farthest hand poses")
