@@ -232,7 +232,15 @@ class Track:
         return float(score)
 
 
-def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float = 0.25, max_gap: int = 5) -> list[Track]:
+def hand_size_px(uv: np.ndarray) -> float:
+    """A hand's size in the image: the largest distance between its wrist and palm knuckles (pixels),
+    which foreshortening shrinks along one direction only."""
+    p = np.asarray(uv, dtype=np.float64)[[WRIST, *PALM_KNUCKLES]]
+    return float(np.linalg.norm(p[:, None] - p[None], axis=-1).max())
+
+
+def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float = 0.25, max_gap: int = 5,
+              max_size_ratio: float = 1.8) -> list[Track]:
     """Link detections into tracks by 2D position, greedily nearest first.
 
     Args:
@@ -240,8 +248,17 @@ def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float =
         width: image width; a jump larger than `max_jump * width` (per frame of gap, capped)
             starts a new track.
         max_gap: frames a track may miss before it ends.
+        max_size_ratio: a detection more than this many times larger or smaller in the image
+            (`hand_size_px`) than the track's last does not join it: a hand's distance does not
+            change that much between neighbouring frames, while a detector's misfit (a small "hand"
+            on an object next to the real one) can lie near it. Without this a misfit next to a
+            track took its place and the real hand went on in another track (a 60 fps copy of
+            ../shared/data/video/vitra_ego4d_spray_bottle.mp4, each frame twice: hands found in 56%
+            of frames against 100% at 30 fps).
     """
     tracks: list[Track] = []
+    sizes = [[hand_size_px(d.uv) for d in dets] for dets in per_frame]
+    last_size: dict[int, float] = {}
     for t, dets in enumerate(per_frame):
         live = [tr for tr in tracks if t - tr.last.frame <= max_gap + 1]
         pairs = []
@@ -249,16 +266,21 @@ def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float =
             for j, tr in enumerate(live):
                 gap = t - tr.last.frame
                 dist = np.linalg.norm(d.uv.mean(0) - tr.last.uv.mean(0))
-                if dist <= max_jump * width * min(gap, 3):
+                ratio = sizes[t][i] / max(last_size[id(tr)], 1e-6)
+                if dist <= max_jump * width * min(gap, 3) and 1.0 / max_size_ratio <= ratio <= max_size_ratio:
                     pairs.append((dist, i, j))
         used_d, used_t = set(), set()
         for _, i, j in sorted(pairs):
             if i in used_d or j in used_t:
                 continue
             live[j].detections.append(dets[i])
+            last_size[id(live[j])] = sizes[t][i]
             used_d.add(i)
             used_t.add(j)
-        tracks += [Track([d]) for i, d in enumerate(dets) if i not in used_d]
+        for i, d in enumerate(dets):
+            if i not in used_d:
+                tracks.append(Track([d]))
+                last_size[id(tracks[-1])] = sizes[t][i]
     return tracks
 
 

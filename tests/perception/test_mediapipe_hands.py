@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from embodiswap.models.hands.lifting import Detection, chirality, dorsal_cue, lift_to_camera, project, side_cue
+from embodiswap.models.hands.lifting import Detection, associate, chirality, dorsal_cue, hand_size_px, lift_to_camera, project, side_cue
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH, MediaPipeHands, MissingModelError, track_hands
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.registry import load_backend
@@ -119,9 +119,9 @@ def test_chirality_and_side_flip_under_mirroring():
         assert dorsal_cue(uv) < -0.8
 
 
-def _det(frame: int, x: float, side: float, z: float = 0.5) -> Detection:
+def _det(frame: int, x: float, side: float, z: float = 0.5, size: float = 50.0) -> Detection:
     uv = np.tile([[x, 200.0]], (21, 1)) + np.random.default_rng(frame).normal(0, 0.5, (21, 2))
-    uv[9] = (x, 150.0)
+    uv[9] = (x, 200.0 - size)
     xyz = np.column_stack([uv, np.full(21, z)])
     return Detection(frame, uv, xyz, 0.9, 0.0, side)
 
@@ -157,6 +157,24 @@ def test_short_false_detections_are_dropped():
     track = track_hands(per_frame, num_frames=8, width=640, K=K, hand="left")
     assert not track.valid.any()
 
+
+
+def test_a_misfit_of_another_size_does_not_join_a_track():
+    """A detector's small "hand" on an object beside a tracked hand starts a track of its own, so
+    the real hand, found again a frame later, keeps its track; a hand that grows as it comes
+    nearer stays in its track."""
+    per_frame = [[_det(t, 300.0 + 3 * t, 0.5)] for t in range(9)]
+    per_frame[4] = [_det(4, 330.0, 0.5, size=12.0)]  # the real hand missed, a misfit nearby
+    for t in range(5, 9):
+        per_frame[t] = [_det(t, 300.0 + 3 * t, 0.5, size=50.0 * 1.12 ** (t - 4))]  # coming nearer
+    assert hand_size_px(per_frame[8][0].uv) == pytest.approx(50 * 1.12**4, abs=2)
+    tracks = associate(per_frame, 640)
+    main = next(tr for tr in tracks if tr.detections[0].frame == 0)
+    assert [d.frame for d in main.detections] == [0, 1, 2, 3, 5, 6, 7, 8]
+    assert any([d.frame for d in tr.detections] == [4] for tr in tracks)
+    # without the size check the misfit takes the real hand's place (the old behaviour)
+    loose = next(tr for tr in associate(per_frame, 640, max_size_ratio=np.inf) if tr.detections[0].frame == 0)
+    assert 4 in [d.frame for d in loose.detections]
 
 
 _NATIVE = b"W0000 00:00:1797750570.645188    1010 inference_runner_litert.cc:1433] Input tensor memory is not aligned\n"
