@@ -20,7 +20,10 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    margin is the smallest margin over the valid frames. Candidates are ranked by: margin capped at settings.margin_m (reach
    first), then nearness to p0, then yaw nearest facing forward, then the full margin.
 4. The winner is verified on up to 40 frames (those its trajectory solves within the IK bounds
-   count as solved, the others get batched IK); the report says how many solved.
+   count as solved, the others get batched IK); the report says how many solved. If IK finds
+   no solution for its first frame (the workspace model is a shell around the shoulder: joint
+   limits can keep an arm from the hand's orientations all the same), the base is chosen among
+   the candidates by batched IK on a few frames instead (`_base_by_ik`, report `ik_fallback`).
 5. The start configuration: of the IK solutions for the first valid frame (64 random starts),
    the 4 that look most like a human arm from the camera are tracked through the clip, and the
    one whose trajectory looks best wins (`arm_look_cost`: the arm at least camera_clearance_m
@@ -255,6 +258,18 @@ def place_base(
         view = (image_view(K, image_size, actor_mask, aperture_m=aperture_m, weight=frame_weight)
                 if K is not None else None)
         ranked = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
+        if ranked is None and report.get("source") == "search":
+            # the reach model said yes and IK says no (an arm whose joint limits, not its length,
+            # keep it from the hand's poses): choose the base by IK on a few frames instead
+            fallback, fb_info = _base_by_ik(robot, scored, targets, bound)
+            report.update(ik_fallback=fb_info)
+            if fallback is not None:
+                T_best, origin, yaw, dist = fallback
+                report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
+                margins[ok] = margins_for(T_best)
+                margin = float(np.nanmin(margins))
+                shortlist = [fallback]
+                ranked = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
         if ranked is not None and view is not None and report.get("source") == "search" and len(shortlist) > 1:
             # the base too is chosen by how the arm covers the human arm: every reaching position is
             # screened with the start's arm branches (cheaply), the best few are tracked in full
@@ -282,6 +297,36 @@ def place_base(
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
                      report=report, q_start=q_start, trajectory=trajectory)
+
+
+FALLBACK_FRAMES = 6
+"""`_base_by_ik`: frames (spread over the clip) each base candidate is solved on."""
+FALLBACK_BASES = 24
+"""`_base_by_ik`: base candidates tried at most (distinct positions first, in the search's order)."""
+
+
+def _base_by_ik(robot: Robot, scored: list, targets: np.ndarray, bound: np.ndarray) -> tuple[tuple | None, dict]:
+    """The base candidate (as `place_base`'s search ranks them) on which batched IK solves the most of
+    FALLBACK_FRAMES frames, trying at most FALLBACK_BASES of them (each position's best yaw first,
+    then its other yaws) and stopping at one that solves all; (None, info) if none solves any."""
+    from embodiswap.robots.ik import solve_poses
+
+    pick = np.unique(np.linspace(0, len(targets) - 1, min(FALLBACK_FRAMES, len(targets))).round().astype(int))
+    first, rest, seen = [], [], set()
+    for _, _, cand in scored:
+        key = tuple(cand[1].round(6))
+        (rest if key in seen else first).append(cand)
+        seen.add(key)
+    best, best_n, tried = None, 0, 0
+    for cand in (first + rest)[:FALLBACK_BASES]:
+        tried += 1
+        _, err = solve_poses(robot, np.linalg.inv(cand[0]) @ targets[pick])
+        n = int(np.all(err <= bound, axis=1).sum())
+        if n > best_n:
+            best, best_n = cand, n
+            if n == len(pick):
+                break
+    return best, {"tried": tried, "frames": int(len(pick)), "solved": best_n}
 
 
 START_CANDIDATES = 4

@@ -78,3 +78,45 @@ def test_look_cost_prefers_an_arm_away_from_the_camera(robots):
     cost, clearance = arm_look_cost(robot, sols, np.eye(4), cam, 0.3)
     assert clearance[np.argmin(cost)] >= clearance.min()
     assert cost.min() < cost.max()
+
+
+def test_base_by_ik_finds_the_candidate_ik_solves(robots):
+    """The fallback when IK finds no start where the reach model pointed: the candidate base from
+    which the hand's poses solve (here the one they were made from) wins over unreachable ones."""
+    from embodiswap.robots.ik import numpy_chain
+    from embodiswap.robots.placement import _base_by_ik
+
+    robot = robots("panda")
+    q = robot.sample_joints(8, np.random.default_rng(3), shrink=0.5)
+    T_right = np.eye(4)
+    T_right[:3, 3] = [0.3, -0.2, 0.0]
+    targets = T_right @ numpy_chain(robot).fk(q)
+    far = [np.eye(4) for _ in range(3)]
+    for i, T in enumerate(far):
+        T[:3, 3] = [3.0 + i, 0.0, 0.0]  # every target out of reach
+    scored = [((0.05, 0.0, 0.0, 0.05), i, (T, T[:3, 3], 0.0, 0.0)) for i, T in enumerate(far + [T_right])]
+    bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
+    best, info = _base_by_ik(robot, scored, targets, bound)
+    np.testing.assert_allclose(best[0], T_right)
+    assert info == {"tried": 4, "frames": 6, "solved": 6}
+    none, info = _base_by_ik(robot, scored[:3], targets, bound)
+    assert none is None and info["solved"] == 0
+
+
+def test_no_start_where_the_reach_model_points_falls_back_to_ik(robots, monkeypatch):
+    import embodiswap.robots.placement as P
+
+    robot = robots("panda")
+    T_world_tool, T_world_camera = _clip(20)
+    valid = np.ones(len(T_world_tool), bool)
+    calls = []
+    real = P._rank_starts
+
+    def first_fails(robot_, T_world_base, *args, **kw):
+        calls.append(T_world_base.copy())
+        return None if len(calls) == 1 else real(robot_, T_world_base, *args, **kw)
+
+    monkeypatch.setattr(P, "_rank_starts", first_fails)
+    p = place_base(robot, T_world_tool, valid, T_world_camera, hand="right")
+    assert p.report["ik_fallback"]["solved"] == p.report["ik_fallback"]["frames"] == 6
+    assert len(calls) == 2 and p.q_start is not None and p.ik_solved == p.ik_checked
