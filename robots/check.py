@@ -42,6 +42,8 @@ class CheckReport:
     robot_pixels: int
     warnings: list[str]
     reach_m: tuple[float, float]
+    T_tool_hand: list[list[float]]
+    hand_calibration: dict
 
     def as_dict(self) -> dict:
         """Plain dict for JSON output."""
@@ -126,6 +128,7 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
     ws = workspace(robot)
     report = CheckReport(
         warnings=robot_warnings(robot), reach_m=(round(ws.r_min, 3), round(ws.r_max, 3)),
+        T_tool_hand=np.round(robot.T_tool_hand, 4).tolist(), hand_calibration=dict(robot.hand_calibration),
         robot=robot.name, urdf=str(robot.urdf.source), dof=robot.dof, joints=robot.joint_names, tool_link=robot.tool_link,
         gripper_joints=list(robot.gripper_joints), aperture_range_m=tuple(round(v, 5) for v in robot.gripper.aperture_range_m),
         ik_poses=poses, ik_success_rate=float(ok.mean()),

@@ -162,6 +162,9 @@ class Robot:
     tool_link: str
     arm_joints: list[JointInfo]
     gripper_joints: list[str]
+    hand_calibration: dict = field(default_factory=lambda: {"source": "spec"})
+    """Where `T_tool_hand` came from: {"source": "spec"} (the robot's spec, or identity), or
+    {"source": "auto", ...} with what `auto_T_tool_hand` read from the gripper's meshes."""
     _chain: object = field(default=None, repr=False)
 
     def __getstate__(self) -> dict:
@@ -404,6 +407,91 @@ def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str, tool_li
     return GripperSpec(kind=kind, joints=joints, curve=mono)
 
 
+PALM_BEHIND_GRASP_M = 0.04
+"""`auto_T_tool_hand`: the palm centre lies this far behind the grasp point along the approach (as
+in the built-in robots' calibrations)."""
+PALM_BELOW_GRASP_M = 0.02
+"""`auto_T_tool_hand`: and this far from it against the palm normal."""
+
+
+def auto_T_tool_hand(urdf: ResolvedURDF, tool_link: str, gripper: GripperSpec) -> tuple[np.ndarray, dict] | None:
+    """The hand frame's pose in the tool frame from the gripper's own geometry, for a robot whose
+    spec gives none, with what it was made from; None without gripper joints or readable meshes.
+
+    The built-in robots are calibrated by hand the same way (robots/assets/*/robot.json): the
+    hand's forward axis (x, thumb base to finger knuckles) on the gripper's approach, the palm
+    normal (z) on its closing axis, the palm centre `PALM_BEHIND_GRASP_M` behind and
+    `PALM_BELOW_GRASP_M` below the grasp point. From the visual meshes of the links the
+    gripper joints move (in the tool frame), closed and opened a twentieth of its range:
+
+    - closing axis c: the main direction in which the points that move most (the fingertips' end
+      of the fingers) move as it starts to open;
+    - grasp point g: their centroid, closed (where the fingertips, or the jaws, meet);
+    - approach a: from the gripper joints' origins (where the fingers hinge or slide) to g, made
+      square to c. Not from the tool frame's origin, which may be a TCP link at the fingertips.
+
+    c's sign: for two fingers that move apart (either sign fits) its largest component is made
+    positive; for one moving jaw it points the way the jaw opens (the fixed jaw plays the palm,
+    the moving one the fingers).
+    """
+    if not gripper.joints or not gripper.curve:
+        return None
+    import yourdfpy
+
+    try:
+        model = yourdfpy.URDF.load(str(urdf.path), load_meshes=True, build_collision_scene_graph=False,
+                                   load_collision_meshes=False)
+        moved = {lk for lk in urdf.links if any(j.name in gripper.joints or j.mimic in gripper.joints for j in urdf.path_to(lk))}
+        verts = _link_vertices(model, moved)
+    except (OSError, ValueError, KeyError, AttributeError):
+        return None
+    if not verts:
+        return None
+    names = model.actuated_joint_names
+    lo, hi = gripper.aperture_range_m
+    hinges = [j for j in urdf.joints.values() if j.name in gripper.joints or (j.mimic in gripper.joints)]
+
+    def pose(aperture: float) -> tuple[np.ndarray, np.ndarray]:
+        """The moved points and the gripper joints' origins in the tool frame at an aperture."""
+        cfg = np.zeros(len(names))
+        for n, q in zip(gripper.joints, gripper.joint_values(aperture).tolist()):
+            if n in names:
+                cfg[names.index(n)] = q
+        model.update_cfg(cfg)
+        pts = np.concatenate([v @ T[:3, :3].T + T[:3, 3] for lk, v in sorted(verts.items())
+                              for T in [model.get_transform(lk, tool_link)]])
+        return pts, np.array([model.get_transform(j.child, tool_link)[:3, 3] for j in hinges])
+
+    P0, mounts = pose(lo)
+    P1, _ = pose(lo + 0.05 * (hi - lo))  # a small step: a hinged jaw moves along its tangent
+    D = P1 - P0
+    mag = np.linalg.norm(D, axis=1)
+    if mag.max() < 1e-4:
+        return None
+    distal = mag >= np.quantile(mag, 0.7)  # the fingertips' end: what moves most as it opens
+    c = np.linalg.svd(D[distal], full_matrices=False)[2][0]
+    along = D[distal] @ c
+    one_jaw = abs(along.mean()) > 0.5 * np.abs(along).mean()  # the tips move one way, not apart
+    if one_jaw:
+        c = c if along.mean() > 0 else -c
+    elif c[np.argmax(np.abs(c))] < 0:
+        c = -c
+    grasp = P0[distal].mean(axis=0)  # where the fingertips meet as it closes
+    a = grasp - mounts.mean(axis=0)  # the fingers run from their joints towards it
+    a = a - np.dot(a, c) * c
+    if np.linalg.norm(a) < 0.01:  # fingers that do not reach past their joints: no approach to read
+        return None
+    x = a / np.linalg.norm(a)
+    z = c
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = grasp - PALM_BEHIND_GRASP_M * x - PALM_BELOW_GRASP_M * z
+    info = {"approach": x.round(4).tolist(), "closing_axis": z.round(4).tolist(), "grasp_point_m": grasp.round(4).tolist(),
+            "one_moving_jaw": bool(one_jaw)}
+    return T, info
+
+
 def _check_with_yourdfpy(urdf: ResolvedURDF) -> None:
     """Parse the resolved copy with yourdfpy too: the URDF model the rest of the ecosystem reads."""
     import yourdfpy
@@ -499,5 +587,13 @@ def load_robot(
         if len(q) != len(gripper.joints):
             raise URDFError(urdf.source, f"gripper curve point at {a} m has {len(q)} values for {len(gripper.joints)} joints",
                             "give one value per gripper joint in each curve point")
-    spec = spec.model_copy(update={"tool_link": tool, "base_link": base, "gripper": gripper})
-    return Robot(spec=spec, urdf=urdf, base_link=base, tool_link=tool, arm_joints=arm, gripper_joints=list(gripper.joints))
+    calibration: dict = {"source": "spec"}
+    update = {"tool_link": tool, "base_link": base, "gripper": gripper}
+    if "T_tool_hand" not in spec.model_fields_set:  # no calibration given: read one off the gripper
+        auto = auto_T_tool_hand(urdf, tool, gripper)
+        if auto is not None:
+            update["T_tool_hand"] = auto[0].tolist()
+            calibration = {"source": "auto", **auto[1]}
+    spec = spec.model_copy(update=update)
+    return Robot(spec=spec, urdf=urdf, base_link=base, tool_link=tool, arm_joints=arm, gripper_joints=list(gripper.joints),
+                 hand_calibration=calibration)

@@ -18,19 +18,27 @@ def robot_for(name_or_urdf: str):
     return load_robot(name_or_urdf)
 
 
+AUTO_CALIBRATION = "2"
+"""Version of what `load_robot` reads off a URDF that its spec does not give (the tool link, the
+hand-to-tool transform, the gripper curve): part of a URDF's or a spec file's identity, so results
+made under older rules are recomputed. 2: a single moving jaw is the gripper (`jaw_joint`) and the
+hand-to-tool transform comes from the gripper's meshes (`auto_T_tool_hand`); 1: identity."""
+
+
 def robot_identity(name_or_urdf: str) -> str:
     """What a step's cache key records of the robot: a URDF's bytes, or a built-in robot's name (a
     spec file's name) with the bytes of its robot.json (calibration: tool link, hand-to-tool
-    transform, gripper curve) and URDF, so a new calibration recomputes the robot's steps."""
+    transform, gripper curve) and URDF, so a new calibration recomputes the robot's steps. A URDF
+    and a spec file also carry `AUTO_CALIBRATION` (a built-in robot's spec gives all of it)."""
     from embodiswap.robots.robot import is_spec_file, spec_files
 
     files = spec_files(name_or_urdf)
     if files:  # a built-in robot or a spec file: the spec and its URDF
-        kind = "spec" if is_spec_file(name_or_urdf) else "builtin"
+        kind = f"spec:auto{AUTO_CALIBRATION}" if is_spec_file(name_or_urdf) else "builtin"
         return f"{kind}:{Path(name_or_urdf).name}:" + ":".join(file_digest(f) for f in files)
     p = Path(name_or_urdf)
     if p.is_file():
-        return f"urdf:{file_digest(p)}"
+        return f"urdf:auto{AUTO_CALIBRATION}:{file_digest(p)}"
     return f"builtin:{name_or_urdf}"  # not a robot: the ik step's load names the problem
 
 

@@ -50,7 +50,12 @@ def _list(args) -> int:
     return 0
 
 
+def _vec(v, digits: int = 2) -> str:
+    return "(" + ", ".join(f"{x:.{digits}f}" for x in v) + ")"
+
+
 def _check(args) -> int:
+    import numpy as np
     import torch
 
     from embodiswap.robots.check import check_robot
@@ -91,6 +96,16 @@ def _check(args) -> int:
     lo, hi = d["aperture_range_m"]
     t.add_row("gripper joints", f"{', '.join(d['gripper_joints'])} (opening {lo * 1000:.0f}-{hi * 1000:.0f} mm)"
               if d["gripper_joints"] else "-")
+    cal, T = d["hand_calibration"], np.asarray(d["T_tool_hand"])
+    if cal["source"] == "auto":
+        how = (f"read off the gripper's meshes{' (one moving jaw)' if cal['one_moving_jaw'] else ''}: the hand's forward axis "
+               f"on the approach {_vec(cal['approach'])}, its palm normal on the closing axis {_vec(cal['closing_axis'])}, the "
+               f"palm centre {_vec(T[:3, 3], 3)} m (tool frame); a robot.json's T_tool_hand replaces it")
+    elif np.allclose(T, np.eye(4)):
+        how = "identity: the tool frame is the hand frame (no gripper to read a calibration off; a robot.json can give one)"
+    else:
+        how = f"the robot's spec: forward axis {_vec(T[:3, 0])}, palm normal {_vec(T[:3, 2])}, palm centre {_vec(T[:3, 3], 3)} m"
+    t.add_row("hand to tool", how)
     t.add_row("reach", f"wrist {d['reach_m'][0]:.2f}-{d['reach_m'][1]:.2f} m from its shoulder (2nd-99.5th percentile of its "
               "poses; a human arm: about 0.55-0.6 m shoulder to wrist). The placement puts the base behind and below "
               "the camera, so a short arm misses the clip's farthest hand poses")

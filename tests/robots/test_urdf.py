@@ -239,3 +239,34 @@ def test_a_last_joint_not_named_as_a_jaw_stays_in_the_arm(tmp_path):
     (tmp_path / "arm.urdf").write_text(_jaw_arm_urdf("flange"))
     robot = load_robot(tmp_path / "arm.urdf")
     assert robot.tool_link == "flange" and robot.dof == 6 and robot.gripper_joints == []
+
+
+@pytest.mark.parametrize("name", ["ur10_2f85", "panda"])
+def test_hand_calibration_read_off_the_gripper_matches_the_hand_made_one(name):
+    """A URDF without a spec gets its hand-to-tool transform from its gripper's meshes; on the
+    built-in robots' own URDFs that lands on their hand-made calibrations (robot.json)."""
+    from embodiswap.robots.geometry import geodesic_deg
+    from embodiswap.robots.robot import builtin_robots, read_spec_file
+
+    builtin = load_robot(name)
+    _, urdf = read_spec_file(builtin_robots()[name] / "robot.json")
+    bare = load_robot(urdf, tool_link=builtin.tool_link)
+    assert builtin.hand_calibration == {"source": "spec"}
+    assert bare.hand_calibration["source"] == "auto" and not bare.hand_calibration["one_moving_jaw"]
+    assert geodesic_deg(bare.T_tool_hand[None, :3, :3], builtin.T_tool_hand[None, :3, :3])[0] < 1.0
+    assert np.linalg.norm(bare.T_tool_hand[:3, 3] - builtin.T_tool_hand[:3, 3]) < 0.03
+
+
+def test_hand_calibration_of_a_single_jaw_and_of_an_arm_without_gripper(tmp_path):
+    (tmp_path / "jaw.urdf").write_text(_jaw_arm_urdf("moving_jaw"))
+    robot = load_robot(tmp_path / "jaw.urdf")
+    cal = robot.hand_calibration
+    assert cal["source"] == "auto" and cal["one_moving_jaw"]
+    # the jaw runs along +z from its hinge and opens towards +y: approach +z, palm normal +y
+    np.testing.assert_allclose(robot.T_tool_hand[:3, 0], [0, 0, 1], atol=0.05)
+    np.testing.assert_allclose(robot.T_tool_hand[:3, 2], [0, 1, 0], atol=0.05)
+    np.testing.assert_allclose(robot.T_tool_hand[:3, :3] @ robot.T_tool_hand[:3, :3].T, np.eye(3), atol=1e-9)
+    assert 0.04 < cal["grasp_point_m"][2] < 0.07  # at the jaws' far end
+    (tmp_path / "arm.urdf").write_text(_jaw_arm_urdf("flange"))
+    bare = load_robot(tmp_path / "arm.urdf")
+    assert bare.hand_calibration == {"source": "spec"} and np.allclose(bare.T_tool_hand, np.eye(4))
