@@ -88,6 +88,17 @@ def _subtree_depth(urdf: ResolvedURDF, link: str, count_mimic: bool) -> int:
     return best
 
 
+MIN_ARM_LENGTH_M = 0.25
+"""`auto_tool_link`: equally deep branches at least this long (joint offsets summed along the
+longest path, `_subtree_length`) are arms (a two-armed robot, a humanoid), not a gripper's
+fingers (a few centimetres; an Allegro finger about 0.15 m)."""
+
+
+def _subtree_length(urdf: ResolvedURDF, link: str) -> float:
+    """The longest sum of joint offsets on any path from `link` down to a leaf, metres."""
+    return max((j.length_m + _subtree_length(urdf, j.child) for j in urdf.child_joints(link)), default=0.0)
+
+
 JAW_WORDS = ("gripper", "jaw", "finger", "claw", "grasp", "pinch")
 """Words that name a gripper's moving jaw in a URDF (in the joint's or its child link's name)."""
 
@@ -125,6 +136,18 @@ def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
             break
         branches.sort(key=lambda b: -b[0])
         if len(branches) >= 2 and branches[0][0] == branches[1][0]:
+            arms = [j for d, j in branches if d == branches[0][0] and j.length_m + _subtree_length(urdf, j.child) >= MIN_ARM_LENGTH_M]
+            if len(arms) >= 2:  # not a gripper's fingers: two arms (or legs)
+                ends = []
+                for j in arms:
+                    try:
+                        ends.append(auto_tool_link(urdf, j.child))
+                    except URDFError:  # arms on arms: name the branch
+                        ends.append(j.child)
+                raise URDFError(urdf.source, f"several arms branch at {link!r} ({', '.join(j.name for j in arms)}: "
+                                f"{branches[0][0]} movable joints each), so which one to drive is not clear",
+                                f"pass --tool-link with the link of the arm's hand, e.g. {' or '.join(repr(e) for e in ends)} "
+                                "(a robot.json can also set base_link)")
             break
         if branches[0][0] == 1 and jaw_joint(urdf, branches[0][1]) and \
                 any(j.movable and j.mimic is None for j in urdf.path_to(link)):
@@ -575,7 +598,11 @@ def load_robot(
 
     arm_names = {j.name for j in arm}
     gripper = spec.gripper
-    joints = list(gripper.joints) or [j.name for j in urdf.joints.values() if j.movable and j.mimic is None and j.name not in arm_names]
+    # a gripper's joints hang below the arm's last moving link (a TCP link given as the tool may be
+    # their sibling): not the wheels, head or other arm of a larger robot
+    after_arm = arm[-1].child
+    joints = list(gripper.joints) or [j.name for j in urdf.joints.values() if j.movable and j.mimic is None
+                                      and j.name not in arm_names and after_arm in {k.parent for k in urdf.path_to(j.child)}]
     for n in joints:
         if n not in urdf.joints:
             raise URDFError(urdf.source, f"gripper joint {n!r} is not in the URDF", "fix gripper.joints in the robot spec")

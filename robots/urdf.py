@@ -18,6 +18,7 @@ read the same file, wherever it was written.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import re
 import tempfile
@@ -52,6 +53,9 @@ class JointInfo:
         mimic: name of the joint this one follows, or None.
         multiplier: mimic multiplier (value = multiplier * leader + offset).
         offset: mimic offset.
+        length_m: the length of the joint's origin offset from its parent link, metres (how
+            far apart the links are; an arm's joints are tens of centimetres apart, a finger's a
+            few).
     """
 
     name: str
@@ -63,6 +67,7 @@ class JointInfo:
     mimic: str | None = None
     multiplier: float = 1.0
     offset: float = 0.0
+    length_m: float = 0.0
 
     @property
     def movable(self) -> bool:
@@ -243,7 +248,13 @@ def _joint_info(path: Path, j: ET.Element) -> JointInfo:
         else:
             lower, upper = float(lim.get("lower")), float(lim.get("upper"))
     mim = j.find("mimic")
+    origin = j.find("origin")
+    try:
+        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+    except ValueError:
+        raise URDFError(path, f"joint {name!r} has an <origin xyz> that is not three numbers", "write it as xyz=\"x y z\"") from None
     return JointInfo(
+        length_m=math.sqrt(sum(v * v for v in xyz)),
         name=name, type=jtype, parent=parent.get("link"), child=child.get("link"), lower=lower, upper=upper,
         mimic=None if mim is None else mim.get("joint"),
         multiplier=1.0 if mim is None else float(mim.get("multiplier", 1.0)),

@@ -270,3 +270,41 @@ def test_hand_calibration_of_a_single_jaw_and_of_an_arm_without_gripper(tmp_path
     (tmp_path / "arm.urdf").write_text(_jaw_arm_urdf("flange"))
     bare = load_robot(tmp_path / "arm.urdf")
     assert bare.hand_calibration == {"source": "spec"} and np.allclose(bare.T_tool_hand, np.eye(4))
+
+
+def _two_arm_urdf() -> str:
+    """A torso with two five-joint arms (0.1 m between joints), each ending in a two-finger gripper."""
+    def link(name):
+        return f'<link name="{name}"><visual><geometry><box size="0.02 0.02 0.02"/></geometry></visual></link>'
+
+    def joint(name, parent, child, xyz="0 0 0.1", kind="revolute", axis="0 0 1", lo=-3.0, hi=3.0):
+        return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><origin xyz="{xyz}"/>'
+                f'<axis xyz="{axis}"/><limit lower="{lo}" upper="{hi}" effort="1" velocity="1"/></joint>')
+
+    parts = [link("torso")]
+    for side in ("left", "right"):
+        prev = "torso"
+        for i in range(1, 6):
+            parts += [link(f"{side}_l{i}"), joint(f"{side}_j{i}", prev, f"{side}_l{i}")]
+            prev = f"{side}_l{i}"
+        parts += [link(f"{side}_hand"), joint(f"{side}_hand_mount", prev, f"{side}_hand", kind="fixed")]
+        for k, y in (("a", "0.01"), ("b", "-0.01")):
+            parts += [link(f"{side}_finger_{k}"),
+                      joint(f"{side}_finger_{k}_joint", f"{side}_hand", f"{side}_finger_{k}", xyz=f"0 {y} 0.02",
+                            kind="prismatic", axis=f"0 {y[0] == '-' and '-1' or '1'} 0", lo=0.0, hi=0.04)]
+    return '<?xml version="1.0"?><robot name="two_arms">' + "".join(parts) + "</robot>"
+
+
+def test_two_arms_ask_which_one_and_fingers_do_not(tmp_path):
+    """Equally deep branches that are arms (tens of centimetres long) leave the choice to the user,
+    naming each arm's hand; a gripper's fingers (centimetres) are where the arm ends."""
+    (tmp_path / "two.urdf").write_text(_two_arm_urdf())
+    with pytest.raises(URDFError) as e:
+        load_robot(tmp_path / "two.urdf")
+    msg = str(e.value)
+    assert "several arms branch at 'torso'" in msg and "left_j1" in msg and "right_j1" in msg
+    assert "--tool-link" in msg and "'left_hand'" in msg and "'right_hand'" in msg
+    robot = load_robot(tmp_path / "two.urdf", tool_link="right_hand")
+    assert robot.joint_names == [f"right_j{i}" for i in range(1, 6)]
+    # only the chosen arm's fingers are its gripper, not the other arm's
+    assert robot.gripper_joints == ["right_finger_a_joint", "right_finger_b_joint"]
