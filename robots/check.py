@@ -81,9 +81,12 @@ def robot_warnings(robot: Robot) -> list[str]:
     """What this robot cannot do that a run would otherwise show only as failed frames."""
     out = []
     if robot.dof < 6:
+        ik = robot.spec.ik
         out.append(f"{robot.dof} arm joints between {robot.base_link!r} and {robot.tool_link!r}: with fewer than 6 the tool "
-                   "cannot take every position and orientation, so hand poses it cannot match fail IK "
-                   "(the random poses above are the arm's own, always reachable)")
+                   "cannot take every position and orientation. IK reaches the hand's position and turns as near its "
+                   f"orientation as it can (orientation weight {ik.orientation_weight:g}); a frame is valid within "
+                   f"{ik.max_orientation_error_deg:g} degrees of it (ik settings in a robot.json change both; the random "
+                   "poses above are the arm's own, always reachable)")
     if not robot.gripper_joints:
         out.append("no gripper joints below the tool link: nothing opens or closes in the composites "
                    "(pass --tool-link if the arm ends higher up)")

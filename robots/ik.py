@@ -296,6 +296,7 @@ def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, s
     q = np.array(q, dtype=np.float64, copy=True)
     lim = robot.joint_limits
     tol = np.array([settings.max_position_error_m, settings.max_orientation_error_rad]) * 0.05
+    w = float(settings.orientation_weight)
     active = np.ones(len(q), dtype=bool)
     ref_score = np.full(len(q), np.inf)  # each row's error STALL_ITERATIONS steps ago
     for it in range(iterations):
@@ -315,6 +316,9 @@ def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, s
             break
         e = np.concatenate([T_target[idx, :3, 3] - T[:, :3, 3],
                             rot_log(T_target[idx, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2))], axis=-1)
+        if w != 1.0:  # an arm of fewer than 6 joints: reach the position, turn as near as it can
+            e[:, 3:] *= w
+            J = np.concatenate([J[:, :3], w * J[:, 3:]], axis=1)
         lam2 = 1e-4 + 1e-2 * np.sum(e**2, axis=-1)
         qi = q[idx]
         free = np.ones_like(qi, dtype=bool)

@@ -211,27 +211,38 @@ def place_base(
         report.update(source="user")
     else:
         p0 = cam_pos - settings.behind_m * f - settings.below_m * up + sign * settings.side_m * right
-        step = settings.search_radius_m / 2
-        offs = np.arange(-2, 3) * step
         yaws = np.arange(8) * (np.pi / 4)
         scored = []
         n_cand = 0
-        for da in offs:
-            for ds in offs:
-                for du in offs:
-                    origin = p0 + da * f + ds * side + du * up
-                    # Stay behind the camera and below it, as a human shoulder is.
-                    if np.dot(origin - cam_pos, f) > 0.0 or np.dot(origin - cam_pos, up) > -0.1:
-                        continue
-                    dist = float(np.sqrt(da * da + ds * ds + du * du))
-                    for yaw in yaws:
-                        n_cand += 1
-                        T = _base_pose(origin, f, up, yaw)
-                        m = float(margins_for(T).min()) if len(targets) else 0.0
-                        # Meeting the wanted margin matters first, then nearness to the start.
-                        key = (round(min(m, settings.margin_m), 4), -dist, -min(yaw, 2 * np.pi - yaw), m)
-                        scored.append((key, n_cand, (T, origin, yaw, dist)))
+
+        def search(centre: np.ndarray, step: float, behind_camera: bool) -> None:
+            nonlocal n_cand
+            offs = np.arange(-2, 3) * step
+            for da in offs:
+                for ds in offs:
+                    for du in offs:
+                        origin = centre + da * f + ds * side + du * up
+                        # Stay below the camera and (as a human shoulder is) behind it.
+                        if (behind_camera and np.dot(origin - cam_pos, f) > 0.0) or np.dot(origin - cam_pos, up) > -0.1:
+                            continue
+                        dist = float(np.linalg.norm(origin - p0))
+                        for yaw in yaws:
+                            n_cand += 1
+                            T = _base_pose(origin, f, up, yaw)
+                            m = float(margins_for(T).min()) if len(targets) else 0.0
+                            # Meeting the wanted margin matters first, then nearness to the start.
+                            key = (round(min(m, settings.margin_m), 4), -round(dist, 6), -min(yaw, 2 * np.pi - yaw), m)
+                            scored.append((key, n_cand, (T, origin, yaw, dist)))
+
+        search(p0, settings.search_radius_m / 2, True)
         scored.sort(key=lambda x: (x[0], -x[1]), reverse=True)
+        near_hand = bool(len(targets)) and scored[0][0][3] < 0.0
+        if near_hand:
+            # an arm too short to reach the hand from a shoulder's place (the SO-100/SO-101 reach
+            # about 0.4 m): stand it near the hand instead, as on a table in front of the camera
+            reach = ws.r_max
+            search(targets[:, :3, 3].mean(axis=0) - 0.5 * reach * up - 0.5 * reach * f, reach / 3, False)
+            scored.sort(key=lambda x: (x[0], -x[1]), reverse=True)
         # the best few positions that reach as well as the best one (each with its best yaw): the
         # start configuration's look cost chooses among them below
         shortlist, seen = [], set()
@@ -242,8 +253,9 @@ def place_base(
                 seen.add(tuple(cand[1].round(6)))
                 shortlist.append(cand)
         T_best, origin, yaw, dist = shortlist[0]
-        report.update(source="search", start=p0.round(4).tolist(), forward=f.round(4).tolist(),
-                      offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1), candidates=n_cand)
+        report.update(source="search near the hand" if near_hand else "search", start=p0.round(4).tolist(),
+                      forward=f.round(4).tolist(), offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1),
+                      candidates=n_cand)
     margins = np.full(len(T_tool), np.nan)
     if len(targets):
         margins[ok] = margins_for(T_best)
@@ -258,7 +270,7 @@ def place_base(
         view = (image_view(K, image_size, actor_mask, aperture_m=aperture_m, weight=frame_weight)
                 if K is not None else None)
         ranked = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
-        if ranked is None and report.get("source") == "search":
+        if ranked is None and report.get("source", "").startswith("search"):
             # the reach model said yes and IK says no (an arm whose joint limits, not its length,
             # keep it from the hand's poses): choose the base by IK on a few frames instead
             fallback, fb_info = _base_by_ik(robot, scored, targets, bound)
@@ -270,7 +282,7 @@ def place_base(
                 margin = float(np.nanmin(margins))
                 shortlist = [fallback]
                 ranked = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
-        if ranked is not None and view is not None and report.get("source") == "search" and len(shortlist) > 1:
+        if ranked is not None and view is not None and report.get("source", "").startswith("search") and len(shortlist) > 1:
             # the base too is chosen by how the arm covers the human arm: every reaching position is
             # screened with the start's arm branches (cheaply), the best few are tracked in full
             better, screen_info = _screen_bases(robot, shortlist, ranked, T_tool, ok, T_cam, settings, hand, view)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from embodiswap.robots.spec import GripperSpec, RobotSpec
+from embodiswap.robots.spec import UNDERACTUATED_IK, GripperSpec, RobotSpec
 from embodiswap.robots.urdf import JointInfo, ResolvedURDF, URDFError, kinematic_xml, resolve_urdf
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -616,6 +616,8 @@ def load_robot(
                             "give one value per gripper joint in each curve point")
     calibration: dict = {"source": "spec"}
     update = {"tool_link": tool, "base_link": base, "gripper": gripper}
+    if len(arm) < 6 and "ik" not in spec.model_fields_set:
+        update["ik"] = spec.ik.model_copy(update=UNDERACTUATED_IK)
     if "T_tool_hand" not in spec.model_fields_set:  # no calibration given: read one off the gripper
         auto = auto_T_tool_hand(urdf, tool, gripper)
         if auto is not None:

@@ -77,6 +77,11 @@ class IKSettings(BaseModel):
     """A frame whose tool position misses its target by more than this is invalid."""
     max_orientation_error_deg: float = 0.6
     """A frame whose tool orientation misses its target by more than this (geodesic angle) is invalid."""
+    orientation_weight: float = Field(1.0, gt=0.0, le=1.0)
+    """Weight of the orientation error (per rad) against the position error (per m) in the damped
+    least-squares polish. 1 for an arm of 6 or more joints, which meets both; an arm of fewer
+    joints cannot take every orientation at a position, and a small weight (`UNDERACTUATED_IK`)
+    makes it reach the position and turn as near the hand's orientation as it can."""
     max_joint_step_rad: float = 0.35
     """Largest joint change between consecutive valid frames (rad, or m for prismatic joints); a larger jump is a flip: invalid."""
     restarts: int = 32
@@ -96,6 +101,13 @@ class IKSettings(BaseModel):
     def max_orientation_error_rad(self) -> float:
         """`max_orientation_error_deg` in radians."""
         return float(np.deg2rad(self.max_orientation_error_deg))
+
+
+UNDERACTUATED_IK = {"orientation_weight": 0.02, "max_orientation_error_deg": 25.0}
+"""IK settings `load_robot` gives an arm of fewer than 6 joints whose spec sets none: it reaches
+the hand's position (the same 1 mm bound) and is valid within 25 degrees of its orientation (a
+5-joint arm such as the SO-100/SO-101 cannot turn its approach out of the plane of its base's pan;
+placed at the shoulder, like a human arm, the hand mostly points along that plane)."""
 
 
 class PlacementSettings(BaseModel):

@@ -186,3 +186,31 @@ def test_a_dropped_robot_frees_its_ik_client():
     second = s.client
     s.close()
     assert not pb.isConnected(second) and _solver(robot).client is not None  # closed, a new one on next use
+
+
+def test_an_arm_of_five_joints_reaches_the_position_and_turns_as_near_as_it_can(tmp_path):
+    """Fewer than 6 joints cannot meet every orientation at a position: such an arm gets a small
+    orientation weight (UNDERACTUATED_IK), so IK meets the position bound and leaves the turn it
+    cannot make; with the full weight the same poses miss the position by centimetres."""
+    from urdf_samples import jaw_arm_urdf
+
+    from embodiswap.robots.geometry import rot_axis
+    from embodiswap.robots.ik import numpy_chain, pose_error, solve_poses
+    from embodiswap.robots.robot import load_robot
+    from embodiswap.robots.spec import UNDERACTUATED_IK
+
+    (tmp_path / "arm5.urdf").write_text(jaw_arm_urdf("moving_jaw"))
+    robot = load_robot(tmp_path / "arm5.urdf")
+    assert robot.dof == 5 and robot.spec.ik.orientation_weight == UNDERACTUATED_IK["orientation_weight"]
+    q = robot.sample_joints(12, np.random.default_rng(1), shrink=0.6)
+    T = numpy_chain(robot).fk(q)
+    T[:, :3, :3] = T[:, :3, :3] @ rot_axis([1.0, 0.3, 0.0], np.deg2rad(10.0))  # a turn it cannot make at that point
+    _, err = solve_poses(robot, T)
+    assert np.median(err[:, 0]) < robot.spec.ik.max_position_error_m
+    assert np.all(np.rad2deg(err[:, 1]) < 12.0)
+    full = robot.spec.ik.model_copy(update={"orientation_weight": 1.0})
+    _, err_full = solve_poses(robot, T, full)
+    assert np.median(err_full[:, 0]) > 5 * robot.spec.ik.max_position_error_m
+    # a 6-joint arm keeps the full weight
+    assert load_robot("panda").spec.ik.orientation_weight == 1.0
+    assert pose_error(T[:1], T[:1])[0, 0] == 0.0

@@ -120,3 +120,23 @@ def test_no_start_where_the_reach_model_points_falls_back_to_ik(robots, monkeypa
     p = place_base(robot, T_world_tool, valid, T_world_camera, hand="right")
     assert p.report["ik_fallback"]["solved"] == p.report["ik_fallback"]["frames"] == 6
     assert len(calls) == 2 and p.q_start is not None and p.ik_solved == p.ik_checked
+
+
+def test_an_arm_too_short_for_a_shoulder_stands_near_the_hand(tmp_path):
+    """An arm of about 0.3 m cannot reach a hand half a metre in front of the camera from where a
+    shoulder is: the base is searched near the hand instead (in front of the camera, below it)."""
+    from urdf_samples import jaw_arm_urdf
+
+    from embodiswap.robots.robot import load_robot
+
+    (tmp_path / "short.urdf").write_text(jaw_arm_urdf("moving_jaw", spacing_m=0.06))
+    robot = load_robot(tmp_path / "short.urdf")
+    T_world_tool, T_world_camera = _clip(16)
+    valid = np.ones(len(T_world_tool), bool)
+    p = place_base(robot, T_world_tool, valid, T_world_camera, hand="right", verify_ik=False)
+    assert p.report["source"] == "search near the hand"
+    assert p.margin_m >= 0.0
+    cam = T_world_camera[:, :3, 3].mean(0)
+    assert p.T_world_base[2, 3] < cam[2] - 0.1  # still below the camera
+    # a full-size arm keeps the shoulder's place
+    assert place_base(load_robot("panda"), T_world_tool, valid, T_world_camera, hand="right", verify_ik=False).report["source"] == "search"

@@ -5,6 +5,7 @@ import pytest
 
 from embodiswap.robots.robot import auto_tool_link, load_robot
 from embodiswap.robots.urdf import URDFError, resolve_urdf
+from urdf_samples import jaw_arm_urdf
 
 
 @pytest.mark.parametrize(
@@ -195,32 +196,10 @@ def test_a_bad_robot_spec_file_names_the_problem(tmp_path, text, problem):
     assert str(spec) in str(e.value) and problem in str(e.value) and "fix:" in str(e.value)
 
 
-def _jaw_arm_urdf(jaw_name: str) -> str:
-    """Five revolute joints, then a gripper body with a fixed jaw and one moving jaw (boxes)."""
-    def link(name, box="0.04 0.04 0.1", xyz="0 0 0.05"):
-        return (f'<link name="{name}"><visual><origin xyz="{xyz}"/><geometry><box size="{box}"/></geometry></visual>'
-                '<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-
-    def joint(name, parent, child, xyz="0 0 0.1", axis="0 0 1", kind="revolute", lo=-3.0, hi=3.0):
-        return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-                f'<origin xyz="{xyz}"/><axis xyz="{axis}"/><limit lower="{lo}" upper="{hi}" effort="1" velocity="1"/></joint>')
-
-    parts = [link("base")]
-    names = ["base", "l1", "l2", "l3", "l4", "wrist"]
-    for i in range(1, 6):
-        parts += [link(names[i]), joint(f"j{i}", names[i - 1], names[i], axis="0 0 1" if i % 2 else "0 1 0")]
-    # the gripper body carries the fixed jaw (a box along +z at y = 0); the moving jaw hinges at y = 12 mm
-    parts += [link("gripper_body", box="0.01 0.01 0.06", xyz="0 0 0.03"),
-              joint("wrist_to_gripper", "wrist", "gripper_body", kind="fixed"),
-              link(jaw_name, box="0.01 0.01 0.06", xyz="0 0 0.03"),
-              joint(f"{jaw_name}_joint", "gripper_body", jaw_name, xyz="0 0.012 0", axis="-1 0 0", lo=0.0, hi=1.0)]
-    return '<?xml version="1.0"?><robot name="jaw_arm">' + "".join(parts) + "</robot>"
-
-
 def test_single_moving_jaw_is_the_gripper_not_an_arm_joint(tmp_path):
     """An arm whose gripper has one moving jaw (SO-100/101, Unitree Z1): the arm ends at the
     gripper body and the jaw opens with the aperture, measured on its meshes from the closed end."""
-    (tmp_path / "jaw.urdf").write_text(_jaw_arm_urdf("moving_jaw"))
+    (tmp_path / "jaw.urdf").write_text(jaw_arm_urdf("moving_jaw"))
     robot = load_robot(tmp_path / "jaw.urdf")
     assert robot.tool_link == "gripper_body"
     assert robot.joint_names == ["j1", "j2", "j3", "j4", "j5"]
@@ -236,7 +215,7 @@ def test_single_moving_jaw_is_the_gripper_not_an_arm_joint(tmp_path):
 
 
 def test_a_last_joint_not_named_as_a_jaw_stays_in_the_arm(tmp_path):
-    (tmp_path / "arm.urdf").write_text(_jaw_arm_urdf("flange"))
+    (tmp_path / "arm.urdf").write_text(jaw_arm_urdf("flange"))
     robot = load_robot(tmp_path / "arm.urdf")
     assert robot.tool_link == "flange" and robot.dof == 6 and robot.gripper_joints == []
 
@@ -258,7 +237,7 @@ def test_hand_calibration_read_off_the_gripper_matches_the_hand_made_one(name):
 
 
 def test_hand_calibration_of_a_single_jaw_and_of_an_arm_without_gripper(tmp_path):
-    (tmp_path / "jaw.urdf").write_text(_jaw_arm_urdf("moving_jaw"))
+    (tmp_path / "jaw.urdf").write_text(jaw_arm_urdf("moving_jaw"))
     robot = load_robot(tmp_path / "jaw.urdf")
     cal = robot.hand_calibration
     assert cal["source"] == "auto" and cal["one_moving_jaw"]
@@ -267,7 +246,7 @@ def test_hand_calibration_of_a_single_jaw_and_of_an_arm_without_gripper(tmp_path
     np.testing.assert_allclose(robot.T_tool_hand[:3, 2], [0, 1, 0], atol=0.05)
     np.testing.assert_allclose(robot.T_tool_hand[:3, :3] @ robot.T_tool_hand[:3, :3].T, np.eye(3), atol=1e-9)
     assert 0.04 < cal["grasp_point_m"][2] < 0.07  # at the jaws' far end
-    (tmp_path / "arm.urdf").write_text(_jaw_arm_urdf("flange"))
+    (tmp_path / "arm.urdf").write_text(jaw_arm_urdf("flange"))
     bare = load_robot(tmp_path / "arm.urdf")
     assert bare.hand_calibration == {"source": "spec"} and np.allclose(bare.T_tool_hand, np.eye(4))
 
