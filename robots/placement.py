@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from embodiswap.robots.robot import Robot
+from embodiswap.robots.robot import Robot, visual_hulls
 from embodiswap.robots.spec import PlacementSettings
 
 
@@ -458,17 +458,10 @@ def _silhouette_parts(robot: Robot, max_points: int = 48):
 
         urdf = yourdfpy.URDF.load(str(robot.urdf.path), load_meshes=True, build_collision_scene_graph=False,
                                   load_collision_meshes=False)
-        scene = urdf.scene
         with torch.no_grad():
             chain_links = set(robot.chain.forward_kinematics(torch.zeros(1, robot.dof, dtype=torch.float64), end_only=False))
-        parents = scene.graph.transforms.parents
-        by_link: dict[str, list[np.ndarray]] = {}
-        for node in scene.graph.nodes_geometry:
-            T_root_geom, geom_name = scene.graph.get(node)
-            link = parents.get(node)
-            T_link_geom = np.linalg.inv(scene.graph.get(link)[0]) @ T_root_geom
-            v = np.asarray(scene.geometry[geom_name].convex_hull.vertices, dtype=np.float64)
-            by_link.setdefault(link, []).append(v @ T_link_geom[:3, :3].T + T_link_geom[:3, 3])
+        parents = urdf.scene.graph.transforms.parents
+        by_link = visual_hulls(urdf)
         parts = []
         for link, vs in by_link.items():
             anchor = link

@@ -318,21 +318,27 @@ class Robot:
         return rng.uniform(lo + pad, hi - pad, size=(n, self.dof))
 
 
-def _link_vertices(model, links: set[str]) -> dict[str, np.ndarray]:
-    """Convex-hull vertices (n, 3) of each of `links`' visual geometry, in the link's own frame
-    (a yourdfpy model loaded with its meshes); links without geometry are left out."""
+def visual_hulls(model, links: set[str] | None = None) -> dict[str, list[np.ndarray]]:
+    """Convex-hull vertices (n, 3) of each visual geometry of `links` (default all), in its link's
+    own frame, per link (a yourdfpy model loaded with its meshes); links without geometry are left
+    out."""
     scene = model.scene
     parents = scene.graph.transforms.parents
     out: dict[str, list[np.ndarray]] = {}
     for node in scene.graph.nodes_geometry:
         link = parents.get(node)
-        if link not in links:
+        if links is not None and link not in links:
             continue
         T_root_geom, geom_name = scene.graph.get(node)
         T_link_geom = np.linalg.inv(scene.graph.get(link)[0]) @ T_root_geom
         v = np.asarray(scene.geometry[geom_name].convex_hull.vertices, dtype=np.float64)
         out.setdefault(link, []).append(v @ T_link_geom[:3, :3].T + T_link_geom[:3, 3])
-    return {k: np.concatenate(v) for k, v in out.items()}
+    return out
+
+
+def _link_vertices(model, links: set[str]) -> dict[str, np.ndarray]:
+    """`visual_hulls` of `links`, each link's parts in one array."""
+    return {k: np.concatenate(v) for k, v in visual_hulls(model, links).items()}
 
 
 def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[np.ndarray]) -> np.ndarray | None:
