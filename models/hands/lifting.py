@@ -240,13 +240,13 @@ def hand_size_px(uv: np.ndarray) -> float:
 
 
 def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float = 0.25, max_gap: int = 5,
-              max_size_ratio: float = 1.8) -> list[Track]:
+              max_size_ratio: float = 1.8, rate: float = 1.0) -> list[Track]:
     """Link detections into tracks by 2D position, greedily nearest first.
 
     Args:
         per_frame: detections of each frame.
-        width: image width; a jump larger than `max_jump * width` (per frame of gap, capped)
-            starts a new track.
+        width: image width; a jump larger than `max_jump * width` (per frame of gap at 30 fps,
+            capped at 3 such frames) starts a new track.
         max_gap: frames a track may miss before it ends.
         max_size_ratio: a detection more than this many times larger or smaller in the image
             (`hand_size_px`) than the track's last does not join it: a hand's distance does not
@@ -255,6 +255,7 @@ def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float =
             track took its place and the real hand went on in another track (a 60 fps copy of
             ../shared/data/video/vitra_ego4d_spray_bottle.mp4, each frame twice: hands found in 56%
             of frames against 100% at 30 fps).
+        rate: the clip's frame rate over 30 fps (a frame of gap at 60 fps allows half the jump).
     """
     tracks: list[Track] = []
     sizes = [[hand_size_px(d.uv) for d in dets] for dets in per_frame]
@@ -267,7 +268,7 @@ def associate(per_frame: list[list[Detection]], width: int, *, max_jump: float =
                 gap = t - tr.last.frame
                 dist = np.linalg.norm(d.uv.mean(0) - tr.last.uv.mean(0))
                 ratio = sizes[t][i] / max(last_size[id(tr)], 1e-6)
-                if dist <= max_jump * width * min(gap, 3) and 1.0 / max_size_ratio <= ratio <= max_size_ratio:
+                if dist <= max_jump * width * min(gap / rate, 3) and 1.0 / max_size_ratio <= ratio <= max_size_ratio:
                     pairs.append((dist, i, j))
         used_d, used_t = set(), set()
         for _, i, j in sorted(pairs):
@@ -337,7 +338,7 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
 
 
 def consistent_orientation(R: np.ndarray, valid: np.ndarray, flip_deg: float = 75.0,
-                           per_frame_deg: float = 12.0, max_flip_frames: int = 8) -> np.ndarray:
+                           per_frame_deg: float = 12.0, max_flip_frames: int = 8, rate: float = 1.0) -> np.ndarray:
     """(T,) bool: the valid frames whose hand orientation agrees with the clip's main run.
 
     The longest run of `orientation_runs` is trusted; going outwards in time, a run is kept
@@ -349,7 +350,10 @@ def consistent_orientation(R: np.ndarray, valid: np.ndarray, flip_deg: float = 7
     likely a fast real turn the detector caught late (pouring).
     """
     valid = np.asarray(valid, dtype=bool)
-    runs = orientation_runs(R, valid, flip_deg)
+    # the frame counts and the per-frame turn are at 30 fps; `rate` is the clip's rate over that
+    per_frame_deg /= rate
+    max_flip_frames = max(1, int(np.floor(max_flip_frames * rate + 0.5)))
+    runs = orientation_runs(R, valid, flip_deg, max_gap=max(1, int(np.floor(3 * rate + 0.5))))
     keep = np.zeros(len(valid), dtype=bool)
     if not runs:
         return keep

@@ -142,6 +142,9 @@ class MissingModelError(FileNotFoundError):
 class MediaPipeHands:
     """MediaPipe hand landmarker + metric lift + tracking + geometric handedness.
 
+    The `..._frames` settings count frames at 30 fps: `track_hands` scales them to the clip's
+    frame rate (`REFERENCE_FPS`), so they mean the same time at any rate.
+
     Args:
         model_path: the `hand_landmarker.task` bundle; default
             `<venv>/share/embodiswap/hand_landmarker.task`, where `make mediapipe-model` puts it.
@@ -370,6 +373,19 @@ def label_tracks(tracks: list[Track]) -> list[str]:
     return [labels[i] for i in range(len(tracks))]
 
 
+REFERENCE_FPS = 30.0
+"""The frame rate the hands backend's frame counts and widths are given at (`smooth_sigma_frames`,
+`fill_gap_frames`, `min_track_frames`, the depth smoothing, the tracker's gaps and the orientation
+check's): `track_hands` scales them to the clip's rate, so a 60 fps clip is tracked over the same
+times as a 30 fps one (before, a 60 fps copy of the spray clip, each frame twice, was smoothed over
+half the time and its robot covered 0.55 of the arm against 0.81)."""
+
+
+def frames_at(frames: float, rate: float) -> int:
+    """`frames` at 30 fps as a whole number of frames at `rate` times that (at least 1)."""
+    return max(1, int(np.floor(frames * rate + 0.5)))
+
+
 def track_hands(
     per_frame: list[list[Detection]],
     *,
@@ -397,8 +413,9 @@ def track_hands(
     The dominant hand's distance is smoothed along the track (`lifting.smooth_hand_depth`).
     """
     T = num_frames
-    tracks = associate(per_frame, width)
-    keep = min(min_track_frames, T)
+    rate = fps / REFERENCE_FPS  # the frame counts below are at 30 fps: the same time at any rate
+    tracks = associate(per_frame, width, max_gap=frames_at(5, rate), rate=rate)
+    keep = min(frames_at(min_track_frames, rate), T)
     tracks = [tr for tr in tracks if len(tr.detections) >= keep]
     labels = label_tracks(tracks)
 
@@ -428,13 +445,14 @@ def track_hands(
             from embodiswap.robots.retarget import hand_frame
 
             R = hand_frame(backproject(uv, np.maximum(z, 1e-3), K), label)[0][:, :3, :3]
-            valid &= consistent_orientation(R, valid, orientation_flip_deg)
-        uv, z, conf, valid = fill_gaps(uv, z, conf, valid, fill_gap_frames)
+            valid &= consistent_orientation(R, valid, orientation_flip_deg, rate=rate)
+        uv, z, conf, valid = fill_gaps(uv, z, conf, valid, frames_at(fill_gap_frames, rate) if fill_gap_frames else 0)
         if depth_smooth_sigma_frames > 0 or depth_median_frames > 1:
-            z = smooth_hand_depth(z, valid, depth_smooth_sigma_frames, depth_median_frames)
+            median = frames_at(depth_median_frames, rate) | 1 if depth_median_frames > 1 else depth_median_frames
+            z = smooth_hand_depth(z, valid, depth_smooth_sigma_frames * rate, median)
         if smooth_sigma_frames > 0:
-            uv = smooth_valid(uv, valid, smooth_sigma_frames)
-            z = smooth_valid(z, valid, smooth_sigma_frames)
+            uv = smooth_valid(uv, valid, smooth_sigma_frames * rate)
+            z = smooth_valid(z, valid, smooth_sigma_frames * rate)
         xyz = backproject(uv, np.maximum(z, 1e-3), K)
         uv[~valid], xyz[~valid] = 0.0, 0.0
         return uv, xyz, conf, valid

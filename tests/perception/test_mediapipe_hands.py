@@ -177,6 +177,25 @@ def test_a_misfit_of_another_size_does_not_join_a_track():
     assert 4 in [d.frame for d in loose.detections]
 
 
+def test_tracking_means_the_same_times_at_60_fps():
+    """A clip at 60 fps with every frame twice is tracked as the 30 fps clip: gaps filled and
+    smoothing over the same times (frame counts are at 30 fps, scaled to the clip's rate)."""
+    from dataclasses import replace
+
+    K = pinhole_from_fov(640, 480, 70.0)
+    T = 16
+    per30 = [[_det(t, 300.0 + 6 * t + 3 * np.sin(t), 0.5)] for t in range(T)]
+    for t in (6, 7, 8):
+        per30[t] = []  # a 3-frame gap: filled at 30 fps (fill_gap_frames=3)
+    per60 = [[replace(d, frame=2 * t + k) for d in per30[t]] for t in range(T) for k in (0, 1)]
+    kw = dict(width=640, K=K, orientation_flip_deg=0)
+    a = track_hands(per30, num_frames=T, fps=30.0, **kw)
+    b = track_hands(per60, num_frames=2 * T, fps=60.0, **kw)
+    assert a.valid.all() and b.valid.all()  # the 6-frame gap at 60 fps is the same 0.2 s
+    # within the half frame the doubled frames lag (the hand moves 6 px a frame)
+    np.testing.assert_allclose(b.keypoints_2d[::2, :, 0], a.keypoints_2d[:, :, 0], atol=3.0)
+
+
 _NATIVE = b"W0000 00:00:1797750570.645188    1010 inference_runner_litert.cc:1433] Input tensor memory is not aligned\n"
 
 
