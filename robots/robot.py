@@ -144,8 +144,8 @@ def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
                         ends.append(auto_tool_link(urdf, j.child))
                     except URDFError:  # arms on arms: name the branch
                         ends.append(j.child)
-                raise URDFError(urdf.source, f"several arms branch at {link!r} ({', '.join(j.name for j in arms)}: "
-                                f"{branches[0][0]} movable joints each), so which one to drive is not clear",
+                raise URDFError(urdf.source, f"several limbs (arms or legs) branch at {link!r} ({', '.join(j.name for j in arms)}: "
+                                f"{branches[0][0]} movable joints each), so which one is the arm to drive is not clear",
                                 f"pass --tool-link with the link of the arm's hand, e.g. {' or '.join(repr(e) for e in ends)} "
                                 "(a robot.json can also set base_link)")
             break

@@ -281,7 +281,7 @@ def test_two_arms_ask_which_one_and_fingers_do_not(tmp_path):
     with pytest.raises(URDFError) as e:
         load_robot(tmp_path / "two.urdf")
     msg = str(e.value)
-    assert "several arms branch at 'torso'" in msg and "left_j1" in msg and "right_j1" in msg
+    assert "several limbs (arms or legs) branch at 'torso'" in msg and "left_j1" in msg and "right_j1" in msg
     assert "--tool-link" in msg and "'left_hand'" in msg and "'right_hand'" in msg
     robot = load_robot(tmp_path / "two.urdf", tool_link="right_hand")
     assert robot.joint_names == [f"right_j{i}" for i in range(1, 6)]
