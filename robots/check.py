@@ -93,6 +93,30 @@ def robot_warnings(robot: Robot) -> list[str]:
     return out
 
 
+HAND_AXIS_M = 0.08
+"""Length of the hand frame's axes drawn on the preview, metres."""
+
+
+def draw_hand_frame(image: np.ndarray, cam: PinholeCamera, T_world_camera: np.ndarray, T_world_hand: np.ndarray) -> None:
+    """Draw the paper's hand frame where `T_tool_hand` puts it (in place, RGB): its forward axis x
+    red, y green, its palm normal z blue, from the palm centre, so a calibration can be checked by
+    eye (the forward axis should run along the fingers, the palm normal across the closing jaws)."""
+    import cv2
+
+    T_camera_hand = np.linalg.inv(T_world_camera) @ T_world_hand
+    origin = T_camera_hand[:3, 3]
+    if origin[2] <= 1e-3:
+        return
+    o = np.round(cam.project(origin)).astype(int)
+    for axis, colour in ((1, (0, 160, 0)), (2, (0, 0, 255)), (0, (255, 0, 0))):
+        end = origin + HAND_AXIS_M * T_camera_hand[:3, axis]
+        if end[2] > 1e-3:
+            cv2.arrowedLine(image, tuple(int(v) for v in o), tuple(int(v) for v in np.round(cam.project(end))), colour, 2,
+                            tipLength=0.2)
+    cv2.putText(image, "hand frame: x forward (red), palm normal z (blue)", (8, image.shape[0] - 10),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (40, 40, 40), 1, cv2.LINE_AA)
+
+
 def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, int] = (640, 480),
                 renderer: str = "auto") -> tuple[CheckReport, np.ndarray]:
     """Solve IK on `poses` random reachable tool poses and render one preview.
@@ -128,6 +152,7 @@ def check_robot(robot: Robot, poses: int = 200, seed: int = 0, size: tuple[int, 
     else:
         note = status.note
     preview = np.where(mask[..., None], rgb, np.uint8(200)).astype(np.uint8)
+    draw_hand_frame(preview, cam, T_world_camera, robot.fk(q_show[None])[0] @ robot.T_tool_hand)
     ws = workspace(robot)
     report = CheckReport(
         warnings=robot_warnings(robot), reach_m=(round(ws.r_min, 3), round(ws.r_max, 3)),

@@ -58,3 +58,24 @@ def test_check_of_a_six_joint_arm_with_a_gripper_warns_of_nothing(capsys, fixtur
     assert main(["robots", "check", str(fixtures / "mini_arm.urdf"), "--poses", "10", "--json", "--renderer", "tiny",
                  "--preview", str(tmp_path / "p.png")]) == 0
     assert json.loads(capsys.readouterr().out)["warnings"] == []
+
+
+def test_preview_draws_the_hand_frame():
+    """The check's preview shows where T_tool_hand puts the hand frame: forward axis red, palm normal blue."""
+    import numpy as np
+
+    from embodiswap.robots.camera import PinholeCamera
+    from embodiswap.robots.check import draw_hand_frame
+
+    cam = PinholeCamera(np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]), 640, 480)
+    image = np.full((480, 640, 3), 200, np.uint8)
+    T_world_hand = np.eye(4)
+    T_world_hand[:3, 3] = [0.0, 0.0, 0.5]  # half a metre in front of the camera, x to the image's right
+    T_world_hand[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # z (palm normal) up in the image, y away
+    draw_hand_frame(image, cam, np.eye(4), T_world_hand)
+    red = (image[..., 0] > 200) & (image[..., 1] < 80) & (image[..., 2] < 80)
+    blue = (image[..., 2] > 200) & (image[..., 0] < 80) & (image[..., 1] < 80)
+    ys, xs = np.nonzero(red)
+    assert xs.min() >= 318 and xs.max() > 390 and abs(ys.mean() - 240) < 4  # 0.08 m to the right: 80 px
+    ys, xs = np.nonzero(blue)
+    assert ys.max() <= 242 and ys.min() < 170 and abs(xs.mean() - 320) < 4  # up
