@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from embodiswap.robots.robot import Robot, visual_hulls
+from embodiswap.robots.robot import Robot, load_meshes, visual_hulls
 from embodiswap.robots.spec import PlacementSettings
 
 
@@ -453,15 +453,13 @@ def _silhouette_parts(robot: Robot, max_points: int = 48):
     out = None
     try:
         import torch
-        import yourdfpy
         from scipy.spatial import ConvexHull, QhullError
 
-        urdf = yourdfpy.URDF.load(str(robot.urdf.path), load_meshes=True, build_collision_scene_graph=False,
-                                  load_collision_meshes=False)
+        urdf, scene = load_meshes(robot.urdf.path)
         with torch.no_grad():
             chain_links = set(robot.chain.forward_kinematics(torch.zeros(1, robot.dof, dtype=torch.float64), end_only=False))
-        parents = urdf.scene.graph.transforms.parents
-        by_link = visual_hulls(urdf)
+        parents = scene.graph.transforms.parents
+        by_link = visual_hulls(scene)
         parts = []
         for link, vs in by_link.items():
             anchor = link

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import threading
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -318,11 +319,25 @@ class Robot:
         return rng.uniform(lo + pad, hi - pad, size=(n, self.dof))
 
 
-def visual_hulls(model, links: set[str] | None = None) -> dict[str, list[np.ndarray]]:
-    """Convex-hull vertices (n, 3) of each visual geometry of `links` (default all), in its link's
-    own frame, per link (a yourdfpy model loaded with its meshes); links without geometry are left
-    out."""
-    scene = model.scene
+def load_meshes(urdf_path: str | os.PathLike):
+    """A yourdfpy model of the URDF with its meshes, and the scene to read shapes from: the visual
+    one, or the collision one for a URDF without visual geometry (PyBullet draws its collision
+    shapes then, so the calibration and the placement's silhouettes follow what is drawn)."""
+    import yourdfpy
+
+    model = yourdfpy.URDF.load(str(urdf_path), load_meshes=True, build_collision_scene_graph=False, load_collision_meshes=False)
+    if model.scene.graph.nodes_geometry:
+        return model, model.scene
+    with warnings.catch_warnings():  # yourdfpy's collision scene calls a trimesh function trimesh deprecates
+        warnings.simplefilter("ignore", DeprecationWarning)
+        model = yourdfpy.URDF.load(str(urdf_path), load_meshes=True, build_collision_scene_graph=True, load_collision_meshes=True)
+    scene = model.collision_scene
+    return model, scene if scene is not None and scene.graph.nodes_geometry else model.scene
+
+
+def visual_hulls(scene, links: set[str] | None = None) -> dict[str, list[np.ndarray]]:
+    """Convex-hull vertices (n, 3) of each geometry of `links` (default all) in a yourdfpy scene
+    (`load_meshes`), in its link's own frame, per link; links without geometry are left out."""
     parents = scene.graph.transforms.parents
     out: dict[str, list[np.ndarray]] = {}
     for node in scene.graph.nodes_geometry:
@@ -336,9 +351,9 @@ def visual_hulls(model, links: set[str] | None = None) -> dict[str, list[np.ndar
     return out
 
 
-def _link_vertices(model, links: set[str]) -> dict[str, np.ndarray]:
+def _link_vertices(scene, links: set[str]) -> dict[str, np.ndarray]:
     """`visual_hulls` of `links`, each link's parts in one array."""
-    return {k: np.concatenate(v) for k, v in visual_hulls(model, links).items()}
+    return {k: np.concatenate(v) for k, v in visual_hulls(scene, links).items()}
 
 
 def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[np.ndarray]) -> np.ndarray | None:
@@ -347,17 +362,14 @@ def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[n
     is at the sweep's closed end, the configuration where the tip comes nearest to the gripper's
     fixed parts (the links under `tool_link` that the gripper joints do not move). None without
     readable meshes."""
-    import yourdfpy
-
     try:
-        model = yourdfpy.URDF.load(str(urdf.path), load_meshes=True, build_collision_scene_graph=False,
-                                   load_collision_meshes=False)
+        model, scene = load_meshes(urdf.path)
     except (OSError, ValueError):
         return None
     below = {lk for lk in urdf.links if lk == tool_link or tool_link in {j.child for j in urdf.path_to(lk)}}
     moved = {lk for lk in below if any(j.name in joints or j.mimic in joints for j in urdf.path_to(lk))}
     try:
-        verts = _link_vertices(model, below)
+        verts = _link_vertices(scene, below)
     except (ValueError, KeyError, AttributeError):
         return None
     if not any(lk in verts for lk in moved):
@@ -465,13 +477,10 @@ def auto_T_tool_hand(urdf: ResolvedURDF, tool_link: str, gripper: GripperSpec) -
     """
     if not gripper.joints or not gripper.curve:
         return None
-    import yourdfpy
-
     try:
-        model = yourdfpy.URDF.load(str(urdf.path), load_meshes=True, build_collision_scene_graph=False,
-                                   load_collision_meshes=False)
+        model, scene = load_meshes(urdf.path)
         moved = {lk for lk in urdf.links if any(j.name in gripper.joints or j.mimic in gripper.joints for j in urdf.path_to(lk))}
-        verts = _link_vertices(model, moved)
+        verts = _link_vertices(scene, moved)
     except (OSError, ValueError, KeyError, AttributeError):
         return None
     if not verts:

@@ -287,3 +287,17 @@ def test_two_arms_ask_which_one_and_fingers_do_not(tmp_path):
     assert robot.joint_names == [f"right_j{i}" for i in range(1, 6)]
     # only the chosen arm's fingers are its gripper, not the other arm's
     assert robot.gripper_joints == ["right_finger_a_joint", "right_finger_b_joint"]
+
+
+def test_a_urdf_with_only_collision_shapes_is_calibrated_on_them(tmp_path):
+    """PyBullet draws a URDF's collision shapes when it has no visual ones; the gripper calibration
+    and the placement's silhouettes read the same shapes."""
+    from embodiswap.robots.placement import silhouette_model
+
+    (tmp_path / "vis.urdf").write_text(jaw_arm_urdf("moving_jaw"))
+    (tmp_path / "col.urdf").write_text(jaw_arm_urdf("moving_jaw").replace("visual>", "collision>"))
+    vis, col = load_robot(tmp_path / "vis.urdf"), load_robot(tmp_path / "col.urdf")
+    assert col.hand_calibration["source"] == "auto"
+    np.testing.assert_allclose(col.T_tool_hand, vis.T_tool_hand, atol=1e-9)
+    assert col.gripper.aperture_range_m == pytest.approx(vis.gripper.aperture_range_m)
+    assert silhouette_model(col) is not None
