@@ -108,7 +108,8 @@ def _check(args) -> int:
     t.add_row("hand to tool", how)
     t.add_row("reach", f"wrist {d['reach_m'][0]:.2f}-{d['reach_m'][1]:.2f} m from its shoulder (2nd-99.5th percentile of its "
               "poses; a human arm: about 0.55-0.6 m shoulder to wrist). The placement puts the base behind and below "
-              "the camera, so a short arm misses the clip's farthest hand poses")
+              "the camera, where a shoulder is; an arm too short to reach the hand from there is stood near the hand instead, "
+              "in front of the camera as on a table")
     t.add_row("IK success", f"{d['ik_success_rate']:.3f} of {d['ik_poses']} poses (bounds "
               f"{robot.spec.ik.max_position_error_m * 1000:.1f} mm, {robot.spec.ik.max_orientation_error_deg:.2f} deg)")
     t.add_row("IK median error", f"{d['ik_median_position_error_mm']:.4f} mm, {d['ik_median_orientation_error_deg']:.4f} deg")
