@@ -155,7 +155,9 @@ class RobotSpec(BaseModel):
     """The link the hand pose drives (default: auto-detected, the end of the longest movable chain)."""
     T_tool_hand: list[list[float]] = Field(default_factory=lambda: [r[:] for r in IDENTITY])
     """Pose of the paper's hand frame (x thumb base to finger bases, z palm normal, origin palm
-    centre) in the tool frame, 4x4. Identity: the tool frame is the hand frame."""
+    centre) in the tool frame, 4x4. Not given: `load_robot` reads one off the gripper's meshes
+    (`robots.robot.auto_T_tool_hand`), or keeps identity (the tool frame is the hand frame) for an
+    arm without gripper joints."""
     gripper: GripperSpec = Field(default_factory=GripperSpec)
     """Aperture-to-joints map."""
     ik: IKSettings = Field(default_factory=IKSettings)
