@@ -147,8 +147,9 @@ def auto_tool_link(urdf: ResolvedURDF, base_link: str | None = None) -> str:
                         ends.append(j.child)
                 raise URDFError(urdf.source, f"several limbs (arms or legs) branch at {link!r} ({', '.join(j.name for j in arms)}: "
                                 f"{branches[0][0]} movable joints each), so which one is the arm to drive is not clear",
-                                f"pass --tool-link with the link of the arm's hand, e.g. {' or '.join(repr(e) for e in ends)} "
-                                "(a robot.json can also set base_link)")
+                                f"name the arm's hand link, e.g. {' or '.join(repr(e) for e in ends)}, as \"tool_link\" in a "
+                                "robot.json beside the URDF (with \"urdf\" naming it; `embodiswap robots check --tool-link` "
+                                "tries one first)")
             break
         if branches[0][0] == 1 and jaw_joint(urdf, branches[0][1]) and \
                 any(j.movable and j.mimic is None for j in urdf.path_to(link)):
@@ -592,6 +593,11 @@ def load_robot(
     base = spec.base_link or urdf.root
     if base not in urdf.links:
         raise URDFError(urdf.source, f"base link {base!r} is not in the URDF", f"use one of {list(urdf.links)[:8]}...")
+    moving = [j.name for j in urdf.path_to(base) if j.movable]
+    if moving:  # the base is placed in the world: nothing may move it
+        raise URDFError(urdf.source, f"base link {base!r} sits below the movable joint(s) {', '.join(moving)}",
+                        f"choose a base link connected to the root by fixed joints (the root is {urdf.root!r}); the "
+                        "joints between become arm joints")
     tool = spec.tool_link or auto_tool_link(urdf, base)
     if tool not in urdf.links:
         raise URDFError(urdf.source, f"tool link {tool!r} is not in the URDF",

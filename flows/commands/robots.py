@@ -68,13 +68,17 @@ def _check(args) -> int:
     except URDFError as e:
         print(f"robots check: cannot load {args.robot}\n{e}", file=sys.stderr)
         return 2
-    if args.json:
-        report, preview = check_robot(robot, poses=args.poses, seed=args.seed, renderer=args.renderer)
-    else:
-        from rich.console import Console
-
-        with Console(stderr=True).status(f"solving IK for {args.poses} poses and rendering {robot.name} ..."):
+    try:
+        if args.json:
             report, preview = check_robot(robot, poses=args.poses, seed=args.seed, renderer=args.renderer)
+        else:
+            from rich.console import Console
+
+            with Console(stderr=True).status(f"solving IK for {args.poses} poses and rendering {robot.name} ..."):
+                report, preview = check_robot(robot, poses=args.poses, seed=args.seed, renderer=args.renderer)
+    except URDFError as e:  # found while solving or drawing it
+        print(f"robots check: cannot use {args.robot}\n{e}", file=sys.stderr)
+        return 2
     import cv2
 
     out = Path(args.preview or f"{robot.name}_preview.png")

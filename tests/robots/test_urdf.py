@@ -282,7 +282,7 @@ def test_two_arms_ask_which_one_and_fingers_do_not(tmp_path):
         load_robot(tmp_path / "two.urdf")
     msg = str(e.value)
     assert "several limbs (arms or legs) branch at 'torso'" in msg and "left_j1" in msg and "right_j1" in msg
-    assert "--tool-link" in msg and "'left_hand'" in msg and "'right_hand'" in msg
+    assert "tool_link" in msg and "robot.json" in msg and "'left_hand'" in msg and "'right_hand'" in msg
     robot = load_robot(tmp_path / "two.urdf", tool_link="right_hand")
     assert robot.joint_names == [f"right_j{i}" for i in range(1, 6)]
     # only the chosen arm's fingers are its gripper, not the other arm's
@@ -301,3 +301,11 @@ def test_a_urdf_with_only_collision_shapes_is_calibrated_on_them(tmp_path):
     np.testing.assert_allclose(col.T_tool_hand, vis.T_tool_hand, atol=1e-9)
     assert col.gripper.aperture_range_m == pytest.approx(vis.gripper.aperture_range_m)
     assert silhouette_model(col) is not None
+
+
+def test_a_base_link_below_a_moving_joint_is_refused_when_loaded(tmp_path):
+    from embodiswap.robots.spec import RobotSpec
+
+    (tmp_path / "two.urdf").write_text(_two_arm_urdf())
+    with pytest.raises(URDFError, match=r"base link 'left_l2' sits below the movable joint\(s\) left_j1, left_j2(?s:.*)'torso'"):
+        load_robot(tmp_path / "two.urdf", RobotSpec(base_link="left_l2"), tool_link="left_hand")
