@@ -67,6 +67,8 @@ def read_spec_file(path: str | os.PathLike) -> tuple[RobotSpec, Path]:
                         "give a JSON file with the fields of a built-in robot's robot.json (see robots/assets/*/robot.json)") from None
     if spec.urdf is None:
         raise URDFError(path, "the robot spec has no 'urdf' field", "add the URDF path (relative to the spec file) to it")
+    if spec.package_paths:  # relative to the spec file, as its urdf is
+        spec = spec.model_copy(update={"package_paths": [str(path.parent / d) for d in spec.package_paths]})
     if spec.urdf.startswith("pybullet_data:"):
         import pybullet_data
 

@@ -148,7 +148,8 @@ class RobotSpec(BaseModel):
     urdf: str | None = None
     """URDF path, relative to the spec file, or `pybullet_data:REL/PATH` (built-in robots only)."""
     package_paths: list[str] = Field(default_factory=list)
-    """Folders searched for `package://NAME/` meshes, besides the folders above the URDF."""
+    """Folders searched for `package://NAME/` meshes, besides the folders above the URDF (in a spec
+    file, relative to the file)."""
     base_link: str | None = None
     """Root of the arm chain (default: the URDF's root link)."""
     tool_link: str | None = None

@@ -177,7 +177,8 @@ def _mesh_path(filename: str, urdf_path: Path, packages: dict[str, Path]) -> Pat
             f"mesh {filename!r} names ROS package {name!r}, which was not found "
             f"(no package.xml named {name!r} above the URDF or in the search paths)",
             f"pass the folder that contains {name!r} as a package search path "
-            f"(--package-path DIR, or load_robot(..., package_paths=[DIR]))",
+            f"(`embodiswap robots check --package-path DIR`; for `embodiswap run`, a robot.json beside the URDF "
+            f"with \"urdf\" and \"package_paths\": [DIR]; in Python load_robot(..., package_paths=[DIR]))",
         )
     if filename.startswith("file://"):
         return Path(unquote(urlparse(filename).path)).resolve()
@@ -380,7 +381,8 @@ def resolve_urdf(path: str | os.PathLike, package_paths: list[str | os.PathLike]
     if missing:
         raise URDFError(
             src, f"{len(missing)} mesh file(s) missing: " + "; ".join(missing[:4]) + (" ..." if len(missing) > 4 else ""),
-            "put the meshes where the URDF says, fix the paths, or pass the package folder with --package-path",
+            "put the meshes where the URDF says, fix the paths, or give the package folder (robots check --package-path DIR; "
+            "for embodiswap run, \"package_paths\" in a robot.json beside the URDF)",
         )
 
     # PyBullet turns a robot black when a material has an empty name, and shares one colour

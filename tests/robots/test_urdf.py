@@ -309,3 +309,15 @@ def test_a_base_link_below_a_moving_joint_is_refused_when_loaded(tmp_path):
     (tmp_path / "two.urdf").write_text(_two_arm_urdf())
     with pytest.raises(URDFError, match=r"base link 'left_l2' sits below the movable joint\(s\) left_j1, left_j2(?s:.*)'torso'"):
         load_robot(tmp_path / "two.urdf", RobotSpec(base_link="left_l2"), tool_link="left_hand")
+
+
+def test_a_spec_file_finds_packages_relative_to_itself(fixtures, tmp_path, monkeypatch):
+    """`embodiswap run` has no --package-path: a robot.json's package_paths give it, read from the file's folder."""
+    import json
+    import shutil
+
+    shutil.copytree(fixtures, tmp_path / "fx")
+    (tmp_path / "fx" / "robot.json").write_text(json.dumps({"urdf": "elsewhere/needs_search_path.urdf", "package_paths": ["."]}))
+    monkeypatch.chdir(tmp_path)  # not the spec's folder
+    robot = load_robot(tmp_path / "fx" / "robot.json")
+    assert robot.dof == 2 and all(p.is_file() for p in robot.urdf.meshes)
