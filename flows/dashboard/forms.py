@@ -208,7 +208,8 @@ def resume_request(root: DataRoot, name: str, *, only_failed: bool) -> tuple[Run
 
 
 def _robot_paths(robot: str) -> dict[str, str]:
-    """The files a robot that is not built in reads: its URDF, or a robot.json and the URDF it names."""
+    """The files a robot that is not built in reads: its URDF, or a robot.json, the URDF it names and
+    the folders it searches for meshes (`package_paths`)."""
     from embodiswap.robots.robot import is_spec_file, read_spec_file
     from embodiswap.robots.urdf import URDFError
 
@@ -220,6 +221,8 @@ def _robot_paths(robot: str) -> dict[str, str]:
             raise FormError(str(exc)) from None
         if not str(spec.urdf).startswith("pybullet_data:"):
             paths["robot spec's URDF"] = str(urdf)
+        for i, folder in enumerate(spec.package_paths):  # its meshes are read from there
+            paths[f"robot spec's package path {i + 1}"] = folder
     return paths
 
 

@@ -179,6 +179,12 @@ def test_a_robot_spec_in_the_root_may_not_name_a_urdf_outside_it(data_root, tmp_
     (data_root / "arm.urdf").write_text("<robot name='x'/>")
     (data_root / "robot.json").write_text(json.dumps({"urdf": "arm.urdf"}))  # beside it: fine
     assert request_from_payload({"out": "n", "robot": "robot.json"}, root).robot == str((data_root / "robot.json").resolve())
+    # nor search for its meshes outside it
+    (data_root / "robot.json").write_text(json.dumps({"urdf": "arm.urdf", "package_paths": [str(tmp_path)]}))
+    with pytest.raises(FormError, match="robot spec's package path 1 .* is outside the data root"):
+        request_from_payload({"out": "n", "robot": "robot.json"}, root)
+    (data_root / "robot.json").write_text(json.dumps({"urdf": "arm.urdf", "package_paths": ["."]}))
+    assert request_from_payload({"out": "n", "robot": "robot.json"}, root).robot == str((data_root / "robot.json").resolve())
 
 
 def test_form_errors_are_shown_on_the_page(client):
