@@ -88,14 +88,11 @@ def upright(frame) -> np.ndarray:
     return np.ascontiguousarray(np.rot90(rgb, k)) if k else rgb
 
 
-def display_size(path: str | Path) -> tuple[int, int, int]:
-    """(width, height, rotation degrees) of a video's first frame as shown (`upright`)."""
-    import av
-
-    with av.open(str(path)) as c:
-        frame = next(c.decode(video=0))
-        k, w, h = _quarter_turns(frame), frame.width, frame.height
-    return (h, w, 90 * k) if k % 2 else (w, h, 90 * k)
+def display_size(container) -> tuple[int, int]:
+    """(width, height) of an open PyAV container's first video frame as shown (`upright`)."""
+    frame = next(container.decode(video=0))
+    k, w, h = _quarter_turns(frame), frame.width, frame.height
+    return (h, w) if k % 2 else (w, h)
 
 
 def _resize(frame: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:

@@ -37,7 +37,7 @@ def _probe(path: Path) -> tuple[int, int, int, float]:
             s = c.streams.video[0]
             fps = float(s.average_rate or 30.0)
             n = s.frames or int(round(float(c.duration or 0) / 1e6 * fps))
-        w, h, _ = vio.display_size(path)  # as shown: a phone's portrait video is stored turned
+            w, h = vio.display_size(c)  # as shown: a phone's portrait video is stored turned
         return w, h, n, fps
     except (av.error.FFmpegError, IndexError, StopIteration) as exc:
         raise vio.SourceError(path, f"cannot read the video ({exc})", "check that the file is a complete video (re-copy or re-encode it)") from exc
