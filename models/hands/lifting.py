@@ -306,6 +306,19 @@ def agree_chirality(det: Detection, hand: str, K: np.ndarray, *, refine_rotation
     return Detection(det.frame, det.uv, lift.keypoints_3d, det.score, -det.chirality, det.side, det.dorsal, world)
 
 
+REFERENCE_FPS = 30.0
+"""The frame rate the hands backend's frame counts and widths are given at (`smooth_sigma_frames`,
+`fill_gap_frames`, `min_track_frames`, the depth smoothing, the tracker's gaps and the orientation
+check's): `track_hands` scales them to the clip's rate, so a 60 fps clip is tracked over the same
+times as a 30 fps one (before, a 60 fps copy of the spray clip, each frame twice, was smoothed over
+half the time and its robot covered 0.55 of the arm against 0.81)."""
+
+
+def frames_at(frames: float, rate: float) -> int:
+    """`frames` at 30 fps as a whole number of frames at `rate` times that (at least 1)."""
+    return max(1, int(np.floor(frames * rate + 0.5)))
+
+
 def orientation_runs(R: np.ndarray, valid: np.ndarray, flip_deg: float = 75.0, max_gap: int = 3) -> list[np.ndarray]:
     """Runs of valid frames whose hand orientation changes by less than `flip_deg` frame to frame.
 
@@ -352,8 +365,8 @@ def consistent_orientation(R: np.ndarray, valid: np.ndarray, flip_deg: float = 7
     valid = np.asarray(valid, dtype=bool)
     # the frame counts and the per-frame turn are at 30 fps; `rate` is the clip's rate over that
     per_frame_deg /= rate
-    max_flip_frames = max(1, int(np.floor(max_flip_frames * rate + 0.5)))
-    runs = orientation_runs(R, valid, flip_deg, max_gap=max(1, int(np.floor(3 * rate + 0.5))))
+    max_flip_frames = frames_at(max_flip_frames, rate)
+    runs = orientation_runs(R, valid, flip_deg, max_gap=frames_at(3, rate))
     keep = np.zeros(len(valid), dtype=bool)
     if not runs:
         return keep

@@ -31,6 +31,7 @@ import numpy as np
 from embodiswap.models.hands.build_mediapipe_model import DEFAULT_OUT as DEFAULT_MODEL_PATH
 from embodiswap.models.hands.lifting import (
     MIDDLE_MCP,
+    REFERENCE_FPS,
     ActorHandTrack,
     WRIST,
     Detection,
@@ -41,6 +42,7 @@ from embodiswap.models.hands.lifting import (
     backproject,
     chirality,
     dorsal_cue,
+    frames_at,
     lift_to_camera,
     side_cue,
     smooth_hand_depth,
@@ -371,19 +373,6 @@ def label_tracks(tracks: list[Track]) -> list[str]:
             label = HANDS[1 - HANDS.index(label)]
         labels[i] = label
     return [labels[i] for i in range(len(tracks))]
-
-
-REFERENCE_FPS = 30.0
-"""The frame rate the hands backend's frame counts and widths are given at (`smooth_sigma_frames`,
-`fill_gap_frames`, `min_track_frames`, the depth smoothing, the tracker's gaps and the orientation
-check's): `track_hands` scales them to the clip's rate, so a 60 fps clip is tracked over the same
-times as a 30 fps one (before, a 60 fps copy of the spray clip, each frame twice, was smoothed over
-half the time and its robot covered 0.55 of the arm against 0.81)."""
-
-
-def frames_at(frames: float, rate: float) -> int:
-    """`frames` at 30 fps as a whole number of frames at `rate` times that (at least 1)."""
-    return max(1, int(np.floor(frames * rate + 0.5)))
 
 
 def track_hands(
