@@ -12,7 +12,8 @@ import os
 import threading
 import warnings
 from dataclasses import dataclass, field
-from functools import cached_property
+from collections.abc import Callable
+from functools import cache, cached_property, partial
 from pathlib import Path
 
 import numpy as np
@@ -359,18 +360,24 @@ def _link_vertices(scene, links: set[str]) -> dict[str, np.ndarray]:
     return {k: np.concatenate(v) for k, v in visual_hulls(scene, links).items()}
 
 
-def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[np.ndarray]) -> np.ndarray | None:
+def _moved_by(urdf: ResolvedURDF, joints: list[str]) -> list[str]:
+    """The links (in URDF order) that the gripper `joints`, or mimic joints following them, move."""
+    return [lk for lk in urdf.links if any(j.name in joints or j.mimic in joints for j in urdf.path_to(lk))]
+
+
+def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[np.ndarray],
+             meshes: Callable[[], tuple] | None = None) -> np.ndarray | None:
     """(S,) opening of a single moving jaw at each of the joint configurations `cfgs`, from its
     meshes: the jaw point that travels farthest over the sweep (its tip), measured from where it
     is at the sweep's closed end, the configuration where the tip comes nearest to the gripper's
     fixed parts (the links under `tool_link` that the gripper joints do not move). None without
-    readable meshes."""
+    readable meshes. `meshes`: the URDF's `load_meshes`, if the caller has it."""
     try:
-        model, scene = load_meshes(urdf.path)
+        model, scene = meshes() if meshes is not None else load_meshes(urdf.path)
     except (OSError, ValueError):
         return None
     below = {lk for lk in urdf.links if lk == tool_link or tool_link in {j.child for j in urdf.path_to(lk)}}
-    moved = {lk for lk in below if any(j.name in joints or j.mimic in joints for j in urdf.path_to(lk))}
+    moved = below & set(_moved_by(urdf, joints))
     try:
         verts = _link_vertices(scene, below)
     except (ValueError, KeyError, AttributeError):
@@ -397,7 +404,8 @@ def _jaw_gap(urdf: ResolvedURDF, joints: list[str], tool_link: str, cfgs: list[n
     return np.linalg.norm(path - path[closed], axis=1)
 
 
-def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str, tool_link: str | None = None) -> GripperSpec:
+def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str, tool_link: str | None = None,
+                       meshes: Callable[[], tuple] | None = None) -> GripperSpec:
     """Aperture curve from forward kinematics: sweep the gripper joints from lower to upper limit
     and take the distance between the two moving leaf links whose distance changes most. A single
     moving jaw (nothing to measure it against but fixed parts) is measured on its meshes
@@ -407,11 +415,7 @@ def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str, tool_li
     import yourdfpy
 
     model = yourdfpy.URDF.load(str(urdf.path), load_meshes=False, build_collision_scene_graph=False)
-    moved = {}
-    for lk in urdf.links:
-        chain = urdf.path_to(lk)
-        if any(j.name in joints or (j.mimic in joints) for j in chain):
-            moved[lk] = chain
+    moved = _moved_by(urdf, joints)
     leaves = [lk for lk in moved if not urdf.child_joints(lk)] or list(moved)
     if len(leaves) < 2:
         leaves = list(moved)
@@ -436,7 +440,7 @@ def _calibrate_gripper(urdf: ResolvedURDF, joints: list[str], kind: str, tool_li
             if d.max() - d.min() > best_range:
                 best, best_range, best_d = (a, b), d.max() - d.min(), d
     if (best_d is None or best_range < 1e-4) and tool_link is not None:
-        best_d = _jaw_gap(urdf, joints, tool_link, cfgs)
+        best_d = _jaw_gap(urdf, joints, tool_link, cfgs, meshes)
         best_range = -1.0 if best_d is None else float(best_d.max() - best_d.min())
     if best_d is None or best_range < 1e-4:
         raise URDFError(urdf.source, f"gripper joints {joints} do not move any two links apart",
@@ -458,7 +462,8 @@ PALM_BELOW_GRASP_M = 0.02
 """`auto_T_tool_hand`: and this far from it against the palm normal."""
 
 
-def auto_T_tool_hand(urdf: ResolvedURDF, tool_link: str, gripper: GripperSpec) -> tuple[np.ndarray, dict] | None:
+def auto_T_tool_hand(urdf: ResolvedURDF, tool_link: str, gripper: GripperSpec,
+                     meshes: Callable[[], tuple] | None = None) -> tuple[np.ndarray, dict] | None:
     """The hand frame's pose in the tool frame from the gripper's own geometry, for a robot whose
     spec gives none, with what it was made from; None without gripper joints or readable meshes.
 
@@ -476,14 +481,13 @@ def auto_T_tool_hand(urdf: ResolvedURDF, tool_link: str, gripper: GripperSpec) -
 
     c's sign: for two fingers that move apart (either sign fits) its largest component is made
     positive; for one moving jaw it points the way the jaw opens (the fixed jaw plays the palm,
-    the moving one the fingers).
+    the moving one the fingers). `meshes`: the URDF's `load_meshes`, if the caller has it.
     """
     if not gripper.joints or not gripper.curve:
         return None
     try:
-        model, scene = load_meshes(urdf.path)
-        moved = {lk for lk in urdf.links if any(j.name in gripper.joints or j.mimic in gripper.joints for j in urdf.path_to(lk))}
-        verts = _link_vertices(scene, moved)
+        model, scene = meshes() if meshes is not None else load_meshes(urdf.path)
+        verts = _link_vertices(scene, set(_moved_by(urdf, gripper.joints)))
     except (OSError, ValueError, KeyError, AttributeError):
         return None
     if not verts:
@@ -620,6 +624,7 @@ def load_robot(
                         if spec.tool_link else "give an arm URDF with revolute or prismatic joints")
 
     arm_names = {j.name for j in arm}
+    meshes = cache(partial(load_meshes, urdf.path))  # read once, by the jaw's opening and the calibration
     gripper = spec.gripper
     # a gripper's joints hang below the arm's last moving link (a TCP link given as the tool may be
     # their sibling): not the wheels, head or other arm of a larger robot
@@ -630,7 +635,7 @@ def load_robot(
         if n not in urdf.joints:
             raise URDFError(urdf.source, f"gripper joint {n!r} is not in the URDF", "fix gripper.joints in the robot spec")
     if not gripper.curve:
-        gripper = _calibrate_gripper(urdf, joints, gripper.kind, tool)
+        gripper = _calibrate_gripper(urdf, joints, gripper.kind, tool, meshes)
     elif not gripper.joints:
         gripper = gripper.model_copy(update={"joints": joints})
     for a, q in gripper.curve:
@@ -642,7 +647,7 @@ def load_robot(
     if len(arm) < 6 and "ik" not in spec.model_fields_set:
         update["ik"] = spec.ik.model_copy(update=UNDERACTUATED_IK)
     if "T_tool_hand" not in spec.model_fields_set:  # no calibration given: read one off the gripper
-        auto = auto_T_tool_hand(urdf, tool, gripper)
+        auto = auto_T_tool_hand(urdf, tool, gripper, meshes)
         if auto is not None:
             update["T_tool_hand"] = auto[0].tolist()
             calibration = {"source": "auto", **auto[1]}
