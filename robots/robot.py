@@ -92,6 +92,14 @@ def _subtree_depth(urdf: ResolvedURDF, link: str, count_mimic: bool) -> int:
     return best
 
 
+AUTO_CALIBRATION = "2"
+"""Version of what `load_robot` reads off a URDF that its spec does not give (the tool link, the
+hand-to-tool transform, the gripper curve): part of a URDF's or a spec file's identity
+(`tasks.robot_io.robot_identity`), so results made under older rules are recomputed: change it
+with the rules. 2: a single moving jaw is the gripper (`jaw_joint`) and the
+hand-to-tool transform comes from the gripper's meshes (`auto_T_tool_hand`); 1: identity."""
+
+
 MIN_ARM_LENGTH_M = 0.25
 """`auto_tool_link`: equally deep branches at least this long (joint offsets summed along the
 longest path, `_subtree_length`) are arms (a two-armed robot, a humanoid), not a gripper's

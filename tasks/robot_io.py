@@ -18,19 +18,12 @@ def robot_for(name_or_urdf: str):
     return load_robot(name_or_urdf)
 
 
-AUTO_CALIBRATION = "2"
-"""Version of what `load_robot` reads off a URDF that its spec does not give (the tool link, the
-hand-to-tool transform, the gripper curve): part of a URDF's or a spec file's identity, so results
-made under older rules are recomputed. 2: a single moving jaw is the gripper (`jaw_joint`) and the
-hand-to-tool transform comes from the gripper's meshes (`auto_T_tool_hand`); 1: identity."""
-
-
 def robot_identity(name_or_urdf: str) -> str:
     """What a step's cache key records of the robot: a URDF's bytes, or a built-in robot's name (a
     spec file's name) with the bytes of its robot.json (calibration: tool link, hand-to-tool
     transform, gripper curve) and URDF, so a new calibration recomputes the robot's steps. A URDF
     and a spec file also carry `AUTO_CALIBRATION` (a built-in robot's spec gives all of it)."""
-    from embodiswap.robots.robot import is_spec_file, spec_files
+    from embodiswap.robots.robot import AUTO_CALIBRATION, is_spec_file, spec_files
 
     files = spec_files(name_or_urdf)
     if files:  # a built-in robot or a spec file: the spec and its URDF
