@@ -158,6 +158,18 @@ def side_cue(uv: np.ndarray, width: int) -> float:
     return float(np.clip(0.5 * along + 0.5 * offset, -1.0, 1.0))
 
 
+def finger_angle_deg(uv: np.ndarray) -> float:
+    """Angle (degrees, 0 to 180) between the image's up and the hand's wrist -> middle-knuckle
+    direction: 0 with the fingers up, 90 sideways, 180 hanging down.
+
+    The camera wearer's arms enter a first-person image from below or the sides, so their
+    fingers point up or sideways; a "hand" with its fingers pointing down is another person's
+    (facing the wearer) or the detector's on an object.
+    """
+    d = np.asarray(uv, dtype=np.float64)[MIDDLE_MCP] - np.asarray(uv, dtype=np.float64)[WRIST]
+    return float(np.degrees(np.arctan2(abs(d[0]), -d[1])))
+
+
 def dorsal_cue(uv: np.ndarray) -> float:
     """Handedness in [-1, 1] from 2D keypoints if the back of the hand faces the camera: > 0 right.
 

@@ -42,6 +42,7 @@ from embodiswap.models.hands.lifting import (
     backproject,
     chirality,
     dorsal_cue,
+    finger_angle_deg,
     frames_at,
     lift_to_camera,
     side_cue,
@@ -193,6 +194,15 @@ class MediaPipeHands:
             small hand lies whole in another) and merge duplicates (`merge_duplicates`). False
             keeps every crop detection as found (the segment backend's pass, which masks every
             part of a hand it finds).
+        max_finger_angle_deg: the wearer's arms enter a first-person image from below or the
+            sides, so their fingers point up or sideways; a "hand" hanging down is another
+            person's or the detector's on an object. Tracks whose median finger direction
+            (`lifting.finger_angle_deg`: 0 up, 90 sideways, 180 down) is further than this from
+            the image's up are dropped, and a frame whose whole-frame hands all point further is
+            searched in crops as if it had found none. Per track, not per detection: the
+            kitchen clip's right hand points 121-133 degrees for ten frames while it tips the
+            plate. On ../shared/data/video/lavila_ego4d_kitchen_container.gif a blender and a
+            toaster's cord (127-147 degrees) were the dominant "hand". 180 keeps every track.
     """
 
     def __init__(
@@ -216,12 +226,14 @@ class MediaPipeHands:
         crop_tiles: tuple[tuple[float, ...], ...] = CROP_TILES,
         crop_when: str = "missing",
         crop_one_per_hand: bool = True,
+        max_finger_angle_deg: float = 120.0,
     ) -> None:
         if crop_when not in ("always", "missing"):
             raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
         self.crop_tiles = tuple(tuple(x) for x in (crop_tiles or ()))
         self.crop_when = crop_when
         self.crop_one_per_hand = crop_one_per_hand
+        self.max_finger_angle_deg = float(max_finger_angle_deg)
         self.depth_smooth_sigma_frames = depth_smooth_sigma_frames
         self.depth_median_frames = depth_median_frames
         self.fix_chirality = fix_chirality
@@ -282,7 +294,8 @@ class MediaPipeHands:
                 frame = np.asarray(frame)
                 stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3))) if self.video_mode else None
                 dets = self._detect_in(landmarker, frame, (0, 0, W, H), t, stamp_ms, K)
-                if boxes and (self.crop_when == "always" or not dets):
+                upright = [d for d in dets if finger_angle_deg(d.uv) <= self.max_finger_angle_deg]
+                if boxes and (self.crop_when == "always" or not upright):
                     more = [d for box in boxes for d in self._detect_in(cropper, frame, box, t, None, K)
                             if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
                     dets = merge_duplicates(dets, more) if self.crop_one_per_hand else dets + more
@@ -345,6 +358,7 @@ class MediaPipeHands:
             fix_chirality=self.fix_chirality,
             refine_rotation=self.refine_rotation,
             orientation_flip_deg=self.orientation_flip_deg,
+            max_finger_angle_deg=self.max_finger_angle_deg,
             depth_smooth_sigma_frames=self.depth_smooth_sigma_frames,
             depth_median_frames=self.depth_median_frames,
         )
@@ -389,6 +403,7 @@ def track_hands(
     fix_chirality: bool = True,
     refine_rotation: bool = True,
     orientation_flip_deg: float = 90.0,
+    max_finger_angle_deg: float = 180.0,
     depth_smooth_sigma_frames: float = 3.0,
     depth_median_frames: int = 7,
 ) -> HandTrack:
@@ -400,12 +415,15 @@ def track_hands(
     `orientation_flip_deg`, the dominant hand's frames whose hand orientation jumps away from
     the clip's main run by more than that are marked invalid (`lifting.consistent_orientation`).
     The dominant hand's distance is smoothed along the track (`lifting.smooth_hand_depth`).
+    Tracks whose median `finger_angle_deg` exceeds `max_finger_angle_deg` are not the wearer's
+    hands and are dropped.
     """
     T = num_frames
     rate = fps / REFERENCE_FPS  # the frame counts below are at 30 fps: the same time at any rate
     tracks = associate(per_frame, width, max_gap=frames_at(5, rate), rate=rate)
     keep = min(frames_at(min_track_frames, rate), T)
-    tracks = [tr for tr in tracks if len(tr.detections) >= keep]
+    tracks = [tr for tr in tracks if len(tr.detections) >= keep
+              and np.median([finger_angle_deg(d.uv) for d in tr.detections]) <= max_finger_angle_deg]
     labels = label_tracks(tracks)
 
     per_hand: dict[str, list[Detection | None]] = {h: [None] * T for h in HANDS}
