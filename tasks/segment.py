@@ -15,7 +15,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "4"
+VERSION = "5"  # 5: the detector pass skips hands hanging down (GrabCutMask.max_finger_angle_deg)
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 

@@ -34,6 +34,7 @@ import logging
 import cv2
 import numpy as np
 
+from embodiswap.models.hands.lifting import finger_angle_deg
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
@@ -84,6 +85,11 @@ class GrabCutMask:
             runs that backend on the composites). With that row, valid composite frames where
             the backend finds a hand where the actor was (keypoints on the actor mask grown 15 px):
             kitchen 13 -> 5 %, Ego4D spray 32 -> 28 %, GIF 38 -> 25 %. () turns it off.
+        max_finger_angle_deg: the first pass skips detections whose fingers hang down further
+            than this from the image's up (`lifting.finger_angle_deg`; the hands backend's
+            `max_finger_angle_deg`): they are not the wearer's hands but another person's or the
+            detector's on an object (the GIF clip's blender was masked, inpainted and its blob
+            found again as a hand left). 180 masks every detection.
     """
 
     def __init__(
@@ -107,6 +113,7 @@ class GrabCutMask:
         recheck: int = 1,
         recheck_grow: float = 0.35,
         detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3), (0.5, 0.4, 3)),
+        max_finger_angle_deg: float = 120.0,
     ) -> None:
         if detector not in ("mediapipe", None):
             raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
@@ -117,6 +124,7 @@ class GrabCutMask:
         self.recheck = recheck
         self.recheck_grow = recheck_grow
         self.detect_tiles = tuple(tuple(x) for x in (detect_tiles or ()))
+        self.max_finger_angle_deg = float(max_finger_angle_deg)
         self._warned = False
         self.iterations = iterations
         self.work_px = work_px
@@ -350,6 +358,8 @@ class GrabCutMask:
 
         for t, dets in enumerate(found):
             for d in dets:
+                if finger_angle_deg(d.uv) > self.max_finger_angle_deg:
+                    continue  # hanging down: not the wearer's hand
                 p = np.round(d.uv).astype(int)
                 inside = (p[:, 0] >= 0) & (p[:, 0] < W) & (p[:, 1] >= 0) & (p[:, 1] < H)
                 covered = whole[t][p[inside, 1], p[inside, 0]].sum() / max(1, inside.sum())

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from perception_scenes import two_hands_scene
 
-from embodiswap.models.hands.lifting import Detection
+from embodiswap.models.hands.lifting import Detection, finger_angle_deg
 from embodiswap.models.segmentation.grabcut import GrabCutMask, fill_masked, hull_mask
 
 W, H, T = 320, 240, 3
@@ -99,3 +99,22 @@ def test_hull_sure_makes_the_keypoint_hull_sure_foreground():
     b = hull.seeds(right_uv, H, W) == cv2.GC_FGD
     hull = hull_mask(right_uv, H, W, 0.0) > 0
     assert (a & ~b).sum() == 0 and b[hull].all() and not a[hull].all()
+
+
+def test_a_hand_hanging_down_the_tracks_missed_is_not_masked(monkeypatch):
+    """The left hand turned upside down about its own wrist (fingers hanging down): not the
+    wearer's, so the first pass leaves it (GrabCut's own region growing from the tracked right
+    hand may still touch it, so the check is on the stubbed detection's place)."""
+    clip, track, right_uv, left_uv, right_mask, left_mask = _scene()
+    hanging = 2 * left_uv[0] - left_uv  # every keypoint mirrored through the wrist
+    assert finger_angle_deg(hanging) > 150 and finger_angle_deg(left_uv) < 60
+
+    def detect(self, clip_, rgb, tiles=False):
+        return [[_det(t, hanging)] if t == 0 and len(rgb) == T and rgb is clip.rgb else [] for t in range(len(rgb))]
+
+    monkeypatch.setattr(GrabCutMask, "_detect", detect)
+    place = hull_mask(hanging, H, W, 0.0) > 0
+    kept = GrabCutMask(temporal=False).split_masks(clip, track)[0]
+    masked = GrabCutMask(temporal=False, max_finger_angle_deg=180).split_masks(clip, track)[0]
+    assert cover(masked[0], place) > 0.8
+    assert cover(kept[0], place) < 0.2
