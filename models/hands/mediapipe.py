@@ -364,6 +364,12 @@ class MediaPipeHands:
         )
 
 
+WEAK_HANDEDNESS = 0.3
+"""A track's `handedness_score` nearer zero than this is weak evidence: where the acting hand is
+known and no track was labelled it, the longest such track is taken for it (a right fist seen from
+behind in the middle of the image, side cue +0.14, back-of-hand cue -0.69: score -0.06)."""
+
+
 def label_tracks(tracks: list[Track]) -> list[str]:
     """Left/right for each track: by its handedness score, two hands seen together differ.
 
@@ -425,6 +431,12 @@ def track_hands(
     tracks = [tr for tr in tracks if len(tr.detections) >= keep
               and np.median([finger_angle_deg(d.uv) for d in tr.detections]) <= max_finger_angle_deg]
     labels = label_tracks(tracks)
+    if hand in HANDS and tracks and hand not in labels:
+        # the acting hand is known (the source says, or the user) and no track was labelled it:
+        # the longest track is taken for it where the cues that labelled it were weak
+        longest = max(range(len(tracks)), key=lambda i: len(tracks[i].detections))
+        if abs(tracks[longest].handedness_score()) < WEAK_HANDEDNESS:
+            labels[longest] = hand
 
     per_hand: dict[str, list[Detection | None]] = {h: [None] * T for h in HANDS}
     for tr, lab in zip(tracks, labels):

@@ -150,6 +150,20 @@ def test_tracking_labels_two_hands_fills_gaps_and_picks_the_dominant_one():
     assert not none.valid[5] and not none.valid[6]
 
 
+def test_a_known_acting_hand_takes_a_weakly_labelled_track():
+    """The source says the right hand acts; its one track's cues lean weakly left (a fist seen
+    from behind in the middle of the image): the track is the right hand's. Strong cues for the
+    left hand keep it the left hand's, and with the hand unknown the cues decide."""
+    K = pinhole_from_fov(640, 480, 70.0)
+    weak = [[_det(t, 330.0 + t, side=-0.1)] for t in range(8)]
+    strong = [[_det(t, 330.0 + t, side=-0.6)] for t in range(8)]
+    kw = dict(num_frames=8, width=640, K=K, smooth_sigma_frames=0, orientation_flip_deg=0)
+    assert track_hands(weak, hand="right", **kw).valid.all()
+    assert not track_hands(strong, hand="right", **kw).valid.any()
+    auto = track_hands(weak, hand="auto", **kw)
+    assert auto.hand == "left" and auto.valid.all()
+
+
 def test_short_false_detections_are_dropped():
     K = pinhole_from_fov(640, 480, 70.0)
     per_frame = [[_det(t, 450.0, 0.5)] for t in range(8)]
