@@ -230,6 +230,8 @@ class MediaPipeHands:
     ) -> None:
         if crop_when not in ("always", "missing"):
             raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
+        if not 0.0 < float(max_finger_angle_deg) <= 180.0:
+            raise ValueError(f"max_finger_angle_deg must be in (0, 180] degrees (180 keeps every track), not {max_finger_angle_deg!r}")
         self.crop_tiles = tuple(tuple(x) for x in (crop_tiles or ()))
         self.crop_when = crop_when
         self.crop_one_per_hand = crop_one_per_hand
@@ -422,7 +424,8 @@ def track_hands(
     the clip's main run by more than that are marked invalid (`lifting.consistent_orientation`).
     The dominant hand's distance is smoothed along the track (`lifting.smooth_hand_depth`).
     Tracks whose median `finger_angle_deg` exceeds `max_finger_angle_deg` are not the wearer's
-    hands and are dropped.
+    hands and are dropped. Where `hand` is given and no track was labelled it, the longest track
+    is taken for it if its cues were weak (`WEAK_HANDEDNESS`).
     """
     T = num_frames
     rate = fps / REFERENCE_FPS  # the frame counts below are at 30 fps: the same time at any rate

@@ -117,6 +117,8 @@ class GrabCutMask:
     ) -> None:
         if detector not in ("mediapipe", None):
             raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
+        if not 0.0 < float(max_finger_angle_deg) <= 180.0:
+            raise ValueError(f"max_finger_angle_deg must be in (0, 180] degrees (180 masks every detection), not {max_finger_angle_deg!r}")
         self.hull_sure = hull_sure
         self.detector = detector
         self.detect_score = detect_score

@@ -44,3 +44,13 @@ def test_a_hand_hanging_down_is_not_the_wearers(shared_data):
     assert MediaPipeHands()(upright).valid.all()
     assert not MediaPipeHands()(upside_down).valid.any()
     assert MediaPipeHands(max_finger_angle_deg=180)(upside_down).valid.all()
+
+
+def test_the_angle_limit_is_checked():
+    from embodiswap.models.segmentation.grabcut import GrabCutMask
+
+    for bad in (0, -10, 181):
+        with pytest.raises(ValueError, match="max_finger_angle_deg"):
+            MediaPipeHands(max_finger_angle_deg=bad)
+        with pytest.raises(ValueError, match="max_finger_angle_deg"):
+            GrabCutMask(max_finger_angle_deg=bad)
