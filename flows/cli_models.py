@@ -81,3 +81,16 @@ def model_from_args(model: type[BaseModel], args: argparse.Namespace, **extra: A
     """Build the model from the options that were given (the rest keep their defaults)."""
     given = {k: v for k, v in vars(args).items() if k in model.model_fields}
     return model.model_validate({**given, **extra})
+
+
+def validation_message(exc: Exception, where: str = "request") -> str:
+    """pydantic's errors as one line in our words, `field: problem; ...` (no pydantic type tags or
+    links); any other exception as its own message."""
+    errors = getattr(exc, "errors", None)
+    if not callable(errors):
+        return str(exc)
+    lines = []
+    for e in errors():
+        at = ".".join(str(p) for p in e.get("loc", ())) or where
+        lines.append(f"{at}: {e.get('msg', '').removeprefix('Value error, ')}")
+    return "; ".join(lines)

@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from embodiswap.flows.cli_models import add_model_arguments
+from embodiswap.flows.cli_models import add_model_arguments, validation_message
 from embodiswap.flows.requests import RunRequest
 
 
@@ -188,7 +188,8 @@ def prepare(req: RunRequest, overrides: dict | None = None):
         try:
             settings = PipelineSettings.model_validate(_merge(settings.model_dump(), overrides))
         except ValueError as exc:
-            raise RunInputError(f"--set: {exc}".rstrip() + "\n(setting names: embodiswap run --help, README 'The pipeline')") from None
+            raise RunInputError(f"--set: {validation_message(exc, 'settings')}".rstrip()
+                                + "\n(setting names: embodiswap run --help, README 'The pipeline')") from None
     _check_finite(settings.model_dump(mode="python"), "")
     check_robot(settings.robot, req.dask_address if req.runner == "dask" else None)
     entries = clip_entries(req)
@@ -436,8 +437,8 @@ def run(args: argparse.Namespace) -> int:
         overrides = parse_overrides(args.set)
         if not replay and "backend" in taken:  # continuing the same clips: their step settings too
             overrides = _merge(recorded_step_settings(args.out), overrides)
-    except Exception as exc:  # pydantic's message names the field and the problem
-        print(f"embodiswap run: {exc}", file=sys.stderr)
+    except Exception as exc:  # the field and the problem, in our words
+        print(f"embodiswap run: {validation_message(exc)}", file=sys.stderr)
         return 2
     from embodiswap.storage.dataset import DatasetError, DatasetLocked
 

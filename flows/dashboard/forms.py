@@ -17,7 +17,7 @@ from typing import Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
-from embodiswap.flows.cli_models import plain_annotation
+from embodiswap.flows.cli_models import plain_annotation, validation_message
 from embodiswap.flows.dashboard.paths import DataRoot, OutsideDataRoot
 from embodiswap.flows.requests import DEFAULT_BACKENDS, RunRequest
 from embodiswap.models.registry import BACKENDS, backend_names
@@ -138,16 +138,6 @@ def payload_from_form(form: Any) -> dict[str, Any]:
     if backends:
         payload["backend"] = backends
     return payload
-
-
-def validation_message(exc: ValidationError) -> str:
-    """pydantic's errors as one line: `field: problem; ...`."""
-    lines = []
-    for e in exc.errors():
-        where = ".".join(str(p) for p in e.get("loc", ())) or "request"
-        msg = e.get("msg", "")
-        lines.append(f"{where}: {msg.removeprefix('Value error, ')}")
-    return "; ".join(lines)
 
 
 def request_from_payload(payload: dict[str, Any], root: DataRoot) -> RunRequest:

@@ -24,8 +24,9 @@ from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
+from embodiswap.flows.cli_models import validation_message
 from embodiswap.flows.dashboard.datasets import NotFound
-from embodiswap.flows.dashboard.forms import FormError, FormField, fields_of, form_value, validation_message
+from embodiswap.flows.dashboard.forms import FormError, FormField, fields_of, form_value
 from embodiswap.flows.dashboard.paths import DATASET_SUFFIX, NAME_RE, DataRoot, OutsideDataRoot
 from embodiswap.flows.dashboard.runs import RunConflict, start_deployment
 

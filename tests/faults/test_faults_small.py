@@ -43,6 +43,8 @@ BAD = [
     (["--set", "labels.lookahead_s.open=1e309"], "finite"),
     (["--set", "labels.lookahead_s.open=NaN"], "finite"),
     (["--set", "render.no_such_setting=1"], "no_such_setting"),
+    (["--set", "render.feather_px=abc"], "render.feather_px: Input should be a valid integer"),
+    (["--backend", "hands=mediapipe", "--set", "hands.options.crop_whn=missing"], "has no option 'crop_whn'; its options: model_path"),
     (["--robot", "ur11_fancy"], "ur11_fancy"),
     (["--frames", "100000000"], "GiB"),
 ]
@@ -55,6 +57,7 @@ def test_bad_input_leaves_every_file_of_the_dataset_as_it_was(small_ds, tmp_path
     rc = main(["run", "--out", str(small_ds), "--frames", "4", "--size", "64x48", *extra])
     err = capsys.readouterr().err
     assert rc == 2 and words in err and "Traceback" not in err, err
+    assert "pydantic" not in err and "[type=" not in err, err  # in our words
     assert tree_hash(small_ds) == before
 
 
