@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import typing
+from collections.abc import Callable
 from typing import Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel
@@ -50,7 +51,7 @@ def add_model_arguments(parser: argparse.ArgumentParser, model: type[BaseModel],
         if name in skip:
             continue
         ann, _ = plain_annotation(field.annotation)
-        flag = "--" + name.replace("_", "-")
+        flag = option_flag(name)
         help_ = (field.description or "").strip().replace("%", "%%")  # argparse formats help with %
         default = field.get_default(call_default_factory=True)
         kw: dict[str, Any] = {"dest": name, "default": argparse.SUPPRESS,
@@ -83,14 +84,26 @@ def model_from_args(model: type[BaseModel], args: argparse.Namespace, **extra: A
     return model.model_validate({**given, **extra})
 
 
-def validation_message(exc: Exception, where: str = "request") -> str:
+def option_flag(name: str) -> str:
+    """The command-line flag of a model field, as `add_model_arguments` spells it."""
+    return "--" + name.replace("_", "-")
+
+
+def validation_message(exc: Exception, where: str | None = "request", flag: Callable[[str], str] | None = None) -> str:
     """pydantic's errors as one line in our words, `field: problem; ...` (no pydantic type tags or
-    links); any other exception as its own message."""
+    links); any other exception as its own message.
+
+    An error without a field is put at `where` (or given alone with None); with `flag`, the
+    field's first part is named as the command-line flag `flag(name)` gives (e.g. `option_flag`)."""
     errors = getattr(exc, "errors", None)
     if not callable(errors):
         return str(exc)
     lines = []
     for e in errors():
-        at = ".".join(str(p) for p in e.get("loc", ())) or where
-        lines.append(f"{at}: {e.get('msg', '').removeprefix('Value error, ')}")
+        loc = [str(p) for p in e.get("loc", ())]
+        if loc and flag is not None:
+            loc[0] = flag(loc[0])
+        at = ".".join(loc) or where
+        msg = e.get("msg", "").removeprefix("Value error, ")
+        lines.append(f"{at}: {msg}" if at else msg)
     return "; ".join(lines)

@@ -77,15 +77,15 @@ class TrainRequest(BaseModel):
     """Extra probe inputs: the paper's per-action proprioception/location table, none (placeholders, as in the backbone comparison), all (proprioception for every action, place included; location as the paper's table), or progress (as all, and open, close and cut read where the action began, labels/start, in place of their placeholder location)."""
     location_frame: Literal["camera", "gripper"] = "camera"
     """The frame of the probe's location token: camera (the paper's l_0, as stored) or gripper (the same point in the current gripper frame, the frame of the label's translation)."""
-    location_unit_m: float = Field(1.0, gt=0.0)
+    location_unit_m: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     """The probe's location token reads the point in units of this many metres (0.1: decimetres; see models.policy.probe.ActionInputs)."""
-    probe_dim: int = 384
+    probe_dim: int = Field(384, ge=1)
     """Width of the attention probe."""
-    held_out: float = 0.2
+    held_out: float = Field(0.2, gt=0.0, lt=1.0)
     """Fraction of each action's clips held out for evaluation (at least one clip)."""
     split_seed: int = 0
     """Seed of the held-out split by clip."""
-    threads: int = 0
+    threads: int = Field(0, ge=0)
     """torch CPU threads (0: torch's default)."""
     device: str = "auto"
     """Where to train: auto (cuda when there is one, else cpu), cpu, cuda, cuda:1, ..."""
@@ -460,13 +460,13 @@ class CompareRequest(BaseModel):
     """Local weights as NAME=PATH, e.g. vjepa-l=/ckpt/vitl16.pth.tar,octo=/features/octo."""
     random_weights: bool = False
     """Run backbones that have no weights with random weights (said in every row)."""
-    probe_dim: int = 384
+    probe_dim: int = Field(384, ge=1)
     """Width of the attention probe."""
-    held_out: float = 0.2
+    held_out: float = Field(0.2, gt=0.0, lt=1.0)
     """Fraction of each action's clips held out (at least one)."""
     split_seed: int = 0
     """Seed of the split by clip (the same split for every backbone)."""
-    threads: int = 0
+    threads: int = Field(0, ge=0)
     """torch CPU threads (0: torch's default)."""
     device: str = "auto"
     """Where to train: auto (cuda when there is one, else cpu), cpu, cuda, ..."""

@@ -69,21 +69,21 @@ class ZeroShotSettings(BaseModel):
     """Training epochs per model."""
     batch_size: int = 16
     """Training batch size (16: on the check's open data 0.016 m held out at 16 against 0.017 at the paper's 32)."""
-    lr: float = 1e-3
+    lr: float = Field(1e-3, gt=0.0, allow_inf_nan=False)
     """Peak learning rate (the paper's)."""
-    train: str = "predictor+probe"
+    train: Literal["predictor+probe", "probe", "all"] = "predictor+probe"
     """What is trained: predictor+probe (the paper's robot recipe; the encoder is frozen), probe, or all (end to end)."""
     inputs: Literal["progress", "all", "paper", "none"] = "progress"
     """Probe inputs: progress (proprioception for every action; open, close and cut read where the action began, labels/start, in place of the paper's placeholder location), all (the same with the placeholder), paper (the paper's table: no proprioception for place), none."""
-    location_frame: str = "gripper"
+    location_frame: Literal["camera", "gripper"] = "gripper"
     """The probe's location token: in the current gripper frame, the frame of the label's translation (camera: the paper's l_0 as stored)."""
-    location_unit_m: float = 0.02
+    location_unit_m: float = Field(0.02, gt=0.0, allow_inf_nan=False)
     """Units of the location token, metres (0.02: the start point moves a few centimetres in a demonstration, which in metres is lost beside the layer's bias)."""
     label_norm: Literal["standardise", "none"] = "standardise"
     """The probe regresses the labels standardised per number (standardise) or as they are (none: the paper's L1)."""
-    held_out: float = 0.2
+    held_out: float = Field(0.2, gt=0.0, lt=1.0)
     """Fraction of each action's clips held out of training for the forecasting errors."""
-    threads: int = 1
+    threads: int = Field(1, ge=1)
     """torch CPU threads (one ran fastest on a shared 2-core machine)."""
     device: str = "auto"
     """Where the policies train and run: auto, cpu, cuda."""
@@ -99,6 +99,23 @@ class ZeroShotSettings(BaseModel):
         bad = [a for a in v if a not in SIM_TASKS]
         if bad or not v:
             raise ValueError(f"unknown action(s) {bad or v}; choose from {', '.join(SIM_TASKS)}")
+        return v
+
+    @field_validator("size")
+    @classmethod
+    def _size(cls, v: str) -> str:
+        from embodiswap.storage.sources.synthetic import synthetic_size
+
+        return synthetic_size(v)
+
+    @field_validator("backbone")
+    @classmethod
+    def _backbone(cls, v: str) -> str:
+        from embodiswap.flows.policy import RANDOM_BY_DEFAULT
+
+        if v not in RANDOM_BY_DEFAULT:
+            raise ValueError(f"{v!r} cannot be trained here: the experiment has no weights option, so its backbone is "
+                             f"one that may run with random weights ({', '.join(RANDOM_BY_DEFAULT)})")
         return v
 
     @field_validator("clips")

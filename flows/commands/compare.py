@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from embodiswap.flows.cli_models import add_model_arguments, model_from_args
+from embodiswap.flows.cli_models import add_model_arguments, model_from_args, option_flag, validation_message
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,8 +28,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         req = model_from_args(CompareRequest, args)
         settings = model_from_args(TrainSettings, args)
-    except Exception as exc:
-        print(f"embodiswap compare-backbones: {exc}", file=sys.stderr)
+    except Exception as exc:  # the option and the problem, in our words
+        print(f"embodiswap compare-backbones: bad option: {validation_message(exc, None, option_flag)}", file=sys.stderr)
         return 2
     prefect_setup(req.out, args.verbose)
     from embodiswap.flows.policy import compare_flow

@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
+    from embodiswap.flows.cli_models import validation_message
     from embodiswap.storage.dataset import Dataset, DatasetError
     from embodiswap.storage.sources.synthetic import write_clips_report
 
@@ -56,8 +57,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         settings = settings_from_args(args)
     except ValidationError as exc:
-        msgs = "; ".join(f"--{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
-        print(f"embodiswap synth: bad option: {msgs}", file=sys.stderr)
+        print(f"embodiswap synth: bad option: {validation_message(exc, None, lambda n: f'--{n}')}", file=sys.stderr)
         return 2
     try:
         dataset = Dataset.create(args.out)

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from embodiswap.flows.cli_models import add_model_arguments, model_from_args
+from embodiswap.flows.cli_models import add_model_arguments, model_from_args, option_flag, validation_message
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         req = model_from_args(TrainRequest, args)
         settings = model_from_args(TrainSettings, args)
-    except Exception as exc:  # pydantic's message names the field and the problem
-        print(f"embodiswap train: {exc}", file=sys.stderr)
+    except Exception as exc:  # the option and the problem, in our words
+        print(f"embodiswap train: bad option: {validation_message(exc, None, option_flag)}", file=sys.stderr)
         return 2
     try:
         summary = execute(req, settings, verbose=args.verbose)

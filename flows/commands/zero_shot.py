@@ -21,18 +21,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs and tracebacks")
 
 
+def _problem(settings) -> str | None:
+    """What is wrong with the robot or the device (they need loading to check), or None."""
+    from embodiswap.flows.commands.run import robot_problem
+
+    if (problem := robot_problem(settings.robot)) is not None:
+        return problem
+    from embodiswap.models.policy.trainer import TrainingError, resolve_device
+
+    try:
+        resolve_device(settings.device)
+    except TrainingError as exc:
+        return str(exc)
+    except RuntimeError:  # torch's own refusal of a name it does not know
+        return f"--device {settings.device}: not a device; use auto, cpu, cuda or cuda:N"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from embodiswap.flows.cli_models import model_from_args
+    from embodiswap.flows.cli_models import model_from_args, option_flag, validation_message
     from embodiswap.flows.zero_shot import ZeroShotSettings
 
     try:
         settings = model_from_args(ZeroShotSettings, args)
     except (ValidationError, ValueError) as exc:
-        errs = exc.errors() if isinstance(exc, ValidationError) else [{"loc": (), "msg": str(exc)}]
-        msg = "; ".join(f"--{'-'.join(str(p) for p in e['loc'])}: {e['msg']}" if e["loc"] else e["msg"] for e in errs)
-        print(f"embodiswap zero-shot: bad option: {msg}", file=sys.stderr)
+        print(f"embodiswap zero-shot: bad option: {validation_message(exc, None, option_flag)}", file=sys.stderr)
+        return 2
+    if (problem := _problem(settings)) is not None:  # before anything is written
+        print(f"embodiswap zero-shot: {problem}", file=sys.stderr)
         return 2
     import torch
 

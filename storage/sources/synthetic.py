@@ -71,6 +71,17 @@ ARRAY_NAMES = (
 )
 
 
+def synthetic_size(v: str) -> str:
+    """A synthetic frame size "WxH" checked (each side 16..4096 pixels) and normalised, or a ValueError."""
+    try:
+        w, h = (int(p) for p in v.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"size must be WxH in pixels, like 320x240; got {v!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise ValueError(f"size {v!r} is out of range: each side must be 16..4096 pixels")
+    return f"{w}x{h}"
+
+
 class SynthSettings(BaseModel):
     """What `embodiswap synth` makes; the command's options are built from these fields."""
 
@@ -125,13 +136,7 @@ class SynthSettings(BaseModel):
     @field_validator("size")
     @classmethod
     def _size(cls, v: str) -> str:
-        try:
-            w, h = (int(p) for p in v.lower().split("x"))
-        except ValueError:
-            raise ValueError(f"size must be WxH in pixels, like 320x240; got {v!r}") from None
-        if not (16 <= w <= 4096 and 16 <= h <= 4096):
-            raise ValueError(f"size {v!r} is out of range: each side must be 16..4096 pixels")
-        return f"{w}x{h}"
+        return synthetic_size(v)
 
     @field_validator("fps")
     @classmethod
