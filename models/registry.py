@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Iterator, Mapping
+from types import UnionType as _UnionType
 from typing import Any
 
 BACKENDS: dict[str, dict[str, str]] = {
@@ -117,6 +118,49 @@ def backend_names(stage: str) -> list[str]:
 def backend_class(stage: str, name: str) -> type:
     """The class registered for `stage`/`name`, imported now."""
     return registry(stage).resolve(name)[0]
+
+
+def check_backend_options(stage: str, name: str, options: Mapping[str, Any]) -> None:
+    """Refuse options of `stage`/`name` that its class could not take, before any step runs.
+
+    Unknown names (unless the constructor takes **kwargs), values of the wrong type for a plain
+    annotation (int, float, bool, str, or one of them or None), and, for a class that says its
+    constructor loads nothing (`CHEAP_TO_BUILD = True`), any value its constructor refuses (it is
+    built once and dropped). Classes that load weights when built get the first two checks only.
+
+    Raises:
+        ValueError: naming the backend and the option, and listing its options where one is unknown.
+    """
+    import inspect
+    import typing
+
+    cls, fixed = registry(stage).resolve(name)
+    params = inspect.signature(cls).parameters
+    if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        unknown = sorted(set(options) - set(params))
+        if unknown:
+            raise ValueError(f"{stage} backend {name!r} has no option {', '.join(map(repr, unknown))}; "
+                             f"its options: {', '.join(params)}")
+    try:
+        hints = typing.get_type_hints(cls.__init__)
+    except Exception:  # noqa: BLE001 - an annotation that does not resolve here: no type check
+        hints = {}
+    plain = (int, float, bool, str)
+    for key, value in options.items():
+        want = hints.get(key)
+        kinds = [a for a in typing.get_args(want) if a is not type(None)] if typing.get_origin(want) in (typing.Union, _UnionType) else [want]
+        if value is None or not kinds or not all(k in plain for k in kinds):
+            continue
+        ok = any(isinstance(value, k) and not (k is int and isinstance(value, bool)) for k in kinds) or (
+            float in kinds and isinstance(value, int) and not isinstance(value, bool))
+        if not ok:
+            names = " or ".join(k.__name__ for k in kinds)
+            raise ValueError(f"{stage} backend {name!r}: option {key!r} must be {names}, not {value!r}")
+    if getattr(cls, "CHEAP_TO_BUILD", False):
+        try:
+            cls(**{**fixed, **options})
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{stage} backend {name!r}: {exc}") from None
 
 
 def load_backend(stage: str, name: str, **settings: Any) -> Any:

@@ -7,12 +7,11 @@ recomputes that step and what depends on it, nothing else.
 
 from __future__ import annotations
 
-import inspect
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from embodiswap.models.registry import backend_class, backend_names
+from embodiswap.models.registry import backend_names, check_backend_options
 from embodiswap.robots.retarget import SmoothingSettings
 
 ACTIONS: tuple[str, ...] = ("open", "close", "pour", "cut", "place")
@@ -124,13 +123,8 @@ class PipelineSettings(_Settings):
         known = backend_names(info.field_name)
         if v.name not in known:
             raise ValueError(f"unknown {info.field_name} backend {v.name!r}; known: {', '.join(known)}")
-        if v.options:  # a mistyped option is refused here, before a step runs (only then is the class imported)
-            params = inspect.signature(backend_class(info.field_name, v.name)).parameters
-            if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
-                unknown = sorted(set(v.options) - set(params))
-                if unknown:
-                    raise ValueError(f"{info.field_name} backend {v.name!r} has no option {', '.join(map(repr, unknown))}; "
-                                     f"its options: {', '.join(params)}")
+        if v.options:  # a mistyped option or a bad value is refused here, before a step runs (only then is the class imported)
+            check_backend_options(info.field_name, v.name, v.options)
         return v
 
     def with_backends(self, choices: dict[str, str]) -> "PipelineSettings":

@@ -27,6 +27,9 @@ class StaticCamera:
         level: False: identity poses.
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(self, pitch_deg: float = 45.0, level: bool = True) -> None:
         self.pose = level_world_pose(pitch_deg) if level else np.eye(4)
 

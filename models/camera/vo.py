@@ -94,6 +94,9 @@ class VisualOdometry:
         keyframe_keep: a new keyframe when fewer than this share of its corners are still tracked.
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(self, max_side_px: int = 640, corners: int = 600, min_distance_px: int = 7,
                  mask_dilate_frac: float = 0.02, ransac_px: float = 2.0, min_inliers: int = 15,
                  use_depth: bool = True, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0,

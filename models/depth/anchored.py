@@ -23,6 +23,9 @@ class HandAnchoredDepth:
         default_m: the plane's depth when no frame of the clip has a hand.
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(self, margin_m: float = 0.10, default_m: float = 0.6) -> None:
         if margin_m < 0 or default_m <= 0:
             raise ValueError("margin_m must be >= 0 and default_m > 0")

@@ -205,6 +205,9 @@ class MediaPipeHands:
             toaster's cord (127-147 degrees) were the dominant "hand". 180 keeps every track.
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(
         self,
         model_path: str | Path | None = None,

@@ -19,6 +19,9 @@ class OpenCVInpaint:
         method: "telea" or "ns".
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(self, radius_px: int = 5, dilate_px: int = 3, method: str = "telea") -> None:
         if method not in _METHODS:
             raise ValueError(f"unknown OpenCV inpainting method {method!r}; known: {', '.join(_METHODS)}")

@@ -46,6 +46,9 @@ class TemporalInpaint:
         fallback_radius_px: OpenCV inpainting radius for what no frame shows.
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(
         self,
         dilate_px: int = 3,

@@ -92,6 +92,9 @@ class GrabCutMask:
             found again as a hand left). 180 masks every detection.
     """
 
+    CHEAP_TO_BUILD = True
+    """Its constructor loads nothing: `check_backend_options` builds it to check given options early."""
+
     def __init__(
         self,
         iterations: int = 3,

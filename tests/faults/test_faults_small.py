@@ -45,6 +45,8 @@ BAD = [
     (["--set", "render.no_such_setting=1"], "no_such_setting"),
     (["--set", "render.feather_px=abc"], "render.feather_px: Input should be a valid integer"),
     (["--backend", "hands=mediapipe", "--set", "hands.options.crop_whn=missing"], "has no option 'crop_whn'; its options: model_path"),
+    (["--backend", "hands=mediapipe", "--set", "hands.options.max_finger_angle_deg=500"], "max_finger_angle_deg must be in (0, 180]"),
+    (["--backend", "inpaint=temporal", "--set", "inpaint.options.max_sources=many"], "option 'max_sources' must be int, not 'many'"),
     (["--robot", "ur11_fancy"], "ur11_fancy"),
     (["--frames", "100000000"], "GiB"),
 ]
