@@ -46,7 +46,7 @@ def export(data: str | Path, fmt: str, out: str | Path, *, clips: list[str] | No
     sel = common.select_clips(ds, clips, valid_only=valid_only)
     total = sum(ds.clip(c).info.num_frames for c in sel.clip_ids)
     t0 = time.perf_counter()
-    with common.output_path(out, force=force, what=fmt) as tmp:
+    with common.output_path(out, force=force, what=fmt, protect=(data,)) as tmp:
         progress = common.Progress(total, f"export {fmt}", enabled=show_progress and sys.stderr.isatty())
         try:
             if fmt.startswith("lerobot"):

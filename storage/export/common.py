@@ -156,13 +156,21 @@ def frame_sizes(ds: Dataset, clip_ids: list[str]) -> tuple[int, int]:
 
 
 @contextmanager
-def output_path(out: str | os.PathLike, *, force: bool, what: str) -> Iterator[Path]:
+def output_path(out: str | os.PathLike, *, force: bool, what: str,
+                protect: tuple[str | os.PathLike, ...] = ()) -> Iterator[Path]:
     """A temporary sibling to write into, renamed to `out` when the block succeeds.
 
     Raises:
-        ExportError: `out` exists and `force` is False (nothing is touched).
+        ExportError: `out` exists and `force` is False, or `out` is, holds or lies inside one of
+            `protect` (the dataset being exported: `--force` would replace it); nothing is touched.
     """
     out = Path(out)
+    where = out.resolve()
+    for keep in protect:
+        keep = Path(keep).resolve()
+        if where == keep or keep in where.parents or where in keep.parents:
+            raise ExportError(f"--out {out} would {'replace' if where == keep or where in keep.parents else 'write inside'} "
+                              f"the dataset {keep} being exported. Fix: choose an --out outside it")
     if out.exists() and not force:
         raise ExportError(f"{out} already exists. Fix: pass --force to replace it, or choose another --out")
     out.parent.mkdir(parents=True, exist_ok=True)

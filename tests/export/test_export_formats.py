@@ -213,3 +213,14 @@ def test_valid_only_and_refusing_to_overwrite(exports, epic_dataset, tmp_path):
                            "--clips", "epic-P01_11_0"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "kB per frame" in proc.stdout and sorted(p.name for p in root.iterdir()) == ["epic-P01_11_0.mcap"] != before
+
+
+def test_force_never_replaces_the_dataset_it_exports(epic_dataset, tmp_path):
+    """`--out` naming the dataset itself, a folder inside it, or a folder that holds it is refused even
+    with --force (it used to replace the dataset with the export); every file stays as it was."""
+    ds = epic_dataset[0]
+    files = {p: p.stat().st_mtime_ns for p in ds.rglob("*") if p.is_file()}
+    for out in (ds, ds / "clips" / "x", ds.parent, ds / ".." / ds.name):
+        with pytest.raises(ExportError, match="the dataset .* being exported"):
+            export(ds, "mcap", out, force=True, show_progress=False)
+    assert {p: p.stat().st_mtime_ns for p in ds.rglob("*") if p.is_file()} == files

@@ -133,3 +133,24 @@ def test_sim_cli_list_and_rollout(tmp_path):
     assert bad.returncode == 2 and "unknown task 'fly'" in bad.stderr and "Traceback" not in bad.stderr
     bad = subprocess.run(exe + ["sim", "rollout", "--task", "open", "--policy", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "not a model folder" in bad.stderr
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--fps", "0"], "--fps must be a positive frame rate"),
+    (["--frames", "1"], "--frames must be at least 2"),
+    (["--max-steps", "0"], "--max-steps must be at least 1"),
+    (["--device", "nonsense"], "--device nonsense: not a device"),
+])
+def test_sim_rollout_refuses_bad_options(extra, says, tmp_path):
+    """Bad numbers and devices exit 2 with the option named, before any trial (they used to end in a
+    ZeroDivisionError traceback, or run trials of no steps)."""
+    from embodiswap.flows.cli import main
+
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["sim", "rollout", "--task", "open", "--policy", "scripted", "--record", str(tmp_path / "rec"), *extra])
+    assert code == 2 and says in err.getvalue() and "Traceback" not in err.getvalue()
+    assert not (tmp_path / "rec").exists()
