@@ -44,3 +44,18 @@ def test_bad_options_are_named_by_their_flag(argv, flag, tmp_path, capsys):
     assert flag in err, err
     assert "pydantic" not in err and "type=" not in err and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("flag, value, says", [
+    ("--port", "99999", "99999 is not a port: give 1-65535"),
+    ("--viewer-port", "0", "0 is not a port"),
+    ("--prefect-port", "web", "'web' is not a port number"),
+])
+def test_dashboard_refuses_bad_ports(flag, value, says, tmp_path, capsys):
+    """A port out of range exits 2 naming the option (it used to end in an OverflowError traceback
+    from the socket's bind), and nothing is started or written."""
+    with pytest.raises(SystemExit) as done:
+        main(["dashboard", "--data-root", str(tmp_path / "data"), flag, value])
+    err = capsys.readouterr().err
+    assert done.value.code == 2 and f"argument {flag}: {says}" in err and "Traceback" not in err
+    assert not (tmp_path / "data").exists()
