@@ -72,9 +72,16 @@ def _wait_drawn(page, selector: str, timeout_s: float) -> bool:
     import cv2
     import numpy as np
 
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     deadline = time.time() + timeout_s
     while time.time() < deadline:
-        png = page.screenshot(clip=page.locator(selector).bounding_box())  # viewport coordinates, like the box
+        left_ms = max(1000.0, 1000.0 * (deadline - time.time()))
+        try:  # a software-WebGL viewer can keep the page busy for a while on a loaded machine: wait, do not fail
+            box = page.locator(selector).bounding_box(timeout=left_ms)
+            png = page.screenshot(clip=box, timeout=left_ms)  # viewport coordinates, like the box
+        except PlaywrightTimeout:
+            continue
         img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
         if float(img.std()) > 20:
             return True
