@@ -14,7 +14,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", help="the dataset (.zarr) or a recording (.rrd)")
     parser.add_argument("--clip", help="the clip id (default: the first clip with a recording)")
     parser.add_argument("--serve", action="store_true", help="serve the web viewer and print its URL instead of opening the native viewer")
-    parser.add_argument("--port", type=int, default=0, help="web viewer port with --serve (default: a free one)")
+    parser.add_argument("--port", type=_port, default=0, help="web viewer port with --serve (default: a free one)")
+
+
+def _clip_ids(path: Path) -> list[str] | None:
+    """The dataset's clip ids, or None where `path` is not a dataset that opens."""
+    from embodiswap.storage.dataset import Dataset, DatasetError
+
+    try:
+        return sorted(Dataset.open(path, "r").clip_ids())
+    except (DatasetError, OSError, ValueError):
+        return None
+
+
+def _port(text: str) -> int:
+    """A TCP port, 0 (a free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a port: give 1-65535, or 0 for a free one")
+    return port
 
 
 def find_recording(path: Path, clip: str | None) -> Path:
@@ -25,6 +46,10 @@ def find_recording(path: Path, clip: str | None) -> Path:
     if clip:
         rrd = recording_path(path, clip)
         if not rrd.is_file():
+            known = _clip_ids(path)
+            if known is not None and clip not in known:
+                raise SystemExit(f"embodiswap inspect: {path} has no clip {clip!r}; its clips: {', '.join(known) or 'none'} "
+                                 f"(embodiswap info {path})")
             raise SystemExit(f"embodiswap inspect: clip {clip} of {path} has no recording at {rrd}; run `embodiswap run --out {path} ...` (its inspect step writes it)")
         return rrd
     folder = recording_path(path, "x").parent

@@ -59,3 +59,18 @@ def test_dashboard_refuses_bad_ports(flag, value, says, tmp_path, capsys):
     err = capsys.readouterr().err
     assert done.value.code == 2 and f"argument {flag}: {says}" in err and "Traceback" not in err
     assert not (tmp_path / "data").exists()
+
+
+def test_inspect_names_a_clip_that_is_not_there(tmp_path, capsys):
+    """`inspect --clip` of a clip the dataset does not have says so and lists its clips (it used to
+    say only that the clip had no recording); a bad --port is refused by argparse."""
+    from embodiswap.storage.dataset import Dataset
+
+    path = tmp_path / "d.zarr"
+    Dataset.create(path)
+    with pytest.raises(SystemExit) as done:
+        main(["inspect", str(path), "--clip", "nosuch"])
+    assert "has no clip 'nosuch'; its clips: none" in str(done.value.code)
+    with pytest.raises(SystemExit) as done:
+        main(["inspect", str(path), "--serve", "--port", "70000"])
+    assert done.value.code == 2 and "70000 is not a port" in capsys.readouterr().err
