@@ -84,6 +84,24 @@ def model_from_args(model: type[BaseModel], args: argparse.Namespace, **extra: A
     return model.model_validate({**given, **extra})
 
 
+def port_type(allow_free: bool = False) -> Callable[[str], int]:
+    """An argparse `type` for a TCP port, 1-65535 (with `allow_free`, also 0: a free one); a bad one
+    is refused by argparse with the option named."""
+    low = 0 if allow_free else 1
+    hint = "give 1-65535, or 0 for a free one" if allow_free else "give 1-65535"
+
+    def port(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+        if not low <= value <= 65535:
+            raise argparse.ArgumentTypeError(f"{value} is not a port: {hint}")
+        return value
+
+    return port
+
+
 def option_flag(name: str) -> str:
     """The command-line flag of a model field, as `add_model_arguments` spells it."""
     return "--" + name.replace("_", "-")

@@ -120,18 +120,6 @@ def _log_step(rec, joints: dict, episode, obs, record, T_rel) -> None:
             rec.log("world/robot", j.compute_transform(float(value)))
 
 
-def _check_device(device: str) -> None:
-    """Refuse a device name torch does not know, or CUDA where there is none (SimError)."""
-    from embodiswap.models.policy.trainer import TrainingError, resolve_device
-
-    try:
-        resolve_device(device)
-    except TrainingError as exc:
-        raise SimError(str(exc)) from None
-    except RuntimeError:  # torch's own refusal of a name it does not know
-        raise SimError(f"--device {device}: not a device; use cpu, auto, cuda or cuda:N") from None
-
-
 def rollout(task: str, policy: str, trials: int = 5, seed: int = 0, max_steps: int | None = None,
             video: str | None = None, record_dir: str | None = None, robot: str = "ur10_2f85",
             size: tuple[int, int] = (320, 240), demo_frames: int = 36, fps: float = 30.0, device: str = "cpu",
@@ -145,6 +133,7 @@ def rollout(task: str, policy: str, trials: int = 5, seed: int = 0, max_steps: i
     from embodiswap.robots.sim.env import EpisodeSettings, SimEpisode
     from embodiswap.tasks.robot_io import robot_for
     from embodiswap.robots.sim.policies import run_trial
+    from embodiswap.models.policy.trainer import device_problem
 
     if task not in SIM_TASKS:
         raise SimError(f"unknown task {task!r}; known: {', '.join(SIM_TASKS)} (embodiswap sim list)")
@@ -156,7 +145,8 @@ def rollout(task: str, policy: str, trials: int = 5, seed: int = 0, max_steps: i
         raise SimError(f"--frames must be at least 2 (a demonstration needs a start and an end), got {demo_frames}")
     if not (np.isfinite(fps) and fps > 0):
         raise SimError(f"--fps must be a positive frame rate, got {fps}")
-    _check_device(device)
+    if (problem := device_problem(device)) is not None:
+        raise SimError(problem)
     pol = load_policy(policy, task, device)
     arm = robot_for(robot)  # loaded once per process: a zero-shot run calls this once per trial
     noise = 0.02 if task == "pour" else 0.0  # the paper's noisy pour location (the labels step's default)

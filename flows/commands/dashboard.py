@@ -5,23 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-
-def _port(text: str) -> int:
-    """A TCP port, 1-65535 (argparse's type: a bad one is refused with the option named)."""
-    try:
-        port = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
-    if not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"{port} is not a port: give 1-65535")
-    return port
+from embodiswap.flows.cli_models import port_type
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address of the web page and the Rerun viewer (default: 127.0.0.1, this machine only)")
-    parser.add_argument("--port", type=_port, default=8765, help="port of the web page (default: 8765)")
+    parser.add_argument("--port", type=port_type(), default=8765, help="port of the web page (default: 8765)")
     parser.add_argument("--data-root", default="data", help="the folder of the datasets; the app reads and writes nothing outside it (default: ./data)")
-    parser.add_argument("--prefect-port", type=_port, default=4200,
+    parser.add_argument("--prefect-port", type=port_type(), default=4200,
                         help="port of the Prefect server it starts on 127.0.0.1 when PREFECT_API_URL is unset (default: 4200)")
     parser.add_argument("--prefect-ui", default=None, metavar="URL",
                         help="where the browser reaches Prefect's UI, for links to runs (default: the API's own address)")
@@ -30,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-dask", action="append", default=[], metavar="ADDRESS",
                         help="a Dask scheduler address (tcp://host:8786) the web form may send runs to; repeatable "
                              "(default: none: network settings cannot be set from the browser)")
-    parser.add_argument("--viewer-port", type=_port, default=9090, help="port of the Rerun web viewer, on the same --host (default: 9090)")
+    parser.add_argument("--viewer-port", type=port_type(), default=9090, help="port of the Rerun web viewer, on the same --host (default: 9090)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,12 +9,14 @@ import sys
 import time
 from pathlib import Path
 
+from embodiswap.flows.cli_models import port_type
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", help="the dataset (.zarr) or a recording (.rrd)")
     parser.add_argument("--clip", help="the clip id (default: the first clip with a recording)")
     parser.add_argument("--serve", action="store_true", help="serve the web viewer and print its URL instead of opening the native viewer")
-    parser.add_argument("--port", type=_port, default=0, help="web viewer port with --serve (default: a free one)")
+    parser.add_argument("--port", type=port_type(allow_free=True), default=0, help="web viewer port with --serve (default: a free one)")
 
 
 def _clip_ids(path: Path) -> list[str] | None:
@@ -25,17 +27,6 @@ def _clip_ids(path: Path) -> list[str] | None:
         return sorted(Dataset.open(path, "r").clip_ids())
     except (DatasetError, OSError, ValueError):
         return None
-
-
-def _port(text: str) -> int:
-    """A TCP port, 0 (a free one) to 65535."""
-    try:
-        port = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"{port} is not a port: give 1-65535, or 0 for a free one")
-    return port
 
 
 def find_recording(path: Path, clip: str | None) -> Path:

@@ -27,15 +27,9 @@ def _problem(settings) -> str | None:
 
     if (problem := robot_problem(settings.robot)) is not None:
         return problem
-    from embodiswap.models.policy.trainer import TrainingError, resolve_device
+    from embodiswap.models.policy.trainer import device_problem
 
-    try:
-        resolve_device(settings.device)
-    except TrainingError as exc:
-        return str(exc)
-    except RuntimeError:  # torch's own refusal of a name it does not know
-        return f"--device {settings.device}: not a device; use auto, cpu, cuda or cuda:N"
-    return None
+    return device_problem(settings.device)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -75,6 +75,18 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+def device_problem(name: str) -> str | None:
+    """What is wrong with a device name (`resolve_device` would refuse it), or None: for checking
+    an option before anything is written."""
+    try:
+        resolve_device(name)
+    except TrainingError as exc:
+        return str(exc)
+    except RuntimeError:  # torch's own refusal of a name it does not know
+        return f"--device {name}: not a device; use auto, cpu, cuda or cuda:N"
+    return None
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     """The batch's tensors on `device` (other values as they are)."""
     return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
