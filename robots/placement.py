@@ -15,8 +15,8 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    needs are counted) around the shoulder s (origin of the first moving link at rest);
    r_min, r_max = the 2nd and 99.5th percentiles of |w - s|. The margin of a target is
    min(r_max - |w - s|, |w - s| - r_min), metres.
-3. Candidates: p0 + a grid of offsets (steps of search_radius_m / 2 along f, sideways and up)
-   times 8 yaws. A candidate must stay behind the camera plane and below the camera. Its
+3. Candidates: p0 + a grid of offsets (GRID_STEPS steps each way, out to search_radius_m, along
+   f, sideways and up) times 8 yaws. A candidate must stay behind the camera plane and below the camera. Its
    margin is the smallest margin over the valid frames. Candidates are ranked by: margin capped at settings.margin_m (reach
    first), then nearness to p0, then yaw nearest facing forward, then the full margin.
 4. The winner is verified on up to 40 frames (those its trajectory solves within the IK bounds
@@ -35,8 +35,9 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    that does not swell them, the gripper's fingers at the frame's aperture; projected and filled
    on a GRID_WIDTH-cell image) against the human arm (the mask, or an arm modelled from the hand
    pose towards the shoulder), IMAGE_WEIGHT x (1 - Dice), which falls both when the arm is left
-   uncovered and when the robot is much larger than it (links near the camera); frames may be
-   weighted (e.g. by the hand detector's confidence).
+   uncovered and when the robot is much larger than it (links near the camera), plus a gentle
+   hinge on the area beyond AREA_LIMIT times the arm's (`image_cost`); frames may be weighted
+   (e.g. by the hand detector's confidence).
 7. With K, the base is chosen on the image too: every reaching position of step 3 (up to
    SCREEN_BASES, the best yaw of each) is screened by carrying the start's tracked arm branches
    there with a few damped least-squares steps on SCREEN_FRAMES frames and scoring them as in
@@ -139,6 +140,27 @@ def _base_pose(origin: np.ndarray, forward: np.ndarray, up: np.ndarray, yaw: flo
     return T
 
 
+SEARCH_CHUNK_ELEMENTS = 2_000_000
+"""`_search_margins` measures at most this many (candidate, frame) distances at a time."""
+
+
+def _search_margins(ws: Workspace, poses: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(...) the smallest margin over tool poses `targets` (N, 4, 4) of base poses `poses` (..., 4, 4),
+    all in the world frame; 0 without targets. The margin of a target depends on the base only
+    through the shoulder's world position, so it is measured from there (`Workspace.margins`)."""
+    out = np.zeros(poses.shape[:-2])
+    if not len(targets) or not out.size:
+        return out
+    wrist = targets[:, :3, :3] @ ws.wrist_in_tool + targets[:, :3, 3]  # (N, 3) world
+    shoulder = (poses[..., :3, :3] @ ws.shoulder_in_base + poses[..., :3, 3]).reshape(-1, 3)
+    flat = out.reshape(-1)
+    step = max(1, SEARCH_CHUNK_ELEMENTS // len(wrist))
+    for a in range(0, len(shoulder), step):
+        r = np.linalg.norm(wrist[None] - shoulder[a:a + step, None], axis=-1)
+        flat[a:a + step] = np.minimum(ws.r_max - r, r - ws.r_min).min(axis=1)
+    return out
+
+
 def place_base(
     robot: Robot,
     T_world_tool: np.ndarray,
@@ -212,36 +234,39 @@ def place_base(
     else:
         p0 = cam_pos - settings.behind_m * f - settings.below_m * up + sign * settings.side_m * right
         yaws = np.arange(8) * (np.pi / 4)
+        turns = np.stack([_base_pose(np.zeros(3), f, up, yaw) for yaw in yaws])  # (Y, 4, 4) at the origin
         scored = []
         n_cand = 0
 
-        def search(centre: np.ndarray, step: float, behind_camera: bool) -> None:
+        def search(centre: np.ndarray, extent: float, behind_camera: bool) -> None:
             nonlocal n_cand
-            offs = np.arange(-2, 3) * step
-            for da in offs:
-                for ds in offs:
-                    for du in offs:
-                        origin = centre + da * f + ds * side + du * up
-                        # Stay below the camera and (as a human shoulder is) behind it.
-                        if (behind_camera and np.dot(origin - cam_pos, f) > 0.0) or np.dot(origin - cam_pos, up) > -0.1:
-                            continue
-                        dist = float(np.linalg.norm(origin - p0))
-                        for yaw in yaws:
-                            n_cand += 1
-                            T = _base_pose(origin, f, up, yaw)
-                            m = float(margins_for(T).min()) if len(targets) else 0.0
-                            # Meeting the wanted margin matters first, then nearness to the start.
-                            key = (round(min(m, settings.margin_m), 4), -round(dist, 6), -min(yaw, 2 * np.pi - yaw), m)
-                            scored.append((key, n_cand, (T, origin, yaw, dist)))
+            offs = np.arange(-GRID_STEPS, GRID_STEPS + 1) * (extent / GRID_STEPS)
+            da, ds, du = (x.reshape(-1, 1) for x in np.meshgrid(offs, offs, offs, indexing="ij"))
+            origins = centre + da * f + ds * side + du * up
+            # Stay below the camera and (as a human shoulder is) behind it or in its plane; the
+            # tolerance keeps the grid's positions in that plane whatever the rounding
+            rel = origins - cam_pos
+            origins = origins[~((behind_camera & (rel @ f > 1e-9)) | (rel @ up > -0.1 + 1e-9))]
+            poses = np.broadcast_to(turns, (len(origins),) + turns.shape).copy()  # (O, Y, 4, 4)
+            poses[:, :, :3, 3] = origins[:, None]
+            margin = _search_margins(ws, poses, targets)
+            for i, origin in enumerate(origins):
+                dist = float(np.linalg.norm(origin - p0))
+                for j, yaw in enumerate(yaws):
+                    n_cand += 1
+                    m = float(margin[i, j])
+                    # Meeting the wanted margin matters first, then nearness to the start.
+                    key = (round(min(m, settings.margin_m), 4), -round(dist, 6), -min(yaw, 2 * np.pi - yaw), m)
+                    scored.append((key, n_cand, (poses[i, j], origin, yaw, dist)))
 
-        search(p0, settings.search_radius_m / 2, True)
+        search(p0, settings.search_radius_m, True)
         scored.sort(key=lambda x: (x[0], -x[1]), reverse=True)
         near_hand = bool(len(targets)) and scored[0][0][3] < 0.0
         if near_hand:
             # an arm too short to reach the hand from a shoulder's place (the SO-100/SO-101 reach
             # about 0.4 m): stand it near the hand instead, as on a table in front of the camera
             reach = ws.r_max
-            search(targets[:, :3, 3].mean(axis=0) - 0.5 * reach * up - 0.5 * reach * f, reach / 3, False)
+            search(targets[:, :3, 3].mean(axis=0) - 0.5 * reach * up - 0.5 * reach * f, 2 * reach / 3, False)
             scored.sort(key=lambda x: (x[0], -x[1]), reverse=True)
         # the best few positions that reach as well as the best one (each with its best yaw): the
         # start configuration's look cost chooses among them below
@@ -343,12 +368,22 @@ def _base_by_ik(robot: Robot, scored: list, targets: np.ndarray, bound: np.ndarr
 
 START_CANDIDATES = 4
 """First-frame IK solutions (the best-looking ones) tracked through the clip and compared."""
-SCREEN_BASES = 64
+GRID_STEPS = 4
+"""The base search's grid has 2 GRID_STEPS + 1 positions along each axis (forward, sideways, up), out
+to the search extent each way: 9 x 9 x 9 at steps of search_radius_m / 4. 4 rather than 2 (5 x 5 x 5 at
+half the radius): on the saved arrays of the kitchen, spray-bottle and GIF clips, with SCREEN_BASES
+200 and the area hinge, the grid coverage / area went 0.668 / 1.761 -> 0.677 / 1.554 (kitchen),
+0.844 / 1.744 -> 0.748 / 1.502 (spray), 0.741 / 1.323 -> 0.741 / 1.323 (GIF): the arm's better
+places lay between the coarse grid's."""
+SCREEN_BASES = 200
 """With the image term, at most this many reaching base positions (the best yaw of each, nearest the
 human-like start first) are screened: the start's tracked arm branches are moved to each by a few
-damped least-squares steps on SCREEN_FRAMES frames and their look and coverage scored there."""
-SCREEN_FRAMES = 10
-"""Frames (of the image term's) a screened base position is scored on."""
+damped least-squares steps on SCREEN_FRAMES frames and their look and coverage scored there. On the
+three clips' saved arrays 200 chose the bases 400 did (128 did not on the GIF), in 5-9 s of
+placement against 13-15 s."""
+SCREEN_FRAMES = 6
+"""Frames (of the image term's) a screened base position is scored on: 6 chose the bases 10 did on the
+three clips (5 did not), a third faster; the finalists are scored on IMAGE_FRAMES."""
 SCREEN_ITERATIONS = 40
 """Damped least-squares steps that carry an arm branch from the reference base to a screened one."""
 FINALISTS = 4
@@ -374,6 +409,20 @@ the human arm, 0 (the robot is exactly where the arm was) to 1 (no overlap). Dic
 the arm uncovered and when it is much larger than the arm (a link near the camera). 6 rather than
 3: on the kitchen clip's saved arrays, with 3 the arm's look terms outweighed a base whose arm
 covered the arm better (grid coverage 0.54 against 0.69)."""
+AREA_LIMIT = 1.5
+"""Robot-over-arm area ratio above which `image_cost` adds the area hinge (the issue's goal for real
+clips: at most 1.5 times the arm's area)."""
+AREA_WEIGHT = 0.15
+"""Slope of the area hinge, in units of IMAGE_WEIGHT per unit of area ratio beyond AREA_LIMIT. Dice
+alone trades area for coverage evenly, so a robot 1.7 times the arm's size that covers a little more
+of it wins; the hinge tips that. On the saved arrays (dense grid) weights 0.1 and 0.2 chose the same
+bases on all three clips; 0.05 left the spray clip at 1.74. A steeper term (0.5 and more, tried on the
+coarse grid) gave up coverage: the spray clip's rendered coverage fell from 0.80 to 0.58."""
+AREA_EXCESS_CAP = 3.0
+"""The hinge counts at most this much area ratio beyond AREA_LIMIT (a link right at the camera would
+otherwise outweigh everything), so the image term stays within `IMAGE_TERM_MAX`."""
+IMAGE_TERM_MAX = IMAGE_WEIGHT * (1.0 + AREA_WEIGHT * AREA_EXCESS_CAP)
+"""The image term's largest value (no overlap, the largest hinge): the base screen's pruning bound."""
 IMAGE_FRAMES = 10
 """Frames of a candidate trajectory whose silhouettes are scored (spread over the clip)."""
 GRID_WIDTH = 160
@@ -691,8 +740,10 @@ def coverage_terms(robot_mask: np.ndarray, actor_mask: np.ndarray) -> tuple[np.n
 
 
 def image_cost(coverage: np.ndarray, ratio: np.ndarray) -> np.ndarray:
-    """The image term of the look cost, IMAGE_WEIGHT x (1 - Dice), Dice = 2 coverage / (1 + ratio)."""
-    return IMAGE_WEIGHT * (1.0 - 2.0 * coverage / (1.0 + ratio))
+    """The image term of the look cost: IMAGE_WEIGHT x (1 - Dice), Dice = 2 coverage / (1 + ratio), plus
+    IMAGE_WEIGHT x AREA_WEIGHT x the area ratio beyond AREA_LIMIT (at most AREA_EXCESS_CAP of it)."""
+    excess = np.clip(np.asarray(ratio, dtype=np.float64) - AREA_LIMIT, 0.0, AREA_EXCESS_CAP)
+    return IMAGE_WEIGHT * (1.0 - 2.0 * coverage / (1.0 + ratio) + AREA_WEIGHT * excess)
 
 
 def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_camera: np.ndarray,
@@ -882,7 +933,7 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     damped least-squares steps on SCREEN_FRAMES of the image frames (the first valid frame
     first) and scored there as `_trajectory_cost` does (look cost, 10 per frame out of the IK
     bounds, image term) plus BASE_OFFSET_WEIGHT per metre of offset; a pair whose cost without
-    the image term is more than IMAGE_WEIGHT above the best such cost cannot win and is not
+    the image term is more than IMAGE_TERM_MAX above the best such cost cannot win and is not
     drawn, nor is one whose cost without it already exceeds the FINALISTS-th best full cost
     (the image term is not negative). The FINALISTS best (base, branch) pairs of the other bases are then tracked from
     their branch's first-frame configuration and scored in full, against `ref`'s cost plus its
@@ -910,14 +961,14 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     aperture = view.apertures(S)
     aperture = None if aperture is None else np.tile(aperture, B)
     actor = np.broadcast_to(ref.actor[S][None], (B, n) + ref.actor.shape[1:]).reshape((-1,) + ref.actor.shape[1:])
-    # the cost without the image term first (cheap); a pair more than IMAGE_WEIGHT (the image term's
+    # the cost without the image term first (cheap); a pair more than IMAGE_TERM_MAX (the image term's
     # range) above the best of those cannot win, and is not drawn
     cost = np.empty((P, B))
     for p in range(P):
         T_wb, _, _, dist = bases[p]
         look, _ = arm_look_cost(robot, q[p].reshape(-1, J), T_wb, cams, settings.camera_clearance_m, hand)
         cost[p] = look.reshape(B, n).mean(axis=1) + 10.0 * (1.0 - solved[p].mean(axis=1)) + BASE_OFFSET_WEIGHT * dist
-    drawn = cost <= cost.min() + IMAGE_WEIGHT
+    drawn = cost <= cost.min() + IMAGE_TERM_MAX
     full = np.where(drawn, cost, np.inf)  # with the image term where drawn
 
     def draw(pairs: np.ndarray) -> bool:

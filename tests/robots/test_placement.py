@@ -140,3 +140,21 @@ def test_an_arm_too_short_for_a_shoulder_stands_near_the_hand(tmp_path):
     assert p.T_world_base[2, 3] < cam[2] - 0.1  # still below the camera
     # a full-size arm keeps the shoulder's place
     assert place_base(load_robot("panda"), T_world_tool, valid, T_world_camera, hand="right", verify_ik=False).report["source"] == "search"
+
+
+def test_search_margins_equal_the_workspace_margins(robots, monkeypatch):
+    """The search measures every candidate's margin from its shoulder's place, in chunks: the same
+    numbers as `Workspace.margins` of the targets in each base's frame."""
+    from embodiswap.robots import placement as pl
+
+    robot = robots("ur10_2f85")
+    ws = pl.workspace(robot)
+    T_world_tool, _ = _clip(30)
+    rng = np.random.default_rng(0)
+    poses = np.stack([pl._base_pose(rng.normal(size=3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), y)
+                      for y in rng.uniform(0, 2 * np.pi, 12)]).reshape(3, 4, 4, 4)
+    want = np.array([[ws.margins(np.linalg.inv(T) @ T_world_tool).min() for T in row] for row in poses])
+    np.testing.assert_allclose(pl._search_margins(ws, poses, T_world_tool), want, atol=1e-12)
+    monkeypatch.setattr(pl, "SEARCH_CHUNK_ELEMENTS", 31)  # one candidate at a time
+    np.testing.assert_allclose(pl._search_margins(ws, poses, T_world_tool), want, atol=1e-12)
+    assert not pl._search_margins(ws, poses, T_world_tool[:0]).any()

@@ -35,6 +35,20 @@ def test_coverage_terms_and_dice_cost():
     assert empty[0][0] == 1.0 and empty[1][0] == 0.0  # nothing to cover
 
 
+def test_area_hinge_tips_a_too_large_robot():
+    """Above AREA_LIMIT the image term grows with the area: of two bases measured on the spray-bottle
+    clip's grid (0.844 coverage at 1.744 times the arm's area, 0.662 at 1.239), Dice alone prefers the
+    larger robot, the hinge the one inside the goal; the hinge is capped, within IMAGE_TERM_MAX."""
+    cov, ratio = np.array([0.844, 0.662]), np.array([1.744, 1.239])
+    dice = pl.IMAGE_WEIGHT * (1.0 - 2.0 * cov / (1.0 + ratio))
+    assert dice[0] < dice[1]
+    cost = pl.image_cost(cov, ratio)
+    assert cost[0] > cost[1]
+    assert cost[1] == pytest.approx(dice[1])  # at or under the limit: Dice alone
+    near = pl.image_cost(np.zeros(2), np.array([pl.AREA_LIMIT + pl.AREA_EXCESS_CAP, 1e6]))
+    assert near[1] <= pl.IMAGE_TERM_MAX and near[1] - near[0] < 1e-3 * pl.IMAGE_WEIGHT
+
+
 def test_silhouette_is_where_the_robot_is(robots):
     """The projected silhouette contains the projected tool and shrinks as the camera backs away."""
     robot = robots("ur10_2f85")
