@@ -36,8 +36,8 @@ def robot_identity(name_or_urdf: str) -> str:
 
 
 def warm_kinematics(name_or_urdf: str) -> threading.Thread:
-    """Build the robot's kinematic chain (importing torch and pytorch-kinematics, about 2 s here)
-    and the IK module in a background thread, and return the thread (join it before the process
+    """Build the robot's kinematic chain (importing torch and pytorch-kinematics, about 2 s here),
+    the IK module and placement's reach and silhouette models in a background thread, and return the thread (join it before the process
     ends). Started by `warm_once`, so this one-time cost overlaps the steps before ik instead of
     opening the `ik` step; a step that needs the chain first waits for it (`Robot.chain`'s lock
     and Python's import lock). Errors are left to the step that needs it."""
@@ -45,8 +45,14 @@ def warm_kinematics(name_or_urdf: str) -> threading.Thread:
     def work() -> None:
         try:
             import embodiswap.robots.ik  # noqa: F401 - torch, and the solver module
+            from embodiswap.robots.placement import silhouette_model, workspace
 
-            robot_for(name_or_urdf).chain
+            robot = robot_for(name_or_urdf)
+            robot.chain
+            # placement's models of the robot alone (cached on it): the reach model and the
+            # silhouette's convex parts (the meshes read and hulled, about a second)
+            workspace(robot)
+            silhouette_model(robot)
         except Exception:  # noqa: BLE001 - the ik step reports it with the clip's name
             pass
 

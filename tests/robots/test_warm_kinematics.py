@@ -13,6 +13,8 @@ def test_warm_up_builds_the_chain_the_steps_then_use():
     robot = robot_for("ur10_2f85")
     assert robot._chain is not None
     assert robot.chain is robot._chain  # the step finds it built, not a second one
+    # and placement's reach and silhouette models, cached on the robot
+    assert "_workspace" in robot.__dict__ and robot.__dict__.get("_silhouette_parts") is not None
 
 
 def test_threads_asking_for_the_chain_at_once_get_one_chain():
