@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import sys
 from types import ModuleType
 
 # import name -> (extra that provides it, pip line)
@@ -20,6 +22,20 @@ OPTIONAL: dict[str, tuple[str, str]] = {
 
 class MissingDependencyError(ImportError):
     """An optional package a backend needs is not installed."""
+
+
+def present(module: str, *, what: str) -> None:
+    """Fail as `require` does when an optional package is not installed, without importing it
+    (a backend's `check_ready`: the run is refused before anything is written, in a second)."""
+    if module in sys.modules:
+        return
+    try:
+        found = importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a parent package that is not there, or a broken one
+        found = False
+    if not found:
+        extra, line = OPTIONAL.get(module, (module, f"pip install {module}"))
+        raise MissingDependencyError(f"{what} needs the Python package {module!r}, which is not installed. Install it with: {line}")
 
 
 def require(module: str, *, what: str) -> ModuleType:

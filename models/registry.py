@@ -163,6 +163,36 @@ def check_backend_options(stage: str, name: str, options: Mapping[str, Any]) -> 
             raise ValueError(f"{stage} backend {name!r}: {exc}") from None
 
 
+def backend_problem(stage: str, name: str, options: Mapping[str, Any]) -> str | None:
+    """What keeps backend `stage`/`name` with `options` from being built here, found without
+    loading anything: for a class with a `check_ready` classmethod (the adapters that load weights),
+    the checks its constructor makes first (option values, optional packages installed, weight files
+    and folders where the options point), or None. Paths are checked on this machine, so unlike
+    `check_backend_options` this runs where the steps will run (`embodiswap run` calls it, and on a
+    Dask worker for a cluster run), not whenever settings are read.
+
+    Returns:
+        The problem, naming the backend and the option to set (`--set STAGE.options.NAME=...`), or None.
+    """
+    import inspect
+
+    from embodiswap.models.optional import MissingDependencyError
+    from embodiswap.models.weights import MissingWeightsError
+
+    cls, fixed = registry(stage).resolve(name)
+    check = getattr(cls, "check_ready", None)
+    if check is None:
+        return None
+    bound = inspect.signature(cls).bind_partial(**{**fixed, **options})
+    bound.apply_defaults()
+    wanted = inspect.signature(check).parameters
+    try:
+        check(**{k: v for k, v in bound.arguments.items() if k in wanted})
+    except (MissingWeightsError, MissingDependencyError, ValueError, TypeError) as exc:
+        return f"{stage} backend {name!r}: {exc} (options are given as --set {stage}.options.NAME=VALUE)"
+    return None
+
+
 def load_backend(stage: str, name: str, **settings: Any) -> Any:
     """Build the backend `name` of `stage` with its settings."""
     return registry(stage).build(name, **settings)

@@ -140,12 +140,41 @@ def check_robot(name_or_urdf: str, dask_address: str | None = None) -> None:
         RunInputError: the robot cannot be loaded (the message names it and the fix), or the
             scheduler cannot be reached.
     """
-    problem = _robot_problem_on_cluster(name_or_urdf, dask_address) if dask_address else robot_problem(name_or_urdf)
+    problem = _problem_on_cluster(dask_address, robot_problem, name_or_urdf) if dask_address else robot_problem(name_or_urdf)
     if problem:
         raise RunInputError(problem)
 
 
-def _robot_problem_on_cluster(name_or_urdf: str, address: str) -> str | None:
+def backend_problems(settings: dict) -> str | None:
+    """The first problem (`models.registry.backend_problem`) of the backends of run settings
+    (`PipelineSettings` as JSON): an adapter's bad option value, missing package or weights."""
+    from embodiswap.models.registry import backend_problem
+    from embodiswap.tasks.settings import BACKEND_STEPS
+
+    for step in BACKEND_STEPS:
+        choice = settings[step]
+        problem = backend_problem(step, choice["name"], choice.get("options") or {})
+        if problem:
+            return problem
+    return None
+
+
+def check_backends(settings, dask_address: str | None = None) -> None:
+    """Refuse a run whose backends could not be built where the steps run, before any clip is touched
+    (without loading weights: `backend_problems`); on a Dask worker for a cluster run, as `check_robot`.
+
+    Raises:
+        RunInputError: the backend, the problem and the option that fixes it.
+    """
+    data = settings.model_dump(mode="json")
+    problem = _problem_on_cluster(dask_address, backend_problems, data) if dask_address else backend_problems(data)
+    if problem:
+        raise RunInputError(problem)
+
+
+def _problem_on_cluster(address: str, check, *args) -> str | None:
+    """``check(*args)`` (a problem or None) on a worker of the Dask scheduler at `address`; here when
+    no worker answers within `WORKER_CHECK_TIMEOUT_S`."""
     from distributed import Client
     from distributed.utils import TimeoutError as DaskTimeout
 
@@ -155,19 +184,19 @@ def _robot_problem_on_cluster(name_or_urdf: str, address: str) -> str | None:
         raise RunInputError(f"--dask-address {address}: cannot reach the Dask scheduler ({type(exc).__name__}: {exc}): "
                             "start it (dask scheduler) or fix the address") from None
     try:
-        future = client.submit(robot_problem, name_or_urdf, pure=False)
+        future = client.submit(check, *args, pure=False)
         try:
             return future.result(timeout=WORKER_CHECK_TIMEOUT_S)
         except Exception:  # noqa: BLE001 - no worker yet (they may join later), or it failed: check it here
             future.cancel()
-            return robot_problem(name_or_urdf)
+            return check(*args)
     finally:
         client.close()
 
 
 def prepare(req: RunRequest, overrides: dict | None = None):
     """Every check of a run, before anything is written: `--out`, settings (finite numbers,
-    known keys), the robot, the clips (video, frames, size, intrinsics).
+    known keys), the robot, the backends (`check_backends`), the clips (video, frames, size, intrinsics).
 
     Returns:
         (PipelineSettings, clip entries).
@@ -192,6 +221,7 @@ def prepare(req: RunRequest, overrides: dict | None = None):
                                 + "\n(setting names: embodiswap run --help, README 'The pipeline')") from None
     _check_finite(settings.model_dump(mode="python"), "")
     check_robot(settings.robot, req.dask_address if req.runner == "dask" else None)
+    check_backends(settings, req.dask_address if req.runner == "dask" else None)
     entries = clip_entries(req)
     large = [e for e in entries if e.get("attrs") and max(e["attrs"]["size"]) > LARGE_FRAME_PX]
     if large and req.size is None and req.source in ("video", "epic", "manifest"):

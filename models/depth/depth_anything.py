@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from embodiswap.models.depth.consistency import focal_scale, stabilise_scale
-from embodiswap.models.optional import require
+from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames, DepthEstimate, HandTrack
 from embodiswap.models.weights import offline_hub, require_weights
 
@@ -65,7 +65,7 @@ class DepthAnythingMetric:
         batch_size: int = 4,
         half: bool = False,
     ) -> None:
-        folder = require_weights(model_dir, what=WHAT, setting="model_dir", source=SOURCE, folder=True)
+        folder = self.check_ready(model_dir=model_dir)
         torch = require("torch", what=WHAT)
         transformers = require("transformers", what=WHAT)
         offline_hub()
@@ -83,6 +83,16 @@ class DepthAnythingMetric:
         self.model = model.to(self.device, self.dtype).eval()
         self.input_size, self.batch_size = int(input_size), max(1, int(batch_size))
         self.train_focal_ratio, self.scale_window_frames = train_focal_ratio, int(scale_window_frames)
+
+    @classmethod
+    def check_ready(cls, *, model_dir: str | None):
+        """What the constructor checks before it loads anything, without loading: the model folder,
+        then the torch and transformers packages (found, not imported). Returns the folder.
+        `embodiswap run` calls it before anything is written (`models.registry.backend_problem`)."""
+        folder = require_weights(model_dir, what=WHAT, setting="model_dir", source=SOURCE, folder=True)
+        present("torch", what=WHAT)
+        present("transformers", what=WHAT)
+        return folder
 
     def predict_raw(self, rgb: np.ndarray) -> np.ndarray:
         """(T, H, W) float32 depth in metres as the network answers, at the frame size."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from embodiswap.models.depth.consistency import stabilise_scale
-from embodiswap.models.optional import require
+from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames, DepthEstimate, HandTrack
 from embodiswap.models.weights import offline_hub, require_weights
 
@@ -45,9 +45,9 @@ class UniDepthV2Depth:
         pass_intrinsics: bool = True,
         scale_window_frames: int = 9,
     ) -> None:
+        folder = self.check_ready(model_dir=model_dir)
         self.torch = require("torch", what=WHAT)
         require("unidepth", what=WHAT)
-        folder = require_weights(model_dir, what=WHAT, setting="model_dir", source=SOURCE, folder=True)
         offline_hub()
         from unidepth.models import UniDepthV2
 
@@ -57,6 +57,15 @@ class UniDepthV2Depth:
         self.device = self.torch.device(device)
         self.model = model.to(self.device).eval()
         self.pass_intrinsics, self.scale_window_frames = pass_intrinsics, int(scale_window_frames)
+
+    @classmethod
+    def check_ready(cls, *, model_dir: str | None):
+        """What the constructor checks before it loads anything, without loading: the torch and
+        unidepth packages (found, not imported), then the model folder. Returns the folder.
+        `embodiswap run` calls it before anything is written (`models.registry.backend_problem`)."""
+        present("torch", what=WHAT)
+        present("unidepth", what=WHAT)
+        return require_weights(model_dir, what=WHAT, setting="model_dir", source=SOURCE, folder=True)
 
     def camera(self, K: np.ndarray):
         """The intrinsics in the form UniDepthV2.infer takes (a Pinhole camera where the package has it)."""

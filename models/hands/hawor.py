@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from embodiswap.models.optional import MissingDependencyError, require
+from embodiswap.models.optional import MissingDependencyError, present, require
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.models.weights import MissingWeightsError, require_weights
 
@@ -94,17 +94,8 @@ class HaWoRHands:
         detection_threshold: float = 0.2,
         device: str = "cuda",
     ) -> None:
-        if not repo_dir or not (Path(repo_dir) / "lib" / "models" / "hawor.py").is_file():
-            given = "none given" if not repo_dir else f"{str(repo_dir)!r} has no lib/models/hawor.py"
-            raise MissingDependencyError(f"{WHAT} needs a HaWoR checkout in the setting 'repo_dir' ({given}). To get it: {INSTALL}")
-        repo = Path(repo_dir).resolve()
-        self.checkpoint = require_weights(checkpoint or repo / "weights/hawor/checkpoints/hawor.ckpt", what=WHAT, setting="checkpoint", source=INSTALL)
-        require_weights(self.checkpoint.parent.parent / "model_config.yaml", what=WHAT, setting="checkpoint (its ../../model_config.yaml)", source=INSTALL)
-        self.detector = require_weights(detector or repo / "weights/external/detector.pt", what=WHAT, setting="detector", source=INSTALL)
-        require_weights(repo / "_DATA/data/mano/MANO_RIGHT.pkl", what=WHAT, setting="repo_dir (_DATA/data/mano/MANO_RIGHT.pkl)", source=INSTALL)
-        self.slam_file = require_weights(slam_file, what=WHAT, setting="slam_file", source=INSTALL) if slam_file else None
-        if not work_dir:
-            raise ValueError(f"{WHAT} needs a folder for the frame files HaWoR reads in the setting 'work_dir'")
+        repo, self.checkpoint, self.detector, self.slam_file = self.check_ready(
+            repo_dir=repo_dir, work_dir=work_dir, checkpoint=checkpoint, detector=detector, slam_file=slam_file)
         self.work_dir = Path(work_dir)
         self.torch = require("torch", what=WHAT)
         require("ultralytics", what=WHAT)
@@ -128,6 +119,29 @@ class HaWoRHands:
 
         self.yolo = YOLO(str(self.detector))
         self.detection_threshold = float(detection_threshold)
+
+    @classmethod
+    def check_ready(cls, *, repo_dir: str | None, work_dir: str | None, checkpoint: str | None, detector: str | None,
+                    slam_file: str | None):
+        """What the constructor checks before it loads anything, without loading: the HaWoR checkout,
+        its checkpoint (with its model_config.yaml), the detector, MANO's right hand, the SLAM file
+        where given, the work folder setting, and the torch and ultralytics packages (found, not
+        imported). Returns (checkout, checkpoint, detector, SLAM file or None).
+        `embodiswap run` calls it before anything is written (`models.registry.backend_problem`)."""
+        if not repo_dir or not (Path(repo_dir) / "lib" / "models" / "hawor.py").is_file():
+            given = "none given" if not repo_dir else f"{str(repo_dir)!r} has no lib/models/hawor.py"
+            raise MissingDependencyError(f"{WHAT} needs a HaWoR checkout in the setting 'repo_dir' ({given}). To get it: {INSTALL}")
+        repo = Path(repo_dir).resolve()
+        ckpt = require_weights(checkpoint or repo / "weights/hawor/checkpoints/hawor.ckpt", what=WHAT, setting="checkpoint", source=INSTALL)
+        require_weights(ckpt.parent.parent / "model_config.yaml", what=WHAT, setting="checkpoint (its ../../model_config.yaml)", source=INSTALL)
+        det = require_weights(detector or repo / "weights/external/detector.pt", what=WHAT, setting="detector", source=INSTALL)
+        require_weights(repo / "_DATA/data/mano/MANO_RIGHT.pkl", what=WHAT, setting="repo_dir (_DATA/data/mano/MANO_RIGHT.pkl)", source=INSTALL)
+        slam = require_weights(slam_file, what=WHAT, setting="slam_file", source=INSTALL) if slam_file else None
+        if not work_dir:
+            raise ValueError(f"{WHAT} needs a folder for the frame files HaWoR reads in the setting 'work_dir'")
+        present("torch", what=WHAT)
+        present("ultralytics", what=WHAT)
+        return repo, ckpt, det, slam
 
     def frame_files(self, clip: ClipFrames) -> list[str]:
         import cv2

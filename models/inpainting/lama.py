@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from embodiswap.models.optional import require
+from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.weights import require_weights
 
@@ -50,14 +50,22 @@ class LamaInpaint:
     """
 
     def __init__(self, checkpoint: str | None = None, device: str = "cpu", dilate_px: int = 0, max_side_px: int | None = 1024) -> None:
+        path = self.check_ready(checkpoint=checkpoint)
         self.torch = require("torch", what=WHAT)
-        path = require_weights(checkpoint, what=WHAT, setting="checkpoint", source=SOURCE)
         self.device = self.torch.device(device)
         try:
             self.model = self.torch.jit.load(str(path), map_location=self.device).eval()
         except RuntimeError as exc:
             raise ValueError(f"{WHAT}: {str(path)!r} is not a TorchScript LaMa export ({exc}); use {SOURCE}") from exc
         self.dilate_px, self.max_side_px = int(dilate_px), max_side_px
+
+    @classmethod
+    def check_ready(cls, *, checkpoint: str | None):
+        """What the constructor checks before it loads anything, without loading: the torch package
+        (found, not imported), then the checkpoint file. Returns its path.
+        `embodiswap run` calls it before anything is written (`models.registry.backend_problem`)."""
+        present("torch", what=WHAT)
+        return require_weights(checkpoint, what=WHAT, setting="checkpoint", source=SOURCE)
 
     def inpaint_frame(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 with the masked pixels filled by LaMa."""

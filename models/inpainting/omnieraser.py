@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from embodiswap.models.inpainting.lama import grow_mask, paste_inside
-from embodiswap.models.optional import require
+from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.weights import offline_hub, require_weights
 
@@ -59,13 +59,10 @@ class OmniEraserInpaint:
         effects_margin_px: int | None = 32,
         cpu_offload: bool = False,
     ) -> None:
+        base, lora_path, pipe_path = self.check_ready(base_dir=base_dir, lora=lora, pipeline_file=pipeline_file)
         self.torch = require("torch", what=WHAT)
-        require("diffusers", what=WHAT)
-        require("transformers", what=WHAT)
-        require("peft", what=WHAT)
-        base = require_weights(base_dir, what=WHAT, setting="base_dir", source=BASE_SOURCE, folder=True)
-        lora_path = require_weights(lora, what=WHAT, setting="lora", source=LORA_SOURCE)
-        pipe_path = require_weights(pipeline_file, what=WHAT, setting="pipeline_file", source=PIPELINE_SOURCE)
+        for module in ("diffusers", "transformers", "peft"):
+            require(module, what=WHAT)
         offline_hub()
         torch = self.torch
         from diffusers import FluxTransformer2DModel
@@ -93,6 +90,18 @@ class OmniEraserInpaint:
         self.pipe, self.device = pipe, device
         self.resolution_px, self.steps, self.guidance_scale = int(resolution_px), int(steps), float(guidance_scale)
         self.prompt, self.seed, self.effects_margin_px = prompt, int(seed), effects_margin_px
+
+    @classmethod
+    def check_ready(cls, *, base_dir: str | None, lora: str | None, pipeline_file: str | None):
+        """What the constructor checks before it loads anything, without loading: the torch,
+        diffusers, transformers and peft packages (found, not imported), then the FLUX.1-dev folder,
+        the LoRA file and the pipeline file. Returns their paths.
+        `embodiswap run` calls it before anything is written (`models.registry.backend_problem`)."""
+        for module in ("torch", "diffusers", "transformers", "peft"):
+            present(module, what=WHAT)
+        return (require_weights(base_dir, what=WHAT, setting="base_dir", source=BASE_SOURCE, folder=True),
+                require_weights(lora, what=WHAT, setting="lora", source=LORA_SOURCE),
+                require_weights(pipeline_file, what=WHAT, setting="pipeline_file", source=PIPELINE_SOURCE))
 
     def inpaint_frame(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 generated frame with the actor removed, at the frame's size."""

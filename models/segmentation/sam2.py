@@ -26,7 +26,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from embodiswap.models.optional import require
+from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.models.weights import require_weights
 from embodiswap.robots.geometry import MIDDLE_MCP, WRIST
@@ -116,15 +116,9 @@ class SAM2Mask:
         bfloat16: bool = True,
         hydra_overrides: tuple[str, ...] | list[str] = (),
     ) -> None:
-        if mode not in MODES:
-            raise ValueError(f"{WHAT}: mode must be one of {MODES}, not {mode!r}")
-        if prompt not in PROMPTS:
-            raise ValueError(f"{WHAT}: prompt must be one of {PROMPTS}, not {prompt!r}")
-        if chunk_frames < 1:
-            raise ValueError(f"{WHAT}: chunk_frames must be >= 1")
+        ckpt = self.check_ready(checkpoint=checkpoint, mode=mode, prompt=prompt, chunk_frames=chunk_frames)
         self.torch = require("torch", what=WHAT)
         require("sam2", what=WHAT)
-        ckpt = require_weights(checkpoint, what=WHAT, setting="checkpoint", source=SOURCE)
         from sam2.build_sam import build_sam2_video_predictor
 
         self.device = self.torch.device(device)
@@ -134,6 +128,21 @@ class SAM2Mask:
         self.mode, self.chunk_frames, self.prompt = mode, int(chunk_frames), prompt
         self.negative_points, self.negative_margin = int(negative_points), float(negative_margin)
         self.offload_state, self.bfloat16 = bool(offload_state), bool(bfloat16)
+
+    @classmethod
+    def check_ready(cls, *, checkpoint: str | None, mode: str, prompt: str, chunk_frames: int):
+        """What the constructor checks before it loads anything, without loading: the option values,
+        the torch and sam2 packages (found, not imported), the checkpoint file. Returns its path.
+        `embodiswap run` calls it before anything is written (`models.registry.backend_problem`)."""
+        if mode not in MODES:
+            raise ValueError(f"{WHAT}: mode must be one of {MODES}, not {mode!r}")
+        if prompt not in PROMPTS:
+            raise ValueError(f"{WHAT}: prompt must be one of {PROMPTS}, not {prompt!r}")
+        if chunk_frames < 1:
+            raise ValueError(f"{WHAT}: chunk_frames must be >= 1")
+        present("torch", what=WHAT)
+        present("sam2", what=WHAT)
+        return require_weights(checkpoint, what=WHAT, setting="checkpoint", source=SOURCE)
 
     # -- inputs -------------------------------------------------------------------------
     def normalised(self, rgb: np.ndarray):

@@ -35,6 +35,36 @@ def test_importable_and_fails_clearly_without_weights(stage, name, named):
         assert word in msg, (word, msg)
 
 
+@pytest.mark.parametrize("stage,name,named", ADAPTERS, ids=[a[1] for a in ADAPTERS])
+def test_run_finds_the_same_problem_without_loading_anything(stage, name, named):
+    """`embodiswap run` asks `backend_problem` before it writes anything: the constructor's first
+    check, found without importing the adapter's heavy packages, with the option spelled for --set."""
+    import sys
+
+    from embodiswap.models.registry import backend_problem
+
+    heavy = {"sam2", "transformers", "diffusers", "peft", "unidepth", "ultralytics"}
+    loaded = heavy & set(sys.modules)
+    msg = backend_problem(stage, name, {})
+    assert msg is not None and msg.startswith(f"{stage} backend {name!r}: ") and f"--set {stage}.options." in msg
+    assert heavy & set(sys.modules) == loaded  # nothing imported
+    with pytest.raises((MissingWeightsError, MissingDependencyError)) as e:
+        load_backend(stage, name)
+    built = str(e.value)
+    if isinstance(e.value, MissingDependencyError):  # the same package and install line
+        assert built.split(" (")[0] in msg and built.split("Install it with: ")[-1] in msg
+    else:
+        assert built in msg
+
+
+def test_present_checks_a_package_without_importing_it():
+    from embodiswap.models.optional import present
+
+    present("numpy", what="a test")
+    with pytest.raises(MissingDependencyError, match="the Python package 'embodiswap_no_such_package'.*pip install"):
+        present("embodiswap_no_such_package", what="a test")
+
+
 def test_unidepth_without_its_package_names_the_repository(tmp_path):
     if importlib.util.find_spec("unidepth") is not None:
         pytest.skip("unidepth is installed here")

@@ -47,6 +47,10 @@ BAD = [
     (["--backend", "hands=mediapipe", "--set", "hands.options.crop_whn=missing"], "has no option 'crop_whn'; its options: model_path"),
     (["--backend", "hands=mediapipe", "--set", "hands.options.max_finger_angle_deg=500"], "max_finger_angle_deg must be in (0, 180]"),
     (["--backend", "inpaint=temporal", "--set", "inpaint.options.max_sources=many"], "option 'max_sources' must be int, not 'many'"),
+    # adapters that load weights: checked without loading, before anything is written
+    (["--backend", "depth=depth-anything"], "needs the local weight folder in the setting 'model_dir'"),
+    (["--backend", "inpaint=lama", "--set", "inpaint.options.checkpoint={tmp}/big-lama.pt"], "big-lama.pt' given as 'checkpoint' does not exist"),
+    (["--backend", "segment=sam2", "--set", "segment.options.mode=bogus"], "mode must be one of"),
     (["--robot", "ur11_fancy"], "ur11_fancy"),
     (["--frames", "100000000"], "GiB"),
 ]
