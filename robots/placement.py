@@ -16,9 +16,10 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    r_min, r_max = the 2nd and 99.5th percentiles of |w - s|. The margin of a target is
    min(r_max - |w - s|, |w - s| - r_min), metres.
 3. Candidates: p0 + a grid of offsets (GRID_STEPS steps each way, out to search_radius_m, along
-   f, sideways and up) times 8 yaws. A candidate must stay behind the camera plane and below the camera. Its
-   margin is the smallest margin over the valid frames. Candidates are ranked by: margin capped at settings.margin_m (reach
-   first), then nearness to p0, then yaw nearest facing forward, then the full margin.
+   f, sideways and up) times 8 yaws. A candidate must stay behind the camera plane (or in it)
+   and below the camera. Its margin is the smallest margin over the valid frames. Candidates
+   are ranked by: margin capped at settings.margin_m (reach first), then nearness to p0, then
+   yaw nearest facing forward, then the full margin.
 4. The winner is verified on up to 40 frames (those its trajectory solves within the IK bounds
    count as solved, the others get batched IK); the report says how many solved. If IK finds
    no solution for its first frame (the workspace model is a shell around the shoulder: joint
@@ -379,8 +380,8 @@ SCREEN_BASES = 200
 """With the image term, at most this many reaching base positions (the best yaw of each, nearest the
 human-like start first) are screened: the start's tracked arm branches are moved to each by a few
 damped least-squares steps on SCREEN_FRAMES frames and their look and coverage scored there. On the
-three clips' saved arrays 200 chose the bases 400 did (128 did not on the GIF), in 5-9 s of
-placement against 13-15 s."""
+three clips' saved arrays 200 chose the bases 400 did (128 did not on the GIF): placement took 5-10 s
+(with 6 screen frames) against 13-17 s (400 bases on 10 frames)."""
 SCREEN_FRAMES = 6
 """Frames (of the image term's) a screened base position is scored on: 6 chose the bases 10 did on the
 three clips (5 did not), a third faster; the finalists are scored on IMAGE_FRAMES."""

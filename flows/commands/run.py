@@ -127,27 +127,38 @@ SCHEDULER_CONNECT_TIMEOUT_S = 20.0
 """How long `check_robot` tries to reach the Dask scheduler before refusing the run."""
 
 
-def check_robot(name_or_urdf: str, dask_address: str | None = None) -> None:
-    """Load the robot once, so a bad one is refused before any clip is touched.
+def check_robot(name_or_urdf: str, dask_address: str | None = None, *, settings=None) -> None:
+    """Load the robot once, so a bad one is refused before any clip is touched; with `settings`
+    (`PipelineSettings`) check its backends in the same place (`backend_problems`).
 
     Without ``dask_address`` it is loaded here, and the per-process cache keeps it for the
     threads runner. With a Dask scheduler's address it is loaded on a worker instead, where the
     steps will use it (a worker started with the preload has it already, so the check is free and
-    this process never imports the robot stack); if no worker answers within
-    `WORKER_CHECK_TIMEOUT_S`, it is checked here.
+    this process never imports the robot stack), and the backends' weights are looked for there
+    too, in the same call; if no worker answers within `WORKER_CHECK_TIMEOUT_S`, both are checked here.
 
     Raises:
-        RunInputError: the robot cannot be loaded (the message names it and the fix), or the
+        RunInputError: the robot cannot be loaded (the message names it and the fix), a backend
+            could not be built (the backend, the problem and the option that fixes it), or the
             scheduler cannot be reached.
     """
-    problem = _problem_on_cluster(dask_address, robot_problem, name_or_urdf) if dask_address else robot_problem(name_or_urdf)
+    data = None if settings is None else settings.model_dump(mode="json")
+    problem = (_problem_on_cluster(dask_address, run_problem, name_or_urdf, data) if dask_address
+               else run_problem(name_or_urdf, data))
     if problem:
         raise RunInputError(problem)
 
 
+def run_problem(name_or_urdf: str, settings: dict | None = None) -> str | None:
+    """The robot's problem (`robot_problem`), else that of the backends of `settings`
+    (`PipelineSettings` as JSON; `backend_problems`), or None."""
+    return robot_problem(name_or_urdf) or (backend_problems(settings) if settings is not None else None)
+
+
 def backend_problems(settings: dict) -> str | None:
     """The first problem (`models.registry.backend_problem`) of the backends of run settings
-    (`PipelineSettings` as JSON): an adapter's bad option value, missing package or weights."""
+    (`PipelineSettings` as JSON): an adapter's bad option value, missing package or weights,
+    found without loading anything."""
     from embodiswap.models.registry import backend_problem
     from embodiswap.tasks.settings import BACKEND_STEPS
 
@@ -157,19 +168,6 @@ def backend_problems(settings: dict) -> str | None:
         if problem:
             return problem
     return None
-
-
-def check_backends(settings, dask_address: str | None = None) -> None:
-    """Refuse a run whose backends could not be built where the steps run, before any clip is touched
-    (without loading weights: `backend_problems`); on a Dask worker for a cluster run, as `check_robot`.
-
-    Raises:
-        RunInputError: the backend, the problem and the option that fixes it.
-    """
-    data = settings.model_dump(mode="json")
-    problem = _problem_on_cluster(dask_address, backend_problems, data) if dask_address else backend_problems(data)
-    if problem:
-        raise RunInputError(problem)
 
 
 def _problem_on_cluster(address: str, check, *args) -> str | None:
@@ -196,7 +194,7 @@ def _problem_on_cluster(address: str, check, *args) -> str | None:
 
 def prepare(req: RunRequest, overrides: dict | None = None):
     """Every check of a run, before anything is written: `--out`, settings (finite numbers,
-    known keys), the robot, the backends (`check_backends`), the clips (video, frames, size, intrinsics).
+    known keys), the robot and the backends (`check_robot`), the clips (video, frames, size, intrinsics).
 
     Returns:
         (PipelineSettings, clip entries).
@@ -220,8 +218,7 @@ def prepare(req: RunRequest, overrides: dict | None = None):
             raise RunInputError(f"--set: {validation_message(exc, 'settings')}".rstrip()
                                 + "\n(setting names: embodiswap run --help, README 'The pipeline')") from None
     _check_finite(settings.model_dump(mode="python"), "")
-    check_robot(settings.robot, req.dask_address if req.runner == "dask" else None)
-    check_backends(settings, req.dask_address if req.runner == "dask" else None)
+    check_robot(settings.robot, req.dask_address if req.runner == "dask" else None, settings=settings)
     entries = clip_entries(req)
     large = [e for e in entries if e.get("attrs") and max(e["attrs"]["size"]) > LARGE_FRAME_PX]
     if large and req.size is None and req.source in ("video", "epic", "manifest"):

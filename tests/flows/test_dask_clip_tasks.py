@@ -129,6 +129,16 @@ def test_the_robot_is_checked_on_a_dask_worker(dask_address, tmp_path):
         check_robot(str(missing), dask_address)
 
 
+def test_the_backends_are_checked_on_a_dask_worker_in_the_same_call(dask_address, tmp_path):
+    from embodiswap.tasks.settings import PipelineSettings
+
+    good = PipelineSettings()
+    check_robot("ur10_2f85", dask_address, settings=good)
+    bad = good.model_validate({**good.model_dump(), "inpaint": {"name": "lama", "options": {"checkpoint": str(tmp_path / "big-lama.pt")}}})
+    with pytest.raises(RunInputError, match="inpaint backend 'lama': .*big-lama.pt' given as 'checkpoint' does not exist"):
+        check_robot("ur10_2f85", dask_address, settings=bad)
+
+
 def test_an_unreachable_scheduler_is_refused_clearly(monkeypatch):
     import socket
 
