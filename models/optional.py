@@ -24,6 +24,12 @@ class MissingDependencyError(ImportError):
     """An optional package a backend needs is not installed."""
 
 
+def _missing(module: str, what: str, why: str = "") -> MissingDependencyError:
+    """The error for an optional package that is not installed: what needs it and the line that installs it."""
+    line = OPTIONAL.get(module, (module, f"pip install {module}"))[1]
+    return MissingDependencyError(f"{what} needs the Python package {module!r}, which is not installed{why}. Install it with: {line}")
+
+
 def present(module: str, *, what: str) -> None:
     """Fail as `require` does when an optional package is not installed, without importing it
     (a backend's `check_ready`: the run is refused before anything is written, in a second)."""
@@ -34,8 +40,7 @@ def present(module: str, *, what: str) -> None:
     except (ImportError, ValueError):  # a parent package that is not there, or a broken one
         found = False
     if not found:
-        extra, line = OPTIONAL.get(module, (module, f"pip install {module}"))
-        raise MissingDependencyError(f"{what} needs the Python package {module!r}, which is not installed. Install it with: {line}")
+        raise _missing(module, what)
 
 
 def require(module: str, *, what: str) -> ModuleType:
@@ -48,7 +53,4 @@ def require(module: str, *, what: str) -> ModuleType:
     try:
         return importlib.import_module(module)
     except ImportError as exc:
-        extra, line = OPTIONAL.get(module, (module, f"pip install {module}"))
-        raise MissingDependencyError(
-            f"{what} needs the Python package {module!r}, which is not installed ({exc}). Install it with: {line}"
-        ) from exc
+        raise _missing(module, what, f" ({exc})") from exc

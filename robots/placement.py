@@ -95,11 +95,17 @@ class Workspace:
     r_min: float
     r_max: float
 
+    def wrist(self, T_tool: np.ndarray) -> np.ndarray:
+        """(..., 3) the wrist point of tool poses (..., 4, 4), in their frame."""
+        return T_tool[..., :3, :3] @ self.wrist_in_tool + T_tool[..., :3, 3]
+
+    def margin_at(self, r: np.ndarray) -> np.ndarray:
+        """(...) margin in metres of wrist points at distances `r` (...) from the shoulder."""
+        return np.minimum(self.r_max - r, r - self.r_min)
+
     def margins(self, T_base_tool: np.ndarray) -> np.ndarray:
         """(...) margin in metres of tool poses (..., 4, 4) given in the base frame."""
-        w = T_base_tool[..., :3, :3] @ self.wrist_in_tool + T_base_tool[..., :3, 3]
-        r = np.linalg.norm(w - self.shoulder_in_base, axis=-1)
-        return np.minimum(self.r_max - r, r - self.r_min)
+        return self.margin_at(np.linalg.norm(self.wrist(T_base_tool) - self.shoulder_in_base, axis=-1))
 
 
 def _fk_link(robot: Robot, q: np.ndarray, link: str) -> np.ndarray:
@@ -152,13 +158,12 @@ def _search_margins(ws: Workspace, poses: np.ndarray, targets: np.ndarray) -> np
     out = np.zeros(poses.shape[:-2])
     if not len(targets) or not out.size:
         return out
-    wrist = targets[:, :3, :3] @ ws.wrist_in_tool + targets[:, :3, 3]  # (N, 3) world
+    wrist = ws.wrist(targets)  # (N, 3) world
     shoulder = (poses[..., :3, :3] @ ws.shoulder_in_base + poses[..., :3, 3]).reshape(-1, 3)
     flat = out.reshape(-1)
     step = max(1, SEARCH_CHUNK_ELEMENTS // len(wrist))
     for a in range(0, len(shoulder), step):
-        r = np.linalg.norm(wrist[None] - shoulder[a:a + step, None], axis=-1)
-        flat[a:a + step] = np.minimum(ws.r_max - r, r - ws.r_min).min(axis=1)
+        flat[a:a + step] = ws.margin_at(np.linalg.norm(wrist[None] - shoulder[a:a + step, None], axis=-1)).min(axis=1)
     return out
 
 

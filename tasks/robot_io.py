@@ -37,10 +37,11 @@ def robot_identity(name_or_urdf: str) -> str:
 
 def warm_kinematics(name_or_urdf: str) -> threading.Thread:
     """Build the robot's kinematic chain (importing torch and pytorch-kinematics, about 2 s here),
-    the IK module and placement's reach and silhouette models in a background thread, and return the thread (join it before the process
-    ends). Started by `warm_once`, so this one-time cost overlaps the steps before ik instead of
-    opening the `ik` step; a step that needs the chain first waits for it (`Robot.chain`'s lock
-    and Python's import lock). Errors are left to the step that needs it."""
+    the IK module and placement's reach and silhouette models in a background thread, and return
+    the thread (join it before the process ends). Started by `warm_once`, so this one-time cost
+    overlaps the steps before ik instead of opening the `ik` step; a step that needs the chain
+    first waits for it (`Robot.chain`'s lock and Python's import lock). Errors are left to the
+    step that needs it."""
 
     def work() -> None:
         try:
