@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import re
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -51,6 +52,7 @@ from embodiswap.models.hands.lifting import (
 )
 from embodiswap.models.optional import require
 from embodiswap.models.protocols import ClipFrames, HandTrack
+from embodiswap.models.threads import CPU_WORKERS
 
 HANDS = ("left", "right")
 
@@ -203,6 +205,9 @@ class MediaPipeHands:
             kitchen clip's right hand points 121-133 degrees for ten frames while it tips the
             plate. On ../shared/data/video/lavila_ego4d_kitchen_container.gif a blender and a
             toaster's cord (127-147 degrees) were the dominant "hand". 180 keeps every track.
+        workers: landmarkers run at once on image-mode work (crops; whole frames too without
+            video mode), each in its own thread (default `models.threads.CPU_WORKERS`); 1 runs all in the
+            calling thread. The detections do not depend on it.
     """
 
     CHEAP_TO_BUILD = True
@@ -230,7 +235,11 @@ class MediaPipeHands:
         crop_when: str = "missing",
         crop_one_per_hand: bool = True,
         max_finger_angle_deg: float = 120.0,
+        workers: int | None = None,
     ) -> None:
+        if workers is not None and int(workers) < 1:
+            raise ValueError(f"workers must be at least 1, not {workers!r}")
+        self.workers = int(workers) if workers is not None else CPU_WORKERS
         if crop_when not in ("always", "missing"):
             raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:
@@ -284,33 +293,66 @@ class MediaPipeHands:
     def detect(self, clip: ClipFrames) -> list[list[Detection]]:
         """Every hand of every frame, lifted to the camera frame (no tracking yet): the whole
         frame's (video mode if `video_mode`) and, with `crop_tiles`, the crops' (image mode),
-        one detection per hand."""
+        one detection per hand.
+
+        The landmarker runs on one core, so image-mode work (crops; whole frames too without
+        video mode) is shared by `workers` landmarkers in threads, each frame's in the frame's
+        order; the detections are the same as one landmarker's (image mode keeps no state).
+        """
+        from concurrent.futures import ThreadPoolExecutor
+
         W, H = clip.size
         K = np.asarray(clip.K, dtype=np.float64)
         boxes = crop_boxes(W, H, self.crop_tiles)
-        per_frame: list[list[Detection]] = []
-        with native_logs_hidden():
-            landmarker = self._landmarker()
-            cropper = None
-            if boxes:
-                cropper = self._landmarker(video_mode=False) if self.video_mode else landmarker
+        frames = [np.asarray(f) for f in clip.rgb]
+        # video mode's whole-frame pass stays in this thread, in order; the image-mode work goes
+        # to the pool (all of it when it is the only landmarker left to this thread)
+        pool_size = self.workers - 1 if self.video_mode else self.workers
+        if pool_size < 1 or (self.video_mode and not boxes) or len(frames) < 2:
+            pool_size = 0
+        made: list = []
+        local = threading.local()
+
+        def image_landmarker():
+            if getattr(local, "landmarker", None) is None:
+                with native_logs_hidden():
+                    local.landmarker = self._landmarker(video_mode=False) if self.video_mode else self._landmarker()
+                with lock:
+                    made.append(local.landmarker)
+            return local.landmarker
+
+        def crops(t: int, dets: list[Detection]) -> list[Detection]:
+            upright = [d for d in dets if finger_angle_deg(d.uv) <= self.max_finger_angle_deg]
+            if not boxes or not (self.crop_when == "always" or not upright):
+                return dets
+            cropper = image_landmarker()
+            more = [d for box in boxes for d in self._detect_in(cropper, frames[t], box, t, None, K)
+                    if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
+            return merge_duplicates(dets, more) if self.crop_one_per_hand else dets + more
+
+        def image_frame(t: int) -> list[Detection]:
+            return crops(t, self._detect_in(image_landmarker(), frames[t], (0, 0, W, H), t, None, K))
+
+        lock = threading.Lock()
+        pool = ThreadPoolExecutor(max_workers=pool_size, thread_name_prefix="embodiswap-hands") if pool_size else None
         try:
-            for t, frame in enumerate(clip.rgb):
-                frame = np.asarray(frame)
-                stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3))) if self.video_mode else None
-                dets = self._detect_in(landmarker, frame, (0, 0, W, H), t, stamp_ms, K)
-                upright = [d for d in dets if finger_angle_deg(d.uv) <= self.max_finger_angle_deg]
-                if boxes and (self.crop_when == "always" or not upright):
-                    more = [d for box in boxes for d in self._detect_in(cropper, frame, box, t, None, K)
-                            if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
-                    dets = merge_duplicates(dets, more) if self.crop_one_per_hand else dets + more
-                per_frame.append(dets)
-        finally:
+            if not self.video_mode:
+                return list(pool.map(image_frame, range(len(frames)))) if pool else [image_frame(t) for t in range(len(frames))]
             with native_logs_hidden():
-                landmarker.close()
-                if cropper is not None and cropper is not landmarker:
-                    cropper.close()
-        return per_frame
+                landmarker = self._landmarker()
+            made.append(landmarker)
+            pending = []
+            for t, frame in enumerate(frames):
+                stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3)))
+                dets = self._detect_in(landmarker, frame, (0, 0, W, H), t, stamp_ms, K)
+                pending.append(pool.submit(crops, t, dets) if pool else crops(t, dets))
+            return [p.result() if pool else p for p in pending]
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+            with native_logs_hidden():
+                for landmarker in made:
+                    landmarker.close()
 
     def _detect_in(self, landmarker, frame: np.ndarray, box: tuple[int, int, int, int], t: int,
                    stamp_ms: int | None, K: np.ndarray) -> list[Detection]:

@@ -36,9 +36,13 @@ import numpy as np
 
 from embodiswap.models.hands.lifting import finger_angle_deg
 from embodiswap.models.protocols import ClipFrames, HandTrack
+from embodiswap.models.threads import CPU_WORKERS, thread_map
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 log = logging.getLogger(__name__)
+
+GRABCUT_SEED = 0x2545F491
+"""Seed of OpenCV's generator before each frame's GrabCut (its GMMs start from k-means++)."""
 
 
 class GrabCutMask:
@@ -85,6 +89,9 @@ class GrabCutMask:
             runs that backend on the composites). With that row, valid composite frames where
             the backend finds a hand where the actor was (keypoints on the actor mask grown 15 px):
             kitchen 13 -> 5 %, Ego4D spray 32 -> 28 %, GIF 38 -> 25 %. () turns it off.
+        workers: threads the frames' GrabCut and the detector's landmarkers run on (default
+            `models.threads.CPU_WORKERS`; 1: the calling thread). The masks do not depend on it:
+            GrabCut's random start is seeded on each frame (`GRABCUT_SEED`).
         max_finger_angle_deg: the first pass skips detections whose fingers hang down further
             than this from the image's up (`lifting.finger_angle_deg`; the hands backend's
             `max_finger_angle_deg`): they are not the wearer's hands but another person's or the
@@ -117,7 +124,11 @@ class GrabCutMask:
         recheck_grow: float = 0.35,
         detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3), (0.5, 0.4, 3)),
         max_finger_angle_deg: float = 120.0,
+        workers: int | None = None,
     ) -> None:
+        if workers is not None and int(workers) < 1:
+            raise ValueError(f"workers must be at least 1, not {workers!r}")
+        self.workers = int(workers) if workers is not None else CPU_WORKERS
         if detector not in ("mediapipe", None):
             raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:
@@ -263,6 +274,9 @@ class GrabCutMask:
         if fg.any() and bg.any():
             bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
             work = crop_lab.copy()
+            # GrabCut's k-means start draws from OpenCV's per-thread generator: seeded here, a
+            # frame's mask depends on the frame alone, not on what ran before it in its thread
+            cv2.setRNGSeed(GRABCUT_SEED)
             cv2.grabCut(np.ascontiguousarray(crop_rgb[:, :, ::-1]), work, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
             crop_mask = np.isin(work, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.uint8)
         else:
@@ -280,8 +294,9 @@ class GrabCutMask:
         valid = np.asarray(valid, dtype=bool)
         uv = np.asarray(uv, dtype=np.float64)
         masks = np.zeros((T, H, W), bool)
-        for t in np.flatnonzero(valid):
-            masks[t] = self.frame_mask(clip.rgb[t], uv[t], hand)
+        todo = np.flatnonzero(valid)
+        for t, m in zip(todo, thread_map(lambda t: self.frame_mask(clip.rgb[t], uv[t], hand), todo, self.workers)):
+            masks[t] = m
         if self.temporal and T > 1:
             masks = temporal_vote(masks, uv, valid)
         return masks
@@ -327,7 +342,7 @@ class GrabCutMask:
 
         det = MediaPipeHands(video_mode=False, num_hands=4, min_detection_confidence=self.detect_score,
                              min_presence_confidence=self.detect_score, crop_tiles=self.detect_tiles if tiles else (),
-                             crop_when="always", crop_one_per_hand=False)
+                             crop_when="always", crop_one_per_hand=False, workers=self.workers)
         found = det.detect(ClipFrames(clip.clip_id, rgb, clip.K, clip.fps))
         return [[d for d in ds if d.score >= self.detect_score] for ds in found]
 
@@ -361,8 +376,8 @@ class GrabCutMask:
             else:  # another hand: what of it is nearer its own seeds is not the robot's
                 dominant[t] &= ~(m & self.nearer(rgb[t], uv, hand, dom_uv[t], hands.hand))
 
-        for t, dets in enumerate(found):
-            for d in dets:
+        def first(t: int) -> None:  # frame t's rows only: the frames run on threads
+            for d in found[t]:
                 if finger_angle_deg(d.uv) > self.max_finger_angle_deg:
                     continue  # hanging down: not the wearer's hand
                 p = np.round(d.uv).astype(int)
@@ -370,17 +385,21 @@ class GrabCutMask:
                 covered = whole[t][p[inside, 1], p[inside, 0]].sum() / max(1, inside.sum())
                 if inside.sum() == 0 or covered < self.detect_covered:
                     add(t, d.uv, 0.0)
+
+        def again_at(t: int) -> None:
+            for d in again[t]:
+                # a hand left over touches the mask; one found elsewhere is the filling's or
+                # the background's (a cushion), not the actor's
+                if (whole[t] & (hull_mask(d.uv, H, W, 0.5 * hand_size(d.uv)) > 0)).any():
+                    add(t, d.uv, self.recheck_grow)
+
+        thread_map(first, [t for t in range(T) if found[t]], self.workers)
         for _ in range(self.recheck):
-            filled = np.stack([fill_masked(rgb[t], whole[t]) if whole[t].any() else rgb[t] for t in range(T)])
+            filled = np.stack(thread_map(lambda t: fill_masked(rgb[t], whole[t]) if whole[t].any() else rgb[t], range(T), self.workers))
             again = self._detect(clip, filled)
             if not any(again):
                 break
-            for t, dets in enumerate(again):
-                for d in dets:
-                    # a hand left over touches the mask; one found elsewhere is the filling's or
-                    # the background's (a cushion), not the actor's
-                    if (whole[t] & (hull_mask(d.uv, H, W, 0.5 * hand_size(d.uv)) > 0)).any():
-                        add(t, d.uv, self.recheck_grow)
+            thread_map(again_at, [t for t in range(T) if again[t]], self.workers)
         return whole, dominant
 
     def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:

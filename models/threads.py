@@ -1,0 +1,30 @@
+"""Frame work shared by threads, for the CPU backends whose work runs in native code that lets
+Python's lock go (OpenCV's GrabCut and inpainting, MediaPipe's landmarker): each inference or
+GrabCut runs on one core, so on a machine with idle cores a clip's frames go that much faster."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from typing import TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+CPU_WORKERS = max(1, min(2, os.cpu_count() or 1))
+"""Threads a backend runs its frames on by default. Two, not more: two clips' steps, or a Dask
+worker's tasks, often run at once already, each with its own threads. The measured gains on
+this 2-core machine are in the README ("Segment and detector threads")."""
+
+
+def thread_map(fn: Callable[[T], R], items: Iterable[T], workers: int | None = None) -> list[R]:
+    """[fn(x) for x in items], in order, on `workers` threads (default `CPU_WORKERS`; 1, or a
+    single item, runs in the calling thread). The first error is raised, after the rest finish."""
+    items = list(items)
+    n = CPU_WORKERS if workers is None else int(workers)
+    if n <= 1 or len(items) < 2:
+        return [fn(x) for x in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(n, len(items)), thread_name_prefix="embodiswap-frames") as pool:
+        return list(pool.map(fn, items))
