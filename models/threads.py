@@ -12,16 +12,33 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 CPU_WORKERS = max(1, min(2, os.cpu_count() or 1))
-"""Threads a backend runs its frames on by default. Two, not more: two clips' steps, or a Dask
-worker's tasks, often run at once already, each with its own threads. The measured gains on
-this 2-core machine are in the README ("Segment and detector threads")."""
+"""Threads a backend runs its frames on by default (`default_workers`). Two, not more: two clips'
+steps, or a Dask worker's tasks, often run at once already, each with its own threads. The
+measured gains on this 2-core machine are in the README (segment and detector threads)."""
+
+WORKERS_ENV = "EMBODISWAP_CPU_WORKERS"
+"""Set to a whole number to change `CPU_WORKERS` (1: every frame in the step's own thread)."""
+
+
+def default_workers() -> int:
+    """The threads a backend built now runs its frames on: `WORKERS_ENV` if set, else `CPU_WORKERS`."""
+    value = os.environ.get(WORKERS_ENV, "").strip()
+    if not value:
+        return CPU_WORKERS
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"{WORKERS_ENV} must be a whole number of at least 1 (threads per step), not {value!r}")
+    return n
 
 
 def thread_map(fn: Callable[[T], R], items: Iterable[T], workers: int | None = None) -> list[R]:
-    """[fn(x) for x in items], in order, on `workers` threads (default `CPU_WORKERS`; 1, or a
-    single item, runs in the calling thread). The first error is raised, after the rest finish."""
+    """[fn(x) for x in items], in order, on `workers` threads (default `default_workers()`; 1, or
+    a single item, runs in the calling thread). The first error is raised, after the rest finish."""
     items = list(items)
-    n = CPU_WORKERS if workers is None else int(workers)
+    n = default_workers() if workers is None else int(workers)
     if n <= 1 or len(items) < 2:
         return [fn(x) for x in items]
     from concurrent.futures import ThreadPoolExecutor

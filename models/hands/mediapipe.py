@@ -22,8 +22,7 @@ from __future__ import annotations
 
 import os
 import re
-import threading
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import cv2
@@ -52,7 +51,7 @@ from embodiswap.models.hands.lifting import (
 )
 from embodiswap.models.optional import require
 from embodiswap.models.protocols import ClipFrames, HandTrack
-from embodiswap.models.threads import CPU_WORKERS
+from embodiswap.models.threads import default_workers
 
 HANDS = ("left", "right")
 
@@ -61,11 +60,12 @@ VERBOSE_ENV = "EMBODISWAP_VERBOSE"
 """Set (to anything but "" or "0") by `--verbose`: MediaPipe's native log lines then reach the terminal."""
 
 
-NATIVE_LOG_LINE = re.compile(r"^(?:[IWEF]\d{4} \d\d:\d\d:\d+\.\d+ +\d+ |INFO: |WARNING: |ERROR: )")
+NATIVE_LOG_LINE = re.compile(r"^(?:[IWEF]\d{4} \d\d:\d\d:\d+\.\d+ +\d+ |INFO: |WARNING: |ERROR: |\[[\w./-]+\.(?:cc|cpp|h):\d+\] )")
 """What MediaPipe / TensorFlow Lite's C++ loggers print: absl's `W0000 00:00:1797750570.645188  1010
 file.cc:12] ...` and `WARNING: Logging before InitGoogle() ...`, TFLite's `INFO: [file.cc:43] ...`,
-`INFO: Created TensorFlow Lite XNNPACK delegate for CPU.` and `WARNING: Read-only tensor ...`.
-None of our own messages starts so."""
+`INFO: Created TensorFlow Lite XNNPACK delegate for CPU.` and `WARNING: Read-only tensor ...`, and
+such a line's `[file.cc:43] ...` alone (TFLite writes its prefix apart: two threads' lines can
+split there). None of our own messages starts so."""
 
 
 @contextmanager
@@ -206,8 +206,9 @@ class MediaPipeHands:
             plate. On ../shared/data/video/lavila_ego4d_kitchen_container.gif a blender and a
             toaster's cord (127-147 degrees) were the dominant "hand". 180 keeps every track.
         workers: landmarkers run at once on image-mode work (crops; whole frames too without
-            video mode), each in its own thread (default `models.threads.CPU_WORKERS`); 1 runs all in the
-            calling thread. The detections do not depend on it.
+            video mode), each in its own thread (default `models.threads.default_workers()`:
+            EMBODISWAP_CPU_WORKERS, else 2); 1 runs all in the calling thread. The detections
+            do not depend on it.
     """
 
     CHEAP_TO_BUILD = True
@@ -239,7 +240,7 @@ class MediaPipeHands:
     ) -> None:
         if workers is not None and int(workers) < 1:
             raise ValueError(f"workers must be at least 1, not {workers!r}")
-        self.workers = int(workers) if workers is not None else CPU_WORKERS
+        self.workers = int(workers) if workers is not None else default_workers()
         if crop_when not in ("always", "missing"):
             raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:
@@ -299,57 +300,62 @@ class MediaPipeHands:
         video mode) is shared by `workers` landmarkers in threads, each frame's in the frame's
         order; the detections are the same as one landmarker's (image mode keeps no state).
         """
+        import queue
         from concurrent.futures import ThreadPoolExecutor
 
         W, H = clip.size
         K = np.asarray(clip.K, dtype=np.float64)
         boxes = crop_boxes(W, H, self.crop_tiles)
         frames = [np.asarray(f) for f in clip.rgb]
-        # video mode's whole-frame pass stays in this thread, in order; the image-mode work goes
-        # to the pool (all of it when it is the only landmarker left to this thread)
-        pool_size = self.workers - 1 if self.video_mode else self.workers
-        if pool_size < 1 or (self.video_mode and not boxes) or len(frames) < 2:
-            pool_size = 0
+        # video mode's whole-frame pass stays in this thread, in order, and the crops go to the
+        # pool's threads (several crops a frame against one whole frame); without video mode all
+        # of it goes to the pool
+        threads = self.workers if self.workers > 1 and len(frames) > 1 and (boxes or not self.video_mode) else 0
         made: list = []
-        local = threading.local()
-
-        def image_landmarker():
-            if getattr(local, "landmarker", None) is None:
-                with native_logs_hidden():
-                    local.landmarker = self._landmarker(video_mode=False) if self.video_mode else self._landmarker()
-                with lock:
-                    made.append(local.landmarker)
-            return local.landmarker
-
-        def crops(t: int, dets: list[Detection]) -> list[Detection]:
-            upright = [d for d in dets if finger_angle_deg(d.uv) <= self.max_finger_angle_deg]
-            if not boxes or not (self.crop_when == "always" or not upright):
-                return dets
-            cropper = image_landmarker()
-            more = [d for box in boxes for d in self._detect_in(cropper, frames[t], box, t, None, K)
-                    if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
-            return merge_duplicates(dets, more) if self.crop_one_per_hand else dets + more
-
-        def image_frame(t: int) -> list[Detection]:
-            return crops(t, self._detect_in(image_landmarker(), frames[t], (0, 0, W, H), t, None, K))
-
-        lock = threading.Lock()
-        pool = ThreadPoolExecutor(max_workers=pool_size, thread_name_prefix="embodiswap-hands") if pool_size else None
+        idle: queue.SimpleQueue = queue.SimpleQueue()  # the image-mode landmarkers not in use
         try:
-            if not self.video_mode:
-                return list(pool.map(image_frame, range(len(frames)))) if pool else [image_frame(t) for t in range(len(frames))]
+            # every landmarker is made here, one after another: made in several threads at once,
+            # their native start-up lines (several writes each) interleave and escape the filter
             with native_logs_hidden():
-                landmarker = self._landmarker()
-            made.append(landmarker)
-            pending = []
-            for t, frame in enumerate(frames):
-                stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3)))
-                dets = self._detect_in(landmarker, frame, (0, 0, W, H), t, stamp_ms, K)
-                pending.append(pool.submit(crops, t, dets) if pool else crops(t, dets))
-            return [p.result() if pool else p for p in pending]
+                main = self._landmarker()
+                made.append(main)
+                image = [main] if not self.video_mode else []
+                for _ in range(max(threads, 1 if boxes else 0) - len(image)):
+                    image.append(self._landmarker(video_mode=False) if self.video_mode else self._landmarker())
+                    made.append(image[-1])
+            for landmarker in image:
+                idle.put(landmarker)
+
+            def crops(t: int, dets: list[Detection]) -> list[Detection]:
+                upright = [d for d in dets if finger_angle_deg(d.uv) <= self.max_finger_angle_deg]
+                if not boxes or not (self.crop_when == "always" or not upright):
+                    return dets
+                cropper = idle.get()
+                try:
+                    more = [d for box in boxes for d in self._detect_in(cropper, frames[t], box, t, None, K)
+                            if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
+                finally:
+                    idle.put(cropper)
+                return merge_duplicates(dets, more) if self.crop_one_per_hand else dets + more
+
+            def image_frame(t: int) -> list[Detection]:
+                landmarker = idle.get()
+                try:
+                    dets = self._detect_in(landmarker, frames[t], (0, 0, W, H), t, None, K)
+                finally:
+                    idle.put(landmarker)
+                return crops(t, dets)
+
+            with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="embodiswap-hands") if threads else nullcontext() as pool:
+                if not self.video_mode:
+                    return list(pool.map(image_frame, range(len(frames)))) if pool else [image_frame(t) for t in range(len(frames))]
+                pending = []
+                for t, frame in enumerate(frames):
+                    stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3)))
+                    dets = self._detect_in(main, frame, (0, 0, W, H), t, stamp_ms, K)
+                    pending.append(pool.submit(crops, t, dets) if pool else crops(t, dets))
+                return [p.result() if pool else p for p in pending]
         finally:
-            if pool is not None:
-                pool.shutdown(wait=True, cancel_futures=True)
             with native_logs_hidden():
                 for landmarker in made:
                     landmarker.close()

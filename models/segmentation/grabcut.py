@@ -36,7 +36,7 @@ import numpy as np
 
 from embodiswap.models.hands.lifting import finger_angle_deg
 from embodiswap.models.protocols import ClipFrames, HandTrack
-from embodiswap.models.threads import CPU_WORKERS, thread_map
+from embodiswap.models.threads import default_workers, thread_map
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 log = logging.getLogger(__name__)
@@ -90,8 +90,9 @@ class GrabCutMask:
             the backend finds a hand where the actor was (keypoints on the actor mask grown 15 px):
             kitchen 13 -> 5 %, Ego4D spray 32 -> 28 %, GIF 38 -> 25 %. () turns it off.
         workers: threads the frames' GrabCut and the detector's landmarkers run on (default
-            `models.threads.CPU_WORKERS`; 1: the calling thread). The masks do not depend on it:
-            GrabCut's random start is seeded on each frame (`GRABCUT_SEED`).
+            `models.threads.default_workers()`: EMBODISWAP_CPU_WORKERS, else 2; 1: the calling
+            thread). The masks do not depend on it: GrabCut's random start is seeded on each
+            frame (`GRABCUT_SEED`).
         max_finger_angle_deg: the first pass skips detections whose fingers hang down further
             than this from the image's up (`lifting.finger_angle_deg`; the hands backend's
             `max_finger_angle_deg`): they are not the wearer's hands but another person's or the
@@ -128,7 +129,7 @@ class GrabCutMask:
     ) -> None:
         if workers is not None and int(workers) < 1:
             raise ValueError(f"workers must be at least 1, not {workers!r}")
-        self.workers = int(workers) if workers is not None else CPU_WORKERS
+        self.workers = int(workers) if workers is not None else default_workers()
         if detector not in ("mediapipe", None):
             raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:

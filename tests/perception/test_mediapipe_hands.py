@@ -233,14 +233,15 @@ class _LateWarningLandmarker:
         pass
 
 
+@pytest.mark.parametrize("workers", [1, 2])
 @pytest.mark.parametrize("verbose", ["", "1"])
-def test_a_native_warning_on_a_later_frame_stays_hidden(monkeypatch, capfd, verbose):
+def test_a_native_warning_on_a_later_frame_stays_hidden(monkeypatch, capfd, verbose, workers):
     pytest.importorskip("mediapipe")
     monkeypatch.setenv("EMBODISWAP_VERBOSE", verbose)
-    backend = MediaPipeHands(video_mode=False)
+    backend = MediaPipeHands(video_mode=False, workers=workers)
     monkeypatch.setattr(backend, "_landmarker", _LateWarningLandmarker)
-    frames = np.zeros((4, 48, 64, 3), np.uint8)
-    assert backend.detect(ClipFrames("c", frames, pinhole_from_fov(64, 48, 60.0), 30.0)) == [[], [], [], []]
+    frames = np.zeros((8, 48, 64, 3), np.uint8)  # with two landmarkers one of them sees a third frame
+    assert backend.detect(ClipFrames("c", frames, pinhole_from_fov(64, 48, 60.0), 30.0)) == [[]] * 8
     err = capfd.readouterr().err
     assert ("inference_runner_litert.cc" in err) == bool(verbose)  # shown with --verbose only
 
@@ -299,3 +300,38 @@ def test_quiet_blocks_in_two_threads_at_once_leave_stdout_working(capfd):
     out = capfd.readouterr().out
     assert "after both" in out and "ours: kept" in out
     assert "native A" not in out and "native B" not in out
+
+
+def test_a_native_line_half_written_when_another_block_ends_stays_hidden(capfd, monkeypatch):
+    # two landmarkers in two threads: TFLite writes "INFO: " and the rest of its line apart, and
+    # block A ending between the two writes of block B's thread saw "INFO: " alone and then
+    # "[compiled_model.cc:1022] ..." as a line of its own, which is not MediaPipe's form: it
+    # reached the terminal
+    import os
+    import threading
+
+    from embodiswap.models.hands.mediapipe import native_logs_hidden
+
+    monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
+    a_in, half, a_out = threading.Event(), threading.Event(), threading.Event()
+
+    def block_a():
+        with native_logs_hidden():
+            a_in.set()
+            half.wait(10)
+        a_out.set()
+
+    def block_b():
+        a_in.wait(10)
+        with native_logs_hidden():
+            os.write(2, b"INFO: ")
+            half.set()
+            a_out.wait(10)
+            os.write(2, b"Created TensorFlow Lite XNNPACK delegate for CPU.\n")
+
+    threads = [threading.Thread(target=block_a), threading.Thread(target=block_b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    assert capfd.readouterr().err == ""

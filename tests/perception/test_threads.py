@@ -12,7 +12,7 @@ from test_grabcut import _track, drawn_clip
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH, MediaPipeHands
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.segmentation.grabcut import GrabCutMask
-from embodiswap.models.threads import thread_map
+from embodiswap.models.threads import WORKERS_ENV, default_workers, thread_map
 from embodiswap.storage.video import read_video
 
 
@@ -29,6 +29,14 @@ def test_thread_map_keeps_the_order_and_uses_the_threads():
     assert thread_map(f, range(5), workers=1) == [0, 1, 4, 9, 16] and seen == {threading.current_thread().name}
     with pytest.raises(ZeroDivisionError):
         thread_map(lambda x: 1 // x, [1, 0, 2], workers=2)
+
+
+def test_the_environment_sets_the_threads(monkeypatch):
+    monkeypatch.setenv(WORKERS_ENV, "3")
+    assert default_workers() == 3 and GrabCutMask().workers == 3 and MediaPipeHands().workers == 3
+    monkeypatch.setenv(WORKERS_ENV, "none")
+    with pytest.raises(ValueError, match=f"{WORKERS_ENV} must be a whole number of at least 1"):
+        GrabCutMask()
 
 
 def test_grabcut_masks_do_not_depend_on_threads_or_what_ran_before():
@@ -51,7 +59,8 @@ def test_grabcut_masks_do_not_depend_on_threads_or_what_ran_before():
 
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.is_file(), reason=f"{DEFAULT_MODEL_PATH} missing: run `make mediapipe-model`")
 @pytest.mark.parametrize("video_mode", [False, True])
-def test_detections_do_not_depend_on_the_landmarker_threads(shared_data, video_mode):
+def test_detections_do_not_depend_on_the_landmarker_threads(shared_data, video_mode, capfd, monkeypatch):
+    monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
     # the GIF (both hands, small ones at the border): the whole frame and the segment backend's
     # crops on each frame
     rgb, _ = read_video(shared_data / "video" / "lavila_ego4d_kitchen_container.gif", frames=slice(0, 6))
@@ -66,5 +75,8 @@ def test_detections_do_not_depend_on_the_landmarker_threads(shared_data, video_m
         return [[(d.frame, round(float(d.score), 9), d.uv.tobytes()) for d in ds] for ds in per_frame]
 
     assert key(found[0]) == key(found[1])
+    # the landmarkers' start-up lines (made one after another, not in the threads) stay hidden
+    err = capfd.readouterr().err
+    assert ".cc:" not in err and "TensorFlow" not in err, err
     with pytest.raises(ValueError, match="workers"):
         MediaPipeHands(workers=0)
