@@ -267,6 +267,17 @@ def test_hiding_native_logs_keeps_every_other_line(monkeypatch, capfd):
     assert out == "12/52 steps\r"  # on the descriptor it was printed to, partial line included
 
 
+def _in_two_threads(a, b) -> None:
+    """Run a and b in two threads and wait for both (their events order their blocks)."""
+    import threading
+
+    threads = [threading.Thread(target=a), threading.Thread(target=b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+
+
 def test_quiet_blocks_in_two_threads_at_once_leave_stdout_working(capfd):
     # block A opens, block B opens, A closes, B closes: with a redirection per block, B put A's
     # sink back as stdout and everything printed afterwards was lost (a run's --json summary)
@@ -291,11 +302,7 @@ def test_quiet_blocks_in_two_threads_at_once_leave_stdout_working(capfd):
             a_out.wait(10)
             os.write(1, b"native B\nours: kept\n")
 
-    threads = [threading.Thread(target=block_a), threading.Thread(target=block_b)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(20)
+    _in_two_threads(block_a, block_b)
     os.write(1, b"after both\n")
     out = capfd.readouterr().out
     assert "after both" in out and "ours: kept" in out
@@ -329,9 +336,35 @@ def test_a_native_line_half_written_when_another_block_ends_stays_hidden(capfd, 
             a_out.wait(10)
             os.write(2, b"Created TensorFlow Lite XNNPACK delegate for CPU.\n")
 
-    threads = [threading.Thread(target=block_a), threading.Thread(target=block_b)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(20)
+    _in_two_threads(block_a, block_b)
     assert capfd.readouterr().err == ""
+
+
+def test_pybullets_warning_without_a_newline_stays_hidden_beside_a_native_block(capfd, monkeypatch):
+    # PyBullet ends each warning with the link's name and no newline ("...:\ntcp"); when the
+    # landmarker's block (which keeps every line not MediaPipe's) outlived PyBullet's, a run's log
+    # showed "tcptcp"
+    import os
+    import threading
+
+    from embodiswap.models.hands.mediapipe import native_logs_hidden
+    from embodiswap.robots._pybullet import quiet_fds
+
+    monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
+    a_in, b_in, b_out = threading.Event(), threading.Event(), threading.Event()
+
+    def landmarker():
+        with native_logs_hidden():
+            a_in.set()
+            b_out.wait(10)
+            os.write(2, b"clip c: a message of ours\n")
+
+    def pybullet():
+        a_in.wait(10)
+        with quiet_fds():
+            os.write(1, b"b3Warning[BulletUrdfImporter.cpp,126]:\ntcp")
+        b_out.set()
+
+    _in_two_threads(landmarker, pybullet)
+    out, err = capfd.readouterr()
+    assert out == "" and err == "clip c: a message of ours\n"
