@@ -157,11 +157,16 @@ def run_problem(name_or_urdf: str, settings: dict | None = None) -> str | None:
 
 def backend_problems(settings: dict) -> str | None:
     """The first problem (`models.registry.backend_problem`) of the backends of run settings
-    (`PipelineSettings` as JSON): an adapter's bad option value, missing package or weights,
-    found without loading anything."""
+    (`PipelineSettings` as JSON): a bad EMBODISWAP_CPU_WORKERS, an adapter's bad option value,
+    missing package or weights, found without loading anything."""
     from embodiswap.models.registry import backend_problem
+    from embodiswap.models.threads import default_workers
     from embodiswap.tasks.settings import BACKEND_STEPS
 
+    try:
+        default_workers()  # the CPU backends' threads, read from the environment when they are built
+    except ValueError as exc:
+        return f"{exc}: set it to 1 or more, or unset it for the default"
     for step in BACKEND_STEPS:
         choice = settings[step]
         problem = backend_problem(step, choice["name"], choice.get("options") or {})

@@ -67,6 +67,15 @@ def test_bad_input_leaves_every_file_of_the_dataset_as_it_was(small_ds, tmp_path
     assert tree_hash(small_ds) == before
 
 
+def test_a_bad_thread_count_in_the_environment_is_refused_before_anything(small_ds, capsys, monkeypatch):
+    before = tree_hash(small_ds)
+    monkeypatch.setenv("EMBODISWAP_CPU_WORKERS", "abc")
+    rc = main(["run", "--out", str(small_ds), "--frames", "4", "--size", "64x48", "--backend", "hands=mediapipe,segment=grabcut"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "EMBODISWAP_CPU_WORKERS must be a whole number of at least 1" in err and "Traceback" not in err, err
+    assert tree_hash(small_ds) == before
+
+
 def test_out_that_is_a_file_or_unwritable_is_refused_before_anything(tmp_path, capsys):
     f = tmp_path / "x.zarr"
     f.write_text("hello")
