@@ -14,6 +14,7 @@ inpainting. Frames with an empty mask are returned unchanged.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -21,6 +22,7 @@ import numpy as np
 
 from embodiswap.models.inpainting.opencv import OpenCVInpaint
 from embodiswap.models.protocols import ClipFrames
+from embodiswap.models.threads import default_workers, thread_map
 
 
 @dataclass
@@ -44,6 +46,10 @@ class TemporalInpaint:
         ransac_px: RANSAC reprojection threshold.
         match_ratio: Lowe's ratio test for descriptor matches.
         fallback_radius_px: OpenCV inpainting radius for what no frame shows.
+        workers: threads the frames are filled on (default `models.threads.default_workers()`:
+            EMBODISWAP_CPU_WORKERS, else 2; 1: the calling thread). The result does not depend
+            on it: each pair of frames is aligned once, earlier frame to later, whichever frame
+            asks first.
     """
 
     CHEAP_TO_BUILD = True
@@ -64,7 +70,11 @@ class TemporalInpaint:
         ransac_px: float = 2.0,
         match_ratio: float = 0.75,
         fallback_radius_px: int = 5,
+        workers: int | None = None,
     ) -> None:
+        if workers is not None and int(workers) < 1:
+            raise ValueError(f"workers must be at least 1, not {workers!r}")
+        self.workers = int(workers) if workers is not None else default_workers()
         self.dilate_px = dilate_px
         self.max_sources = max_sources
         self.max_tries = max_tries
@@ -140,7 +150,8 @@ class TemporalInpaint:
 
     def __call__(self, clip: ClipFrames, mask: np.ndarray) -> np.ndarray:
         out, missing = self.propagate(clip, mask)
-        for t in np.flatnonzero(missing.any(axis=(1, 2))):
+
+        def fallback(t: int) -> None:
             ys, xs = np.nonzero(missing[t])
             r = self.fallback.radius_px + 2
             y0, y1 = max(0, ys.min() - r), min(out.shape[1], ys.max() + 1 + r)
@@ -148,6 +159,8 @@ class TemporalInpaint:
             crop = np.ascontiguousarray(out[t, y0:y1, x0:x1])
             hole = missing[t, y0:y1, x0:x1].astype(np.uint8) * 255
             out[t, y0:y1, x0:x1] = cv2.inpaint(crop, hole, self.fallback.radius_px, self.fallback.flag)
+
+        thread_map(fallback, np.flatnonzero(missing.any(axis=(1, 2))).tolist(), self.workers)
         return out
 
     def propagate(self, clip: ClipFrames, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,28 +178,32 @@ class TemporalInpaint:
         todo = [t for t in range(T) if holes[t].any()]
         if not todo:
             return out, still
-        orb = cv2.ORB_create(nfeatures=self.features, fastThreshold=10)
-        matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+        local = threading.local()  # each thread's ORB and matcher (OpenCV's objects are not shared)
         feats: dict[int, _Features] = {}
         pair_H: dict[tuple[int, int], np.ndarray | None] = {}
 
+        def tools() -> tuple[cv2.ORB, cv2.BFMatcher]:
+            if getattr(local, "orb", None) is None:
+                local.orb = cv2.ORB_create(nfeatures=self.features, fastThreshold=10)
+                local.matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+            return local.orb, local.matcher
+
         def features(t: int) -> _Features:
-            if t not in feats:
-                feats[t] = self._features(rgb[t], holes[t], orb)
+            if t not in feats:  # two threads may both compute it: the same features
+                feats[t] = self._features(rgb[t], holes[t], tools()[0])
             return feats[t]
 
         def homography(s: int, t: int) -> np.ndarray | None:
-            """H mapping frame s to frame t; each pair is matched once."""
-            if (s, t) not in pair_H:
-                if (t, s) in pair_H:
-                    inv = pair_H[(t, s)]
-                    pair_H[(s, t)] = None if inv is None else np.linalg.inv(inv)
-                else:
-                    pair_H[(s, t)] = self.homography(features(s), features(t), matcher)
-            return pair_H[(s, t)]
+            """H mapping frame s to frame t; each pair is matched once, the earlier frame to the later."""
+            a, b = min(s, t), max(s, t)
+            if (a, b) not in pair_H:
+                pair_H[(a, b)] = self.homography(features(a), features(b), tools()[1])
+            H_ab = pair_H[(a, b)]
+            return H_ab if H_ab is None or s == a else np.linalg.inv(H_ab)
 
         pad = self.edge_px + 2  # the agreement ring and the erosion fit inside
-        for t in todo:
+
+        def fill(t: int) -> None:  # frame t's rows of out and still only: the frames run on threads
             ys, xs = np.nonzero(holes[t])
             x0, y0 = max(0, xs.min() - pad), max(0, ys.min() - pad)
             x1, y1 = min(W, xs.max() + 1 + pad), min(H, ys.max() + 1 + pad)
@@ -222,8 +239,8 @@ class TemporalInpaint:
                 count += seen
             missing = hole & (count == 0)
             if votes:
-                fill = hole & (count > 0)
-                stack = np.stack([v[fill] for v in votes])  # (k, n, 3), nearest first
+                filled = hole & (count > 0)
+                stack = np.stack([v[filled] for v in votes])  # (k, n, 3), nearest first
                 seen_k = ~np.isnan(stack[..., 0])
                 value = stack[np.argmax(seen_k, axis=0), np.arange(stack.shape[1])]  # the nearest seeing source
                 # where enough frames see a pixel, their median rejects a prop that moved through
@@ -231,6 +248,8 @@ class TemporalInpaint:
                 many = seen_k.sum(axis=0) >= self.votes
                 if many.any():
                     value[many] = np.nanmedian(stack[:, many], axis=0)
-                frame[fill] = np.clip(value, 0, 255).astype(np.uint8)
+                frame[filled] = np.clip(value, 0, 255).astype(np.uint8)
             still[t, y0:y1, x0:x1] = missing
+
+        thread_map(fill, todo, self.workers)
         return out, still

@@ -80,3 +80,18 @@ def test_detections_do_not_depend_on_the_landmarker_threads(shared_data, video_m
     assert ".cc:" not in err and "TensorFlow" not in err, err
     with pytest.raises(ValueError, match="workers"):
         MediaPipeHands(workers=0)
+
+
+def test_temporal_inpainting_does_not_depend_on_threads():
+    from perception_scenes import moving_blob_clip
+
+    from embodiswap.models.inpainting.temporal import TemporalInpaint
+
+    rgb, mask, _ = moving_blob_clip(frames=10, height=240, width=320, pan_px=1.5)
+    clip = ClipFrames("blob", rgb, np.eye(3), 30.0)
+    one, two = (TemporalInpaint(workers=w)(clip, mask) for w in (1, 2))
+    np.testing.assert_array_equal(one, two)
+    assert (one != rgb).any()
+    # the fallback on threads too: a hole no frame sees
+    still = np.broadcast_to(mask[3], mask.shape).copy()
+    np.testing.assert_array_equal(TemporalInpaint(workers=1)(clip, still), TemporalInpaint(workers=2)(clip, still))
