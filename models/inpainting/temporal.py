@@ -48,8 +48,8 @@ class TemporalInpaint:
         fallback_radius_px: OpenCV inpainting radius for what no frame shows.
         workers: threads the frames are filled on (default `models.threads.default_workers()`:
             EMBODISWAP_CPU_WORKERS, else 2; 1: the calling thread). The result does not depend
-            on it: each pair of frames is aligned once, earlier frame to later, whichever frame
-            asks first.
+            on it: frame s is aligned to frame t by matching s to t, whichever frame asks first
+            (not by inverting t to s, which made the result depend on the order).
     """
 
     CHEAP_TO_BUILD = True
@@ -194,12 +194,10 @@ class TemporalInpaint:
             return feats[t]
 
         def homography(s: int, t: int) -> np.ndarray | None:
-            """H mapping frame s to frame t; each pair is matched once, the earlier frame to the later."""
-            a, b = min(s, t), max(s, t)
-            if (a, b) not in pair_H:
-                pair_H[(a, b)] = self.homography(features(a), features(b), tools()[1])
-            H_ab = pair_H[(a, b)]
-            return H_ab if H_ab is None or s == a else np.linalg.inv(H_ab)
+            """H mapping frame s to frame t, matched s to t (once; two threads may both compute it)."""
+            if (s, t) not in pair_H:
+                pair_H[(s, t)] = self.homography(features(s), features(t), tools()[1])
+            return pair_H[(s, t)]
 
         pad = self.edge_px + 2  # the agreement ring and the erosion fit inside
 
