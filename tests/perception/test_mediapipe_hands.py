@@ -311,9 +311,9 @@ def test_quiet_blocks_in_two_threads_at_once_leave_stdout_working(capfd):
 
 def test_a_native_line_half_written_when_another_block_ends_stays_hidden(capfd, monkeypatch):
     # two landmarkers in two threads: TFLite writes "INFO: " and the rest of its line apart, and
-    # block A ending between the two writes of block B's thread saw "INFO: " alone and then
-    # "[compiled_model.cc:1022] ..." as a line of its own, which is not MediaPipe's form: it
-    # reached the terminal
+    # block A ending between the two writes of block B's thread saw "INFO: " alone and then the
+    # rest as a line of its own, which is not MediaPipe's form: it reached the terminal (this rest
+    # has no "[file.cc:N]" for the pattern to know it by; only waiting for the line's end hides it)
     import os
     import threading
 
@@ -351,7 +351,7 @@ def test_pybullets_warning_without_a_newline_stays_hidden_beside_a_native_block(
     from embodiswap.robots._pybullet import quiet_fds
 
     monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
-    a_in, b_in, b_out = threading.Event(), threading.Event(), threading.Event()
+    a_in, b_out = threading.Event(), threading.Event()
 
     def landmarker():
         with native_logs_hidden():
