@@ -34,6 +34,15 @@ def default_workers() -> int:
     return n
 
 
+def resolve_workers(workers: int | None) -> int:
+    """A backend's `workers` option: at least 1, or None for `default_workers()`."""
+    if workers is None:
+        return default_workers()
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, not {workers!r}")
+    return int(workers)
+
+
 def thread_map(fn: Callable[[T], R], items: Iterable[T], workers: int | None = None) -> list[R]:
     """[fn(x) for x in items], in order, on `workers` threads (default `default_workers()`; 1, or
     a single item, runs in the calling thread). The first error is raised, after the rest finish."""

@@ -71,16 +71,16 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
                 end = os.fstat(sink.fileno()).st_size
                 if capture is not None:
                     capture.append(_read(sink, start[fd], end))
+                raw = os.pread(sink.fileno(), max(0, end - state["done"][fd]), state["done"][fd])
                 if state["depth"] > 1 and keep is not None:
                     # another block is still open: a line one of its threads is half-way through
                     # printing ("INFO: " written, the rest not yet) waits for a later block, so
                     # `keep` sees it whole. A block that keeps nothing drops everything, a line's
                     # start too: PyBullet ends its warnings without a newline ("...:\ntcp"), and
                     # that tail, left to a block that keeps lines, reached the terminal
-                    raw = os.pread(sink.fileno(), max(0, end - state["done"][fd]), state["done"][fd])
-                    end = state["done"][fd] + max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1
-                text = _read(sink, state["done"][fd], end)
-                state["done"][fd] = end
+                    raw = raw[:max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1]
+                text = raw.decode(errors="replace")
+                state["done"][fd] += len(raw)
                 kept = "".join(line for line in text.splitlines(keepends=True) if keep(line)) if keep else ""
                 if kept:
                     os.write(copy, kept.encode())

@@ -51,7 +51,7 @@ from embodiswap.models.hands.lifting import (
 )
 from embodiswap.models.optional import require
 from embodiswap.models.protocols import ClipFrames, HandTrack
-from embodiswap.models.threads import default_workers
+from embodiswap.models.threads import resolve_workers, thread_map
 
 HANDS = ("left", "right")
 
@@ -238,9 +238,7 @@ class MediaPipeHands:
         max_finger_angle_deg: float = 120.0,
         workers: int | None = None,
     ) -> None:
-        if workers is not None and int(workers) < 1:
-            raise ValueError(f"workers must be at least 1, not {workers!r}")
-        self.workers = int(workers) if workers is not None else default_workers()
+        self.workers = resolve_workers(workers)
         if crop_when not in ("always", "missing"):
             raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:
@@ -346,9 +344,9 @@ class MediaPipeHands:
                     idle.put(landmarker)
                 return crops(t, dets)
 
+            if not self.video_mode:
+                return thread_map(image_frame, range(len(frames)), max(threads, 1))
             with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="embodiswap-hands") if threads else nullcontext() as pool:
-                if not self.video_mode:
-                    return list(pool.map(image_frame, range(len(frames)))) if pool else [image_frame(t) for t in range(len(frames))]
                 pending = []
                 for t, frame in enumerate(frames):
                     stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3)))

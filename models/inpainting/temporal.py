@@ -22,7 +22,7 @@ import numpy as np
 
 from embodiswap.models.inpainting.opencv import OpenCVInpaint
 from embodiswap.models.protocols import ClipFrames
-from embodiswap.models.threads import default_workers, thread_map
+from embodiswap.models.threads import resolve_workers, thread_map
 
 
 @dataclass
@@ -72,9 +72,7 @@ class TemporalInpaint:
         fallback_radius_px: int = 5,
         workers: int | None = None,
     ) -> None:
-        if workers is not None and int(workers) < 1:
-            raise ValueError(f"workers must be at least 1, not {workers!r}")
-        self.workers = int(workers) if workers is not None else default_workers()
+        self.workers = resolve_workers(workers)
         self.dilate_px = dilate_px
         self.max_sources = max_sources
         self.max_tries = max_tries

@@ -36,7 +36,7 @@ import numpy as np
 
 from embodiswap.models.hands.lifting import finger_angle_deg
 from embodiswap.models.protocols import ClipFrames, HandTrack
-from embodiswap.models.threads import default_workers, thread_map
+from embodiswap.models.threads import resolve_workers, thread_map
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 log = logging.getLogger(__name__)
@@ -127,9 +127,7 @@ class GrabCutMask:
         max_finger_angle_deg: float = 120.0,
         workers: int | None = None,
     ) -> None:
-        if workers is not None and int(workers) < 1:
-            raise ValueError(f"workers must be at least 1, not {workers!r}")
-        self.workers = int(workers) if workers is not None else default_workers()
+        self.workers = resolve_workers(workers)
         if detector not in ("mediapipe", None):
             raise ValueError(f"detector must be 'mediapipe' or None, not {detector!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:
