@@ -75,10 +75,17 @@ class DepthEstimate:
             known to be behind anything the robot could be (no occlusion).
         scene_occlusion: False when the backend has no real depth, so the robot is always
             drawn in front of the scene (recorded in the clip's attributes).
+        actor_depth_m: (T, H, W) float32 the depth of the frames as seen, the actor included,
+            where the backend measures it (a depth network run on the frames, the source's
+            truth); None where it does not (the hand-anchored plane, none). The depth step
+            reads it at the hand's keypoints (`depth/hand`) and retarget puts the hand at that
+            distance: a monocular hand's distance, from its apparent size, is the least
+            certain part of its pose.
     """
 
     depth_m: np.ndarray
     scene_occlusion: bool = True
+    actor_depth_m: np.ndarray | None = None
 
 
 class HandsBackend(Protocol):

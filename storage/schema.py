@@ -78,6 +78,7 @@ FAMILIES: dict[str, ArrayFamily] = {
         _f("camera/pose", "float64", _POSE, "estimated T_world_camera: camera pose in world (the camera step)", finite=True),
         _f("camera/tracked", "bool", ("T",), "the camera's motion into this frame was measured (else held)"),
         _f("depth/metric", "float32", _DEPTH, "estimated metric depth, metres", non_negative=True),
+        _f("depth/hand", "float32", ("T", 21), "the depth backend's depth of the frame as seen at the dominant hand's keypoints, metres (NaN: not measured)"),
         _f("inpaint/rgb", "uint8", _RGB, "frames with the body removed, RGB"),
         _f("retarget/gripper_pose", "float64", _POSE, "T_camera_gripper: gripper pose in the camera frame"),
         _f("retarget/aperture", "float32", ("T",), "gripper opening, metres"),

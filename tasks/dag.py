@@ -10,6 +10,8 @@ ingest --+--> hands --+--> segment ---> inpaint ------------------+
 `camera` (T_world_camera per frame) follows `segment` and `depth`: visual odometry tracks the
 background outside the actor mask, with metric scale where there is depth. `ik`, `render` and
 `labels` take their camera poses from it.
+`retarget` takes `depth` too: where the depth backend measures the frames as seen, the hand is put
+at the distance its palm has in the depth map (`depth/hand`).
 `segment` and `depth` take the hands because the embedded defaults grow the mask from the
 keypoints and anchor depth on the hand (the paper's SAM2 is prompted from them too).
 """

@@ -1,15 +1,19 @@
-"""retarget: the hand keypoints to the paper's gripper pose and an aperture (PAPER.md section 3)."""
+"""retarget: the hand keypoints to the paper's gripper pose and an aperture (PAPER.md section 3).
+
+Where the depth step measured the hand (`depth/hand`), the hand is first put at that distance
+(`retarget.hand_depth`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from embodiswap.models.hands.lifting import REFERENCE_FPS, frames_at, scale_to_measured_depth
 from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "retarget"
-VERSION = "1"
-UPSTREAM = ("hands",)
+VERSION = "2"  # 2: the hand at the depth backend's measured distance (retarget.hand_depth)
+UPSTREAM = ("hands", "depth")
 OUTPUTS = "retarget"
 
 
@@ -17,12 +21,32 @@ def settings_of(settings) -> dict:
     return {**settings.retarget.model_dump(), "robot": robot_identity(settings.robot)}
 
 
-def compute(ctx: StepContext) -> None:
+def measures_hand_depth(settings) -> bool:
+    """Whether retarget puts the hand at the depth map's distance (`retarget.hand_depth`)."""
+    mode = settings.retarget.hand_depth
+    if mode == "auto":
+        from embodiswap.models.registry import backend_class
+
+        return not getattr(backend_class("hands", settings.hands.name), "DISTANCE_KNOWN", False)
+    return mode == "measured"
+
+
+def compute(ctx: StepContext) -> dict:
     from embodiswap.robots import retarget as rt
 
     kp3 = ctx.read("hands/keypoints_3d").astype(np.float64)
     valid = ctx.read("hands/valid")
     hand = ctx.clip.acting_hand
+    s = ctx.settings.retarget
+    info: dict = {"retarget_hand_depth": "fitted"}
+    if measures_hand_depth(ctx.settings) and ctx.clip.has_array("depth/hand"):
+        rate = ctx.clip.info.fps / REFERENCE_FPS
+        kp3, scale = scale_to_measured_depth(kp3, valid, ctx.read("depth/hand"), surface_offset_m=s.surface_offset_m,
+                                             sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
+        if np.any(scale != 1.0):
+            moved = scale[valid]
+            info = {"retarget_hand_depth": "measured", "retarget_depth_scale_median": round(float(np.median(moved)), 4),
+                    "retarget_depth_scale_range": [round(float(moved.min()), 4), round(float(moved.max()), 4)]}
     robot = robot_for(ctx.settings.robot)
     res = rt.retarget_hand(kp3, hand, valid, aperture_range_m=robot.gripper.aperture_range_m,
                            smoothing=ctx.settings.retarget, fps=ctx.clip.info.fps)
@@ -30,6 +54,7 @@ def compute(ctx: StepContext) -> None:
     ctx.write("retarget/gripper_pose", res.T_camera_hand.astype(np.float64))
     ctx.write("retarget/aperture", res.aperture_m.astype(np.float32))
     ctx.write("retarget/valid", np.asarray(res.valid, dtype=bool))
+    return info
 
 
 task = make_task(STEP, compute, OUTPUTS)

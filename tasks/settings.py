@@ -22,6 +22,20 @@ class _Settings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
 
 
+class RetargetSettings(SmoothingSettings):
+    """How the hand keypoints become the gripper pose: the hand's distance, then temporal smoothing."""
+
+    hand_depth: Literal["auto", "measured", "fitted"] = "auto"
+    """measured: where the depth backend measures the frames as seen (annotations with the actor's
+    depth, UniDepth, Depth Anything), the hand is moved along its camera rays to the depth its palm
+    keypoints have in the map (`lifting.scale_to_measured_depth`); fitted: the hand backend's own
+    distance (a monocular detector's, from the hand's apparent size); auto: fitted when the hands
+    backend knows the distance (`annotations`), measured otherwise. The hand-anchored plane
+    measures nothing: fitted either way."""
+    surface_offset_m: float = Field(0.008, ge=0.0, le=0.05)
+    """measured: how far behind the skin the depth map sees the keypoints (joint centres) lie, metres."""
+
+
 class BackendChoice(_Settings):
     """A perception backend by name, with its options (weights paths and the like)."""
 
@@ -104,8 +118,8 @@ class PipelineSettings(_Settings):
     """Inpainting backend that removes the actor."""
     camera: BackendChoice = BackendChoice(name="annotations")
     """Camera motion backend (T_world_camera per frame): annotations, static, hands, vo (visual odometry)."""
-    retarget: SmoothingSettings = SmoothingSettings()
-    """Temporal smoothing of the hand poses before IK (off by default, as in the paper)."""
+    retarget: RetargetSettings = RetargetSettings()
+    """The hand's distance (`retarget.hand_depth`) and temporal smoothing of the hand poses before IK (off by default, as in the paper)."""
     ik: IKSettings = IKSettings()
     placement: PlacementChoice = PlacementChoice()
     """Base placement per clip (`placement.cover_actor`: cover the actor mask); part of the ik step's key."""

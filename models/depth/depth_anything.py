@@ -118,4 +118,4 @@ class DepthAnythingMetric:
         depth = stabilise_scale(depth, self.scale_window_frames)
         # the metric head ends in a sigmoid times max_depth: zero means "nearer than anything"
         depth = np.maximum(depth, 1e-3).astype(np.float32)
-        return DepthEstimate(depth_m=depth, scene_occlusion=True)
+        return DepthEstimate(depth_m=depth, scene_occlusion=True, actor_depth_m=depth)  # run on the frames as seen

@@ -87,4 +87,4 @@ class UniDepthV2Depth:
                 pred = self.model.infer(rgb, camera)["depth"]  # (1, 1, H, W) metres
             depth[t] = pred.reshape(pred.shape[-2:]).float().cpu().numpy()
         depth = np.maximum(stabilise_scale(depth, self.scale_window_frames), 1e-3).astype(np.float32)
-        return DepthEstimate(depth_m=depth, scene_occlusion=True)
+        return DepthEstimate(depth_m=depth, scene_occlusion=True, actor_depth_m=depth)  # run on the frames as seen

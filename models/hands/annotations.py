@@ -23,6 +23,10 @@ def require_annotations(clip: ClipFrames, names: tuple[str, ...], stage: str) ->
 class AnnotationHands:
     """Reads `annotations/keypoints_*`, `hand_valid` and `camera_pose` of the clip."""
 
+    DISTANCE_KNOWN = True
+    """The hand's distance is the source's truth: retarget's `hand_depth: auto` keeps it rather than
+    moving the hand to a depth map's measurement (a backend without this attribute estimates it)."""
+
     def __call__(self, clip: ClipFrames) -> HandTrack:
         require_annotations(clip, REQUIRED, "hands")
         a = clip.annotations

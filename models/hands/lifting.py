@@ -400,6 +400,81 @@ def consistent_orientation(R: np.ndarray, valid: np.ndarray, flip_deg: float = 7
 # ----------------------------------------------------------------------------- depth along a track
 
 
+def depth_at_keypoints(depth_m: np.ndarray, uv: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(n, 21) float32 the depth map at each keypoint's pixel (nearest), NaN where the frame has
+    no hand, the keypoint is outside the image or the depth there is not a positive finite value.
+
+    Args:
+        depth_m: (n, H, W) metres, the frames as seen (the hand included).
+        uv: (n, 21, 2) keypoints, pixels (x, y).
+        valid: (n,) bool.
+    """
+    depth_m = np.asarray(depth_m)
+    n, H, W = depth_m.shape
+    uv = np.asarray(uv, dtype=np.float64)
+    out = np.full(uv.shape[:2], np.nan, np.float32)
+    u, v = np.floor(uv[..., 0] + 0.5), np.floor(uv[..., 1] + 0.5)
+    inside = np.asarray(valid, bool)[:, None] & np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    t, k = np.nonzero(inside)
+    d = depth_m[t, v[t, k].astype(np.intp), u[t, k].astype(np.intp)].astype(np.float32)
+    out[t, k] = np.where(np.isfinite(d) & (d > 0), d, np.nan)
+    return out
+
+
+HAND_DEPTH_POINTS = (WRIST, 1, *PALM_KNUCKLES)
+"""The keypoints whose measured depth places the hand: the wrist, the thumb's base and the four
+knuckles lie on the palm, where a detector's 2D keypoints are surest to fall on the hand (its
+fingertips wander onto held objects and the background). On the five seed-5 synthetic clips run
+with MediaPipe, matching these points' median depth put the palm within 6-33 mm of the truth
+(cut 66 mm) against 47-343 mm from the hand's apparent size; all 21 points did worse (13-71 mm)."""
+
+
+def scale_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, *,
+                            surface_offset_m: float = 0.008, min_points: int = 3, sigma_frames: float = 3.0,
+                            median_frames: int = 7) -> tuple[np.ndarray, np.ndarray]:
+    """The hand moved along its camera rays to the distance a depth map measures.
+
+    The measured distance of a frame is the median depth of the palm points `HAND_DEPTH_POINTS`
+    in the map plus `surface_offset_m` (the map sees the skin, the keypoints are joint centres:
+    7-8 mm on the synthetic hand). It is smoothed along time in log depth within runs of
+    measured frames: a running median (`smooth_hand_depth`), then `smooth_linear_valid`), and each frame's keypoints are scaled about the camera centre (so they
+    project where they did) to put the median of those points' fitted depths there. Frames with
+    a hand but fewer than `min_points` measured palm points take the scale interpolated from
+    their neighbours, so they keep the fitted motion; a clip with no measured frame is returned
+    as it was.
+
+    Args:
+        keypoints_3d: (T, 21, 3) metres, camera frame.
+        valid: (T,) bool.
+        measured: (T, 21) the depth map at each keypoint (`depth_at_keypoints`), NaN where unknown.
+
+    Returns:
+        The scaled keypoints (T, 21, 3) and the per-frame scale (T,) (1 where unchanged).
+    """
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    pts = list(HAND_DEPTH_POINTS)
+    m = np.asarray(measured, dtype=np.float64)[:, pts]
+    fitted = np.median(kp[:, pts, 2], axis=1)
+    ok = (np.isfinite(m).sum(axis=1) >= min_points) & valid & (fitted > 1e-3)
+    scale = np.ones(len(kp))
+    if not ok.any():
+        return kp, scale
+    target = np.ones(len(kp))
+    target[ok] = np.nanmedian(m[ok], axis=1) + surface_offset_m
+    ok &= target > 1e-3
+    if not ok.any():
+        return kp, scale
+    # outliers go by a running median, then a local linear fit, in log depth; both keep a steady
+    # approach or retreat where it is at the runs' ends (no pull towards the middle)
+    log_t = running_median_centred(np.log(target), ok, median_frames)
+    target = np.exp(smooth_linear_valid(log_t, ok, sigma_frames))
+    idx = np.flatnonzero(ok)
+    log_s = np.log(target[idx] / fitted[idx])
+    scale = np.where(valid, np.exp(np.interp(np.arange(len(kp)), idx, log_s)), 1.0)
+    return kp * scale[:, None, None], scale
+
+
 def smooth_hand_depth(z: np.ndarray, valid: np.ndarray, sigma_frames: float, median_frames: int = 5) -> np.ndarray:
     """Temporal smoothing of the hand's distance along a track, keeping its shape in depth.
 
@@ -458,4 +533,56 @@ def smooth_valid(x: np.ndarray, valid: np.ndarray, sigma: float) -> np.ndarray:
                 acc += w * x[s]
                 total += w
         out[t] = acc / total
+    return out
+
+
+def running_median_centred(x: np.ndarray, valid: np.ndarray, frames: int) -> np.ndarray:
+    """(T,) running median of `frames` (odd) along time over valid frames of the same run, its
+    window shrunk symmetrically near a run's ends (a window cut on one side is the median of a
+    trend's neighbours on the other, half a window off)."""
+    x = np.asarray(x, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    out = x.copy()
+    half = max(0, int(frames) // 2)
+    if not half:
+        return out
+    idx = np.flatnonzero(valid)
+    starts = idx[np.r_[True, np.diff(idx) > 1]]
+    ends = idx[np.r_[np.diff(idx) > 1, True]]
+    for a, b in zip(starts, ends):
+        for t in range(a, b + 1):
+            h = min(half, t - a, b - t)
+            out[t] = np.median(x[t - h:t + h + 1])
+    return out
+
+
+def smooth_linear_valid(x: np.ndarray, valid: np.ndarray, sigma: float) -> np.ndarray:
+    """(T,) Gaussian-weighted local linear fit along time, over valid frames of the same run.
+
+    Inside a run it is the Gaussian mean of `smooth_valid`; at a run's ends, where the window is
+    one-sided, the line through the neighbours is evaluated at the frame instead of their mean,
+    so a steady approach or retreat is not pulled towards the run's middle (a Gaussian mean of
+    sigma 3 at the first frame of a hand approaching 5 mm a frame is 14 mm off).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    if sigma <= 0:
+        return x.copy()
+    T = len(x)
+    radius = max(1, int(round(3 * sigma)))
+    run = np.cumsum(~valid)
+    out = x.copy()
+    for t in np.flatnonzero(valid):
+        s = np.arange(max(0, t - radius), min(T, t + radius + 1))
+        s = s[valid[s] & (run[s] == run[t])]
+        w = np.exp(-0.5 * ((s - t) / sigma) ** 2)
+        d = (s - t).astype(np.float64)
+        sw, swd, swdd = w.sum(), (w * d).sum(), (w * d * d).sum()
+        den = sw * swdd - swd * swd
+        if len(s) < 3 or den <= 1e-9 * sw * sw:
+            out[t] = (w * x[s]).sum() / sw
+            continue
+        # the fitted line a + b d at d = 0: a = (swdd * swx - swd * swdx) / den
+        swx, swdx = (w * x[s]).sum(), (w * d * x[s]).sum()
+        out[t] = (swdd * swx - swd * swdx) / den
     return out

@@ -153,7 +153,7 @@ def test_a_step_missing_its_input_names_the_nearest_failed_upstream_step(small_d
     from embodiswap.tasks.base import StepFailed, StepJob, run_step
     from embodiswap.tasks.dag import ancestors
 
-    assert ancestors("labels")[:2] == ("retarget", "ik") and ancestors("labels")[-1] == "depth"  # nearest first
+    assert ancestors("labels")[:2] == ("retarget", "ik") and ancestors("labels")[-1] == "ingest"  # nearest first
     cid = Dataset.open(small_ds).clip_ids()[0]
     clip = Dataset.open(small_ds).clip(cid)
     clip.mark_step("hands", key="h", status="failed", reason="no hand model")

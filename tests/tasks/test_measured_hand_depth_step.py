@@ -1,0 +1,94 @@
+"""The depth step reads the depth of the frames as seen at the hand's keypoints (`depth/hand`) and
+retarget puts a monocular hand at that distance (`retarget.hand_depth`); a hands backend that
+knows the distance (the source's truth) is kept as it is by default.
+
+The DAG runs through `run_step` on a 12-frame 160x120 synthetic clip with the annotation
+backends; the hands' distance is then spoiled on a copy, as a detector's misfit would, and
+retarget run again.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from embodiswap.flows.pipeline import prepare_clip
+from embodiswap.flows.requests import RunRequest, synthetic_clips
+from embodiswap.models.hands.lifting import HAND_DEPTH_POINTS
+from embodiswap.storage.dataset import ClipAttrs, Dataset
+from embodiswap.tasks.base import StepJob, run_step
+from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
+from embodiswap.tasks.settings import PipelineSettings
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> tuple[Path, str]:
+    out = tmp_path_factory.mktemp("hand-depth") / "d.zarr"
+    req = RunRequest(out=str(out), source="synthetic", actions=["place"], clips=1, frames=12, size="160x120", seed=2)
+    entry = synthetic_clips(req)[0]
+    settings = req.pipeline_settings()
+    ds = Dataset.create(out)
+    h = prepare_clip(ds, entry["clip_id"], entry["source"], ClipAttrs.model_validate(entry["attrs"]))
+    keys = clip_keys(h, settings)
+    for step in STEP_NAMES[:STEP_NAMES.index("retarget") + 1]:
+        mod = step_module(step)
+        job = StepJob(dataset=str(ds.path), clip_id=entry["clip_id"], step=step, key=keys[step],
+                      settings=settings.model_dump(mode="json"), source=entry["source"] if step == "ingest" else {})
+        run_step(job, mod.compute, mod.OUTPUTS)
+    return out, entry["clip_id"]
+
+
+def retarget_again(src: Path, cid: str, tmp: Path, name: str, hand_scale: float | None, **retarget) -> Dataset:
+    copy = tmp / f"{name}.zarr"
+    shutil.copytree(src, copy)
+    clip = Dataset.open(copy).clip(cid)
+    if hand_scale is not None:  # the hand at the wrong distance, along its rays (the 2D keypoints stay)
+        clip.write_array("hands/keypoints_3d", (clip.read_array("hands/keypoints_3d") * hand_scale).astype(np.float32))
+    base = PipelineSettings()
+    settings = PipelineSettings.model_validate({**base.model_dump(), "retarget": {**base.retarget.model_dump(), **retarget}})
+    mod = step_module("retarget")
+    run_step(StepJob(dataset=str(copy), clip_id=cid, step="retarget", key=f"retarget-{name}",
+                     settings=settings.model_dump(mode="json")), mod.compute, mod.OUTPUTS)
+    return Dataset.open(copy)
+
+
+def test_depth_step_reads_the_seen_depth_at_the_hands_keypoints(finished):
+    out, cid = finished
+    clip = Dataset.open(out).clip(cid)
+    at_hand = clip.read_array("depth/hand")
+    valid = clip.read_array("hands/valid")
+    assert at_hand.shape == (12, 21) and valid.any()
+    assert np.isnan(at_hand[~valid]).all()
+    # what the source's depth with the actor says there: the skin a few millimetres in front of the joints
+    palm = list(HAND_DEPTH_POINTS)
+    gap = clip.read_array("hands/keypoints_3d")[valid][:, palm, 2] - at_hand[valid][:, palm]
+    assert np.isfinite(gap).mean() > 0.8
+    assert 0.0 < np.nanmedian(gap) < 0.02, np.nanmedian(gap)
+    assert clip.attrs["steps"]["depth"]["seconds"] >= 0 and clip.attrs["depth_hand_measured"] == int(valid.sum())
+
+
+def test_retarget_puts_a_misplaced_hand_at_the_measured_distance(finished, tmp_path):
+    out, cid = finished
+    exact = Dataset.open(out).clip(cid)
+    assert exact.attrs["retarget_hand_depth"] == "fitted"  # auto: the truth's distance is kept
+    T_true = exact.read_array("retarget/gripper_pose")
+    valid = exact.read_array("retarget/valid")
+
+    def position_error_mm(ds: Dataset) -> float:
+        T = ds.clip(cid).read_array("retarget/gripper_pose")
+        return float(np.median(np.linalg.norm(T[valid, :3, 3] - T_true[valid, :3, 3], axis=1)) * 1000)
+
+    fitted = retarget_again(out, cid, tmp_path, "fitted", 1.6, hand_depth="fitted")
+    measured = retarget_again(out, cid, tmp_path, "measured", 1.6, hand_depth="measured")
+    assert position_error_mm(fitted) > 150
+    # 12 mm here: at 160x120 a palm point's pixel can fall on the background beside the hand
+    assert position_error_mm(measured) < 20, position_error_mm(measured)
+    attrs = measured.clip(cid).attrs
+    assert attrs["retarget_hand_depth"] == "measured"
+    assert 0.55 < attrs["retarget_depth_scale_median"] < 0.7  # 1 / 1.6, up to the skin offset
+    # the orientation does not change: the hand only moves along its rays
+    R_m = measured.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3]
+    np.testing.assert_allclose(R_m, T_true[valid, :3, :3], atol=1e-5)
