@@ -17,6 +17,11 @@ For frame n and look-ahead k (per action, in seconds, from settings), m = n + k:
 - `labels/valid` (T,) bool and `labels/reason` (T,) uint8 (codes in the `labels_reasons`
   attribute): a label is valid only if m lies in the clip and both n and m have a hand and a
   reachable, accurate IK solution.
+
+The clip's attributes give the yield as a user reads it: `labels_valid_of_possible`, the share
+of the frames that can have a label (a hand now and at the look-ahead, inside the clip and the
+action's span: only IK can still refuse them) that have one, and `ik_valid_of_hand_frames`, the
+share of the frames with a hand that the robot reaches.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from embodiswap.robots.geometry import relative_pose_label
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "labels"
-VERSION = "2"  # 2: labels/start
+VERSION = "3"  # 2: labels/start; 3: the yield of the frames that can have a label (attributes)
 UPSTREAM = ("retarget", "ik", "camera")
 OUTPUTS = "labels"
 USES_BOUNDARY = True  # the clip's Therblig span (boundaries.json) is part of this step's key (tasks/dag.py)
@@ -139,7 +144,15 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("labels/start", start)
     ctx.write("labels/valid", valid)
     ctx.write("labels/reason", reason)
-    return {"labels_lookahead_frames": k, "labels_location": kind, "labels_reasons": list(REASONS),
+    # the frames that can have a label: a hand now and at the look-ahead, inside the clip (and the
+    # action's span); only the robot's reach (IK) stands between them and a label
+    possible = np.isin(reason, (0, 4, 5))
+    hand = np.asarray(ctx.read("retarget/valid"), bool)
+    ik_valid = np.asarray(ctx.read("ik/valid"), bool)
+    return {"labels_possible_frames": int(possible.sum()),
+            "labels_valid_of_possible": float(valid[possible].mean()) if possible.any() else None,
+            "ik_valid_of_hand_frames": float(ik_valid[hand].mean()) if hand.any() else None,
+            "labels_lookahead_frames": k, "labels_location": kind, "labels_reasons": list(REASONS),
             "labels_boundary": list(span) if span is not None else None, "labels_start_frame": start_frame,
             "labels_valid_fraction": float(valid.mean()) if T else 0.0}
 

@@ -62,6 +62,13 @@ def test_run_makes_every_output(finished):
         # outside the robot the composite is the background (up to the lossy image codec), inside it is not
         assert np.abs(comp[~mask] - bg[~mask]).mean() < 2.0
         assert np.abs(comp[mask] - bg[mask]).mean() > 10.0
+        # the yield a user reads: of the frames with a hand now and at the look-ahead (inside the clip)
+        hand, lab = clip.read_array("retarget/valid"), clip.read_array("labels/valid")
+        k, n = clip.attrs["labels_lookahead_frames"], np.arange(20)
+        can = (n + k < 20) & hand & hand[np.minimum(n + k, 19)]
+        assert clip.attrs["labels_possible_frames"] == int(can.sum()) > 0
+        assert clip.attrs["labels_valid_of_possible"] == float(lab[can].mean()) and not lab[~can].any()
+        assert clip.attrs["ik_valid_of_hand_frames"] == float(clip.read_array("ik/valid")[hand].mean())
 
 
 def test_quality_is_exact_with_annotation_backends(finished):

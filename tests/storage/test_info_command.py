@@ -69,11 +69,14 @@ def test_info_reports_a_clip_with_bad_attributes_and_goes_on(tmp_path, make_attr
 
 def test_info_shows_how_much_of_each_clip_has_a_hand_a_robot_and_a_label(tmp_path, make_attrs, capsys):
     ds = make_dataset(tmp_path / "d.zarr", make_attrs)
-    ds.clip("open-0").update_attrs(hands_detection_rate=0.5, ik_valid_fraction=0.25, labels_valid_fraction=0.125)
+    ds.clip("open-0").update_attrs(hands_detection_rate=0.5, ik_valid_fraction=0.25, labels_valid_fraction=0.125,
+                                   ik_valid_of_hand_frames=0.5, labels_valid_of_possible=0.875)
     assert main(["info", str(ds.path), "--json"]) == 0
     by_id = {c["id"]: c for c in json.loads(capsys.readouterr().out)["clips"]}
-    assert by_id["open-0"]["yield"] == {"hands": 0.5, "robot": 0.25, "labels": 0.125}
+    assert by_id["open-0"]["yield"] == {"hands": 0.5, "robot": 0.25, "labels": 0.125, "robot_of_hand": 0.5,
+                                        "labels_of_possible": 0.875}
     assert by_id["pour-0"]["yield"] is None  # its hands step has not run
     assert main(["info", str(ds.path)]) == 0
     out = capsys.readouterr().out
     assert "robot drawn" in out and "50%" in out and "25%" in out and "12%" in out
+    assert "labelled / can be" in out and "88%" in out
