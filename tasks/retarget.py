@@ -1,18 +1,19 @@
 """retarget: the hand keypoints to the paper's gripper pose and an aperture (PAPER.md section 3).
 
 Where the depth step measured the hand (`depth/hand`), the hand is first put at that distance
-(`retarget.hand_depth`)."""
+(`retarget.hand_depth`), and a frame whose detected hand is far too small or large for it (a
+misfit, `retarget.max_depth_ratio`) gets no pose."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from embodiswap.models.hands.lifting import REFERENCE_FPS, frames_at, scale_to_measured_depth
+from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_ratio, frames_at, scale_to_measured_depth
 from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "retarget"
-VERSION = "2"  # 2: the hand at the depth backend's measured distance (retarget.hand_depth)
+VERSION = "2"  # 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped
 UPSTREAM = ("hands", "depth")
 OUTPUTS = "retarget"
 
@@ -41,12 +42,20 @@ def compute(ctx: StepContext) -> dict:
     info: dict = {"retarget_hand_depth": "fitted"}
     if measures_hand_depth(ctx.settings) and ctx.clip.has_array("depth/hand"):
         rate = ctx.clip.info.fps / REFERENCE_FPS
-        kp3, scale = scale_to_measured_depth(kp3, valid, ctx.read("depth/hand"), surface_offset_m=s.surface_offset_m,
+        measured = ctx.read("depth/hand")
+        ratio = depth_ratio(kp3, valid, measured, surface_offset_m=s.surface_offset_m)
+        misfit = np.zeros(len(valid), bool)
+        if s.max_depth_ratio > 1.0:  # a detection whose size says another distance is a misfit: no pose
+            misfit = np.isfinite(ratio) & (np.abs(np.log(np.where(np.isfinite(ratio), ratio, 1.0))) > np.log(s.max_depth_ratio))
+            valid = valid & ~misfit
+        kp3, scale = scale_to_measured_depth(kp3, valid, measured, surface_offset_m=s.surface_offset_m,
                                              sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
-        if np.any(scale != 1.0):
-            moved = scale[valid]
+        if np.any(scale != 1.0) or misfit.any():
+            moved = scale[valid] if valid.any() else np.ones(1)
             info = {"retarget_hand_depth": "measured", "retarget_depth_scale_median": round(float(np.median(moved)), 4),
-                    "retarget_depth_scale_range": [round(float(moved.min()), 4), round(float(moved.max()), 4)]}
+                    "retarget_depth_scale_range": [round(float(moved.min()), 4), round(float(moved.max()), 4)],
+                    "retarget_depth_misfit_frames": int(misfit.sum()),
+                    "retarget_depth_ratio_median": round(float(np.nanmedian(ratio)), 4) if np.isfinite(ratio).any() else None}
     robot = robot_for(ctx.settings.robot)
     res = rt.retarget_hand(kp3, hand, valid, aperture_range_m=robot.gripper.aperture_range_m,
                            smoothing=ctx.settings.retarget, fps=ctx.clip.info.fps)

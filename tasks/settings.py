@@ -34,6 +34,10 @@ class RetargetSettings(SmoothingSettings):
     measures nothing: fitted either way."""
     surface_offset_m: float = Field(0.008, ge=0.0, le=0.05)
     """measured: how far behind the skin the depth map sees the keypoints (joint centres) lie, metres."""
+    max_depth_ratio: float = Field(1.5, ge=1.0)
+    """measured: a frame whose hand the detector fitted more than this many times nearer or farther
+    than the depth map measures gets no pose (`lifting.depth_ratio`: its 2D keypoints do not span a
+    hand at that distance, a misfit); 1 keeps every frame."""
 
 
 class BackendChoice(_Settings):

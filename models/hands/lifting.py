@@ -429,6 +429,35 @@ with MediaPipe, matching these points' median depth put the palm within 6-33 mm 
 (cut 66 mm) against 47-343 mm from the hand's apparent size; all 21 points did worse (13-71 mm)."""
 
 
+def _palm_depths(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, surface_offset_m: float,
+                 min_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame: the fitted palm depth, the measured one (plus the skin offset; NaN where unknown)
+    and whether both are there (`scale_to_measured_depth`)."""
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    pts = list(HAND_DEPTH_POINTS)
+    m = np.asarray(measured, dtype=np.float64)[:, pts]
+    fitted = np.median(kp[:, pts, 2], axis=1)
+    ok = (np.isfinite(m).sum(axis=1) >= min_points) & np.asarray(valid, dtype=bool) & (fitted > 1e-3)
+    target = np.full(len(kp), np.nan)
+    if ok.any():
+        target[ok] = np.nanmedian(m[ok], axis=1) + surface_offset_m
+    ok &= np.nan_to_num(target, nan=0.0) > 1e-3
+    return fitted, target, ok
+
+
+def depth_ratio(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, *, surface_offset_m: float = 0.008,
+                min_points: int = 3) -> np.ndarray:
+    """(T,) the measured palm depth over the fitted one per frame, unsmoothed (NaN where not measured).
+
+    A detector's metric hand is an adult's, so a ratio far from 1 means its 2D keypoints do not
+    span a hand at the measured distance: they cover part of it (on the synthetic cut clip, a fist
+    round a knife seen from behind, MediaPipe's ratios were 0.48-0.65 and its orientations 68-178
+    degrees off; on the clips it fits, 0.85-1.24 and 9-52 degrees).
+    """
+    fitted, target, ok = _palm_depths(keypoints_3d, valid, measured, surface_offset_m, min_points)
+    return np.where(ok, target / np.where(ok, fitted, 1.0), np.nan)
+
+
 def scale_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, *,
                             surface_offset_m: float = 0.008, min_points: int = 3, sigma_frames: float = 3.0,
                             median_frames: int = 7) -> tuple[np.ndarray, np.ndarray]:
@@ -437,11 +466,12 @@ def scale_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measure
     The measured distance of a frame is the median depth of the palm points `HAND_DEPTH_POINTS`
     in the map plus `surface_offset_m` (the map sees the skin, the keypoints are joint centres:
     7-8 mm on the synthetic hand). It is smoothed along time in log depth within runs of
-    measured frames: a running median (`smooth_hand_depth`), then `smooth_linear_valid`), and each frame's keypoints are scaled about the camera centre (so they
-    project where they did) to put the median of those points' fitted depths there. Frames with
-    a hand but fewer than `min_points` measured palm points take the scale interpolated from
-    their neighbours, so they keep the fitted motion; a clip with no measured frame is returned
-    as it was.
+    measured frames: a running median (`running_median_centred`), then `smooth_linear_valid`,
+    both of which keep a steady approach or retreat where it is at a run's ends; and each frame's
+    keypoints are scaled about the camera centre (so they project where they did) to put the
+    median of those points' fitted depths there. Frames with a hand but fewer than `min_points`
+    measured palm points take the scale interpolated from their neighbours, so they keep the
+    fitted motion; a clip with no measured frame is returned as it was.
 
     Args:
         keypoints_3d: (T, 21, 3) metres, camera frame.
@@ -453,21 +483,11 @@ def scale_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measure
     """
     kp = np.asarray(keypoints_3d, dtype=np.float64)
     valid = np.asarray(valid, dtype=bool)
-    pts = list(HAND_DEPTH_POINTS)
-    m = np.asarray(measured, dtype=np.float64)[:, pts]
-    fitted = np.median(kp[:, pts, 2], axis=1)
-    ok = (np.isfinite(m).sum(axis=1) >= min_points) & valid & (fitted > 1e-3)
+    fitted, target, ok = _palm_depths(kp, valid, measured, surface_offset_m, min_points)
     scale = np.ones(len(kp))
     if not ok.any():
         return kp, scale
-    target = np.ones(len(kp))
-    target[ok] = np.nanmedian(m[ok], axis=1) + surface_offset_m
-    ok &= target > 1e-3
-    if not ok.any():
-        return kp, scale
-    # outliers go by a running median, then a local linear fit, in log depth; both keep a steady
-    # approach or retreat where it is at the runs' ends (no pull towards the middle)
-    log_t = running_median_centred(np.log(target), ok, median_frames)
+    log_t = running_median_centred(np.log(np.where(ok, target, 1.0)), ok, median_frames)
     target = np.exp(smooth_linear_valid(log_t, ok, sigma_frames))
     idx = np.flatnonzero(ok)
     log_s = np.log(target[idx] / fitted[idx])

@@ -9,6 +9,9 @@ is measured on its own inputs where the chain would mix errors, and on the real 
   palm centre's motion over `MOTION_FRAMES` frames (what a relative-pose label measures).
   Baseline: the raw detector (best detection per frame, no tracking, smoothing or gap
   filling); for the motion also the tracking without the depth smoothing (keypoint sigma 1).
+  With "measured depth": the tracked hand moved to its palm's depth in the source's true depth
+  map (with the actor), as retarget does where a depth backend measures the frames as seen
+  (`retarget.hand_depth`); baseline: the detector's own distance.
 - segment "grabcut": mask IoU seeded by the true keypoints and by MediaPipe's. Baseline: the
   seed region alone (hull, bones and forearm band, without GrabCut).
 - inpaint "temporal" against "opencv" (the baseline): PSNR inside the true mask against the
@@ -29,6 +32,7 @@ import numpy as np
 
 from cv2 import GC_FGD, GC_PR_FGD
 
+from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_at_keypoints, frames_at, scale_to_measured_depth
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH, MediaPipeHands, track_hands
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.models.registry import load_backend
@@ -122,6 +126,13 @@ def test_bench_perception_on_synthetic_ground_truth():
         tot.add("motion_mm", motion_errors_mm(track.keypoints_3d, track.valid, c.keypoints_3d, gv))
         tot.add("motion_mm_plain", motion_errors_mm(plain.keypoints_3d, plain.valid, c.keypoints_3d, gv))
         tot.add("motion_mm_raw", motion_errors_mm(raw_xyz, raw_valid, c.keypoints_3d, gv))
+        # what retarget does where a depth backend measures the frames as seen (retarget.hand_depth):
+        # the hand moved along its rays to its palm's depth in the map, here the source's true depth
+        rate = c.fps / REFERENCE_FPS
+        measured_xyz, _ = scale_to_measured_depth(track.keypoints_3d, track.valid,
+                                                  depth_at_keypoints(c.depth_m, track.keypoints_2d, track.valid),
+                                                  sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
+        tot.add("motion_mm_measured", motion_errors_mm(measured_xyz, track.valid, c.keypoints_3d, gv))
 
         both = track.valid & gv
         e2 = np.linalg.norm(track.keypoints_2d[both] - c.keypoints_2d[both], axis=-1)
@@ -136,6 +147,7 @@ def test_bench_perception_on_synthetic_ground_truth():
         tot.add("px", e2.ravel())
         tot.add("px_vis", e2[vis])
         tot.add("mm", 1000 * e3.ravel())
+        tot.add("mm_measured", 1000 * np.linalg.norm(measured_xyz[both] - c.keypoints_3d[both], axis=-1).ravel())
         tot.add("mm_rel", 1000 * rel.ravel())
         tot.add("side_ok", float(track.hand == hand))
         rb = raw_valid & gv
@@ -188,6 +200,10 @@ def test_bench_perception_on_synthetic_ground_truth():
     print(f"| hands | mediapipe | 2D keypoint error, median, visible keypoints (px) | {tot.median('px_vis'):.1f} | | |")
     print(f"| hands | mediapipe | 3D keypoint error, median, camera frame (mm) | {tot.median('mm'):.0f} | raw detector {tot.median('raw_mm'):.0f} | {tot.median('mm') / tot.median('raw_mm'):.2f}x |")
     print(f"| hands | mediapipe | 3D keypoint error, median, wrist-aligned (mm) | {tot.median('mm_rel'):.0f} | | |")
+    print(f"| hands | mediapipe + measured depth | 3D keypoint error, median, camera frame, the hand at its palm's depth in the true depth map (mm) | "
+          f"{tot.median('mm_measured'):.0f} | the detector's own distance {tot.median('mm'):.0f} | {tot.median('mm_measured') / tot.median('mm'):.2f}x |")
+    print(f"| hands | mediapipe + measured depth | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm_measured'):.0f} | "
+          f"the detector's own distance {tot.median('motion_mm'):.0f} | {tot.median('motion_mm_measured') / tot.median('motion_mm'):.2f}x |")
     print(f"| hands | mediapipe | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm'):.0f} | "
           f"raw detector {tot.median('motion_mm_raw'):.0f}, without depth smoothing {tot.median('motion_mm_plain'):.0f} | "
           f"{tot.median('motion_mm') / tot.median('motion_mm_plain'):.2f}x |")

@@ -12,6 +12,7 @@ from embodiswap.models.hands.lifting import (
     HAND_DEPTH_POINTS,
     backproject,
     depth_at_keypoints,
+    depth_ratio,
     project,
     scale_to_measured_depth,
 )
@@ -94,3 +95,15 @@ def test_a_backprojected_hand_on_a_depth_map_of_its_own_surface_stays_put():
     measured = depth_at_keypoints(depth, uv, np.ones(T, bool))
     out, _ = scale_to_measured_depth(backproject(uv, true[..., 2], K), np.ones(T, bool), measured)
     assert np.abs(out - true).max() < 1e-3
+
+
+def test_depth_ratio_is_the_measured_over_the_fitted_palm_depth_per_frame():
+    true = _hands()
+    valid = np.ones(T, bool)
+    valid[2] = False
+    fitted = true * 2.0
+    measured = (true[..., 2] - 0.008).astype(np.float32)
+    measured[5, :] = np.nan
+    r = depth_ratio(fitted, valid, measured)
+    assert np.isnan(r[2]) and np.isnan(r[5])
+    np.testing.assert_allclose(np.delete(r, [2, 5]), 0.5, rtol=1e-6)

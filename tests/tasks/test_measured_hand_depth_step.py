@@ -41,12 +41,13 @@ def finished(tmp_path_factory) -> tuple[Path, str]:
     return out, entry["clip_id"]
 
 
-def retarget_again(src: Path, cid: str, tmp: Path, name: str, hand_scale: float | None, **retarget) -> Dataset:
+def retarget_again(src: Path, cid: str, tmp: Path, name: str, hand_scale, **retarget) -> Dataset:
     copy = tmp / f"{name}.zarr"
     shutil.copytree(src, copy)
     clip = Dataset.open(copy).clip(cid)
     if hand_scale is not None:  # the hand at the wrong distance, along its rays (the 2D keypoints stay)
-        clip.write_array("hands/keypoints_3d", (clip.read_array("hands/keypoints_3d") * hand_scale).astype(np.float32))
+        scale = np.broadcast_to(np.asarray(hand_scale, np.float64), (clip.info.num_frames,))[:, None, None]
+        clip.write_array("hands/keypoints_3d", (clip.read_array("hands/keypoints_3d") * scale).astype(np.float32))
     base = PipelineSettings()
     settings = PipelineSettings.model_validate({**base.model_dump(), "retarget": {**base.retarget.model_dump(), **retarget}})
     mod = step_module("retarget")
@@ -81,14 +82,32 @@ def test_retarget_puts_a_misplaced_hand_at_the_measured_distance(finished, tmp_p
         T = ds.clip(cid).read_array("retarget/gripper_pose")
         return float(np.median(np.linalg.norm(T[valid, :3, 3] - T_true[valid, :3, 3], axis=1)) * 1000)
 
-    fitted = retarget_again(out, cid, tmp_path, "fitted", 1.6, hand_depth="fitted")
-    measured = retarget_again(out, cid, tmp_path, "measured", 1.6, hand_depth="measured")
+    fitted = retarget_again(out, cid, tmp_path, "fitted", 1.4, hand_depth="fitted")
+    measured = retarget_again(out, cid, tmp_path, "measured", 1.4, hand_depth="measured")
     assert position_error_mm(fitted) > 150
     # 12 mm here: at 160x120 a palm point's pixel can fall on the background beside the hand
     assert position_error_mm(measured) < 20, position_error_mm(measured)
     attrs = measured.clip(cid).attrs
     assert attrs["retarget_hand_depth"] == "measured"
-    assert 0.55 < attrs["retarget_depth_scale_median"] < 0.7  # 1 / 1.6, up to the skin offset
+    assert 0.66 < attrs["retarget_depth_scale_median"] < 0.76  # 1 / 1.4, up to the skin offset
+    assert attrs["retarget_depth_misfit_frames"] == 0  # 1.4x off is a size error, not a misfit
     # the orientation does not change: the hand only moves along its rays
     R_m = measured.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3]
     np.testing.assert_allclose(R_m, T_true[valid, :3, :3], atol=1e-5)
+
+
+def test_a_detection_far_off_its_measured_distance_is_a_misfit_and_gets_no_pose(finished, tmp_path):
+    """A detector whose 2D keypoints span part of the hand fits it far away (twice the distance on
+    frames 4-7 here); the rest of the clip is 20 % off, as a detector's size error is."""
+    out, cid = finished
+    valid = Dataset.open(out).clip(cid).read_array("retarget/valid")
+    scale = np.full(12, 1.2)
+    scale[4:8] = 2.0
+    default = retarget_again(out, cid, tmp_path, "misfit", scale, hand_depth="measured")
+    kept = retarget_again(out, cid, tmp_path, "kept", scale, hand_depth="measured", max_depth_ratio=1.0)
+    got = default.clip(cid).read_array("retarget/valid")
+    np.testing.assert_array_equal(got[4:8], False)
+    np.testing.assert_array_equal(np.delete(got, range(4, 8)), np.delete(valid, range(4, 8)))
+    assert default.clip(cid).attrs["retarget_depth_misfit_frames"] == int(valid[4:8].sum()) > 0
+    np.testing.assert_array_equal(kept.clip(cid).read_array("retarget/valid"), valid)
+    assert kept.clip(cid).attrs["retarget_depth_misfit_frames"] == 0
