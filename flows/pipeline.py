@@ -240,6 +240,7 @@ def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
             "ik_valid_fraction": attrs.get("ik_valid_fraction"),
             "labels_valid_fraction": attrs.get("labels_valid_fraction"),
             "labels_lookahead_frames": attrs.get("labels_lookahead_frames"), "num_frames": attrs.get("num_frames"),
+            "misfit_frames": attrs.get("retarget_depth_misfit_frames"),
             "quality": attrs.get("quality"),
         }
     return {"dataset": str(ds.path), "clips": clips, "clip_states": states, "per_step": per_step}

@@ -393,6 +393,11 @@ def yield_note(clip: dict) -> str:
     hands, ik, labels = clip.get("hand_detection_rate"), clip.get("ik_valid_fraction"), clip.get("labels_valid_fraction")
     if clip.get("state") != "done" or not hands or ik is None:
         return ""
+    misfits, n = clip.get("misfit_frames") or 0, clip.get("num_frames")
+    if misfits and n and ik < 0.5 * hands and misfits >= 0.5 * (hands * n - ik * n):
+        return (f"{misfits} of the {round(hands * n)} frames with a hand got no pose: the detected hand's size disagrees "
+                "with its depth in the depth map by more than retarget.max_depth_ratio (a misfit; "
+                "--set retarget.max_depth_ratio=1 keeps them)")
     if ik < 0.5 * hands:
         return (f"the robot reaches {ik / hands:.0%} of the frames with a hand: the rest are out of its reach "
                 "(ik/reason says why per frame; an arm with a longer reach gets more)")

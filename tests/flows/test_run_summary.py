@@ -30,3 +30,13 @@ def test_a_clip_shorter_than_its_look_ahead_says_why_it_has_no_label():
     assert "12 frames are not more than its look-ahead (15 frames); a longer clip, or --set labels.lookahead_s.place=" in yield_note(c)
     c["num_frames"] = 40
     assert yield_note(c) == ""  # long enough: the labels are missing for another reason (frame by frame in labels/reason)
+
+
+def test_a_clip_whose_hands_were_misfits_says_so_not_that_the_robot_cannot_reach():
+    c = _summary(hand_detection_rate=1.0, ik_valid_fraction=0.0, labels_valid_fraction=0.0, num_frames=36,
+                 misfit_frames=36)["clips"]["c"]
+    note = yield_note(c)
+    assert note.startswith("36 of the 36 frames with a hand got no pose") and "retarget.max_depth_ratio=1" in note
+    assert "reach" not in note
+    c["misfit_frames"] = 2  # a few misfits: the reach is what is missing
+    assert "reaches 0% of the frames with a hand" in yield_note(c)
