@@ -40,12 +40,15 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
     File descriptors belong to the process, so blocks in several threads at once (two clips'
     steps) share one redirection: the first block in redirects, the last one out restores the
     real descriptors, and each block, as it ends, handles what the sinks took since the last
-    block ended (its `keep` decides). Redirecting per block instead let two overlapping blocks
-    restore each other's sink as stdout, and everything printed afterwards was lost.
+    block ended (its `keep` decides), up to where a block that keeps nothing and is still open
+    began: what is printed while such a block is open is dropped, whichever thread printed it.
+    Redirecting per block instead let two overlapping blocks restore each other's sink as
+    stdout, and everything printed afterwards was lost.
     """
     global _quiet
     import tempfile
 
+    token = object()
     with _quiet_lock:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -58,30 +61,51 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
                     os.dup2(sink.fileno(), fd)
             except OSError:  # no real file descriptors (some test runners): just run loudly
                 pass
-            _quiet = {"depth": 0, "saved": saved, "done": {fd: 0 for fd, _, _ in saved}}
+            _quiet = {"depth": 0, "saved": saved, "done": {fd: 0 for fd, _, _ in saved}, "open": {}}
         state = _quiet
         state["depth"] += 1
         start = {fd: os.fstat(sink.fileno()).st_size for fd, _, sink in state["saved"]}
+        state["open"][token] = (keep, start)
     try:
         yield
     finally:
         with _quiet_lock:
             _flush_c_stdio()
+            del state["open"][token]
+            others = list(state["open"].values())
             for fd, copy, sink in state["saved"]:
                 end = os.fstat(sink.fileno()).st_size
                 if capture is not None:
                     capture.append(_read(sink, start[fd], end))
-                raw = os.pread(sink.fileno(), max(0, end - state["done"][fd]), state["done"][fd])
-                if state["depth"] > 1 and keep is not None:
+                done = state["done"][fd]
+                # what was printed while a block that keeps nothing is open (still open) is that
+                # block's to drop: this block handles only what came before the first such block
+                # began. Else the first block out took all of it: a landmarker's block ending inside
+                # PyBullet's kept PyBullet's per-link warnings (not MediaPipe's form)
+                limit = max(done, min([end] + [s[fd] for k, s in others if k is None]))
+                if keep is None:
+                    # before this block began, a block still open that keeps lines decides (whole
+                    # lines); from its start on, everything is dropped, a line's start too:
+                    # PyBullet ends its warnings without a newline ("...:\ntcp"), and that tail,
+                    # left to a block that keeps lines, reached the terminal
+                    mine = min(max(done, start[fd]), limit)
+                    keeper = next((k for k, _ in others if k is not None), None)
+                    raw = os.pread(sink.fileno(), mine - done, done)
+                    raw = raw[:max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1]
+                    if keeper is not None and raw:
+                        kept = "".join(line for line in raw.decode(errors="replace").splitlines(keepends=True) if keeper(line))
+                        if kept:
+                            os.write(copy, kept.encode())
+                    state["done"][fd] = limit
+                    continue
+                raw = os.pread(sink.fileno(), limit - done, done)
+                if others:
                     # another block is still open: a line one of its threads is half-way through
                     # printing ("INFO: " written, the rest not yet) waits for a later block, so
-                    # `keep` sees it whole. A block that keeps nothing drops everything, a line's
-                    # start too: PyBullet ends its warnings without a newline ("...:\ntcp"), and
-                    # that tail, left to a block that keeps lines, reached the terminal
+                    # `keep` sees it whole
                     raw = raw[:max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1]
-                text = raw.decode(errors="replace")
-                state["done"][fd] += len(raw)
-                kept = "".join(line for line in text.splitlines(keepends=True) if keep(line)) if keep else ""
+                state["done"][fd] = done + len(raw)
+                kept = "".join(line for line in raw.decode(errors="replace").splitlines(keepends=True) if keep(line))
                 if kept:
                     os.write(copy, kept.encode())
             state["depth"] -= 1

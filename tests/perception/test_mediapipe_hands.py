@@ -368,3 +368,38 @@ def test_pybullets_warning_without_a_newline_stays_hidden_beside_a_native_block(
     _in_two_threads(landmarker, pybullet)
     out, err = capfd.readouterr()
     assert out == "" and err == "clip c: a message of ours\n"
+
+
+def test_pybullets_warnings_stay_hidden_when_a_native_block_ends_inside_pybullets(capfd, monkeypatch):
+    # the landmarker's block (which keeps every line that is not MediaPipe's) ended while PyBullet's
+    # block in another thread was open and had printed its per-link warnings: the first block out
+    # handled all the bytes and kept PyBullet's lines (8 of them in a seed-5 synthetic run, when a
+    # clip without a hand pose reached ik early). Bytes printed while a block that keeps nothing is
+    # open are that block's to drop; what came before it is still the other block's to keep.
+    import os
+    import threading
+
+    from embodiswap.models.hands.mediapipe import native_logs_hidden
+    from embodiswap.robots._pybullet import quiet_fds
+
+    monkeypatch.delenv("EMBODISWAP_VERBOSE", raising=False)
+    a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
+
+    def landmarker():
+        with native_logs_hidden():
+            os.write(2, b"clip c: before pybullet\n")
+            a_in.set()
+            b_in.wait(10)
+        a_out.set()
+
+    def pybullet():
+        a_in.wait(10)
+        with quiet_fds():
+            os.write(1, b"b3Warning[BulletUrdfImporter.cpp,126]:\nNo inertial data for link, using mass=1\n")
+            b_in.set()
+            a_out.wait(10)
+            os.write(1, b"b3Warning[BulletUrdfImporter.cpp,126]:\ntcp")
+
+    _in_two_threads(landmarker, pybullet)
+    out, err = capfd.readouterr()
+    assert out == "" and err == "clip c: before pybullet\n"
