@@ -76,6 +76,8 @@ def compute(ctx: StepContext) -> dict:
     has_mask, has_depth = clip.has_array("segment/mask"), clip.has_array("depth/metric")
     kp2 = ctx.read("hands/keypoints_2d")
     kp3 = ctx.read("hands/keypoints_3d")
+    if clip.has_array("retarget/hand_scale"):  # the hand where retarget put it (at the measured depth)
+        kp3 = kp3 * ctx.read("retarget/hand_scale")[:, None, None]
     valid = ctx.read("hands/valid")
     T_world_camera = ctx.read("camera/pose")  # the camera step's poses (labels, upstream, needs them)
     gripper = ctx.read("retarget/gripper_pose")

@@ -40,6 +40,7 @@ def compute(ctx: StepContext) -> dict:
     hand = ctx.clip.acting_hand
     s = ctx.settings.retarget
     info: dict = {"retarget_hand_depth": "fitted"}
+    scale = np.ones(len(valid))
     if measures_hand_depth(ctx.settings) and ctx.clip.has_array("depth/hand"):
         rate = ctx.clip.info.fps / REFERENCE_FPS
         measured = ctx.read("depth/hand")
@@ -63,6 +64,8 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("retarget/gripper_pose", res.T_camera_hand.astype(np.float64))
     ctx.write("retarget/aperture", res.aperture_m.astype(np.float32))
     ctx.write("retarget/valid", np.asarray(res.valid, dtype=bool))
+    # how far the hand was moved along its rays, so a viewer draws the keypoints where the gripper is
+    ctx.write("retarget/hand_scale", np.asarray(scale, dtype=np.float32))
     return info
 
 

@@ -91,6 +91,9 @@ def test_retarget_puts_a_misplaced_hand_at_the_measured_distance(finished, tmp_p
     assert attrs["retarget_hand_depth"] == "measured"
     assert 0.66 < attrs["retarget_depth_scale_median"] < 0.76  # 1 / 1.4, up to the skin offset
     assert attrs["retarget_depth_misfit_frames"] == 0  # 1.4x off is a size error, not a misfit
+    # the factor is kept, so the recording draws the keypoints where the gripper is
+    hand_scale = measured.clip(cid).read_array("retarget/hand_scale")
+    assert np.all(np.abs(hand_scale[valid] * 1.4 - 1) < 0.1) and (fitted.clip(cid).read_array("retarget/hand_scale") == 1).all()
     # the orientation does not change: the hand only moves along its rays
     R_m = measured.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3]
     np.testing.assert_allclose(R_m, T_true[valid, :3, :3], atol=1e-5)
