@@ -90,12 +90,8 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
                     # left to a block that keeps lines, reached the terminal
                     mine = min(max(done, start[fd]), limit)
                     keeper = next((k for k, _ in others if k is not None), None)
-                    raw = os.pread(sink.fileno(), mine - done, done)
-                    raw = raw[:max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1]
-                    if keeper is not None and raw:
-                        kept = "".join(line for line in raw.decode(errors="replace").splitlines(keepends=True) if keeper(line))
-                        if kept:
-                            os.write(copy, kept.encode())
+                    if keeper is not None:
+                        _write_back(copy, _whole_lines(os.pread(sink.fileno(), mine - done, done)), keeper)
                     state["done"][fd] = limit
                     continue
                 raw = os.pread(sink.fileno(), limit - done, done)
@@ -103,11 +99,9 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
                     # another block is still open: a line one of its threads is half-way through
                     # printing ("INFO: " written, the rest not yet) waits for a later block, so
                     # `keep` sees it whole
-                    raw = raw[:max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1]
+                    raw = _whole_lines(raw)
                 state["done"][fd] = done + len(raw)
-                kept = "".join(line for line in raw.decode(errors="replace").splitlines(keepends=True) if keep(line))
-                if kept:
-                    os.write(copy, kept.encode())
+                _write_back(copy, raw, keep)
             state["depth"] -= 1
             if state["depth"] == 0:
                 for fd, copy, sink in state["saved"]:
@@ -115,6 +109,18 @@ def quiet_fds(capture: list[str] | None = None, keep: Callable[[str], bool] | No
                     os.close(copy)
                     sink.close()
                 _quiet = None
+
+
+def _whole_lines(raw: bytes) -> bytes:
+    """`raw` up to its last line end (newline or carriage return): a line's unfinished start is cut."""
+    return raw[:max(raw.rfind(b"\n"), raw.rfind(b"\r")) + 1]
+
+
+def _write_back(fd: int, raw: bytes, keep: Callable[[str], bool]) -> None:
+    """Write the lines of `raw` that `keep` keeps to the real descriptor `fd`."""
+    kept = "".join(line for line in raw.decode(errors="replace").splitlines(keepends=True) if keep(line))
+    if kept:
+        os.write(fd, kept.encode())
 
 
 def _read(sink, a: int, b: int) -> str:

@@ -121,7 +121,9 @@ def compute(ctx: StepContext) -> dict:
         if span[1] >= info.num_frames:
             raise ValueError(f"boundaries.json: clip {ctx.clip.id} ends at frame {span[1]} but has frames 0..{info.num_frames - 1}; "
                              f"set its end to at most {info.num_frames - 1} (embodiswap boundaries, or the dashboard's clip page)")
-    rel, valid, reason = compute_labels(T_world_gripper, ctx.read("retarget/valid"), ctx.read("ik/valid"), k, span)
+    hand = np.asarray(ctx.read("retarget/valid"), bool)
+    ik_valid = np.asarray(ctx.read("ik/valid"), bool)
+    rel, valid, reason = compute_labels(T_world_gripper, hand, ik_valid, k, span)
     T_camera_world = np.linalg.inv(T_world_camera)
 
     T = rel.shape[0]
@@ -147,8 +149,6 @@ def compute(ctx: StepContext) -> dict:
     # the frames that can have a label: a hand now and at the look-ahead, inside the clip (and the
     # action's span); only the robot's reach (IK) stands between them and a label
     possible = np.isin(reason, (0, 4, 5))
-    hand = np.asarray(ctx.read("retarget/valid"), bool)
-    ik_valid = np.asarray(ctx.read("ik/valid"), bool)
     return {"labels_possible_frames": int(possible.sum()),
             "labels_valid_of_possible": float(valid[possible].mean()) if possible.any() else None,
             "ik_valid_of_hand_frames": float(ik_valid[hand].mean()) if hand.any() else None,
