@@ -126,51 +126,79 @@ class NumpyChain:
         self._K = np.stack([np.stack([zero, -w[:, 2], w[:, 1]], -1), np.stack([w[:, 2], zero, -w[:, 0]], -1),
                             np.stack([-w[:, 1], w[:, 0], zero], -1)], axis=1)  # (J, 3, 3) cross-product matrices
         self._KK = self._K @ self._K
+        self._wpv = np.stack([self.w, self.p, self.v], axis=-1)  # (J, 3, 3) columns w, p, v
+        # every link of the chain: its pose at q = 0 and how many joints (from the base) move it,
+        # read by moving one joint at a time (a serial chain: the joints before a link move it)
+        self._links: dict[str, tuple[int, np.ndarray]] = {}
+        with torch.no_grad():
+            moved = [chain.forward_kinematics(torch.from_numpy(np.eye(J)[i:i + 1] * 0.5), end_only=False)
+                     for i in range(J)]
+        for name, frame in frames.items():
+            M = frame.get_matrix().numpy()[0].astype(np.float64)
+            k = max((i + 1 for i in range(J) if not np.allclose(moved[i][name].get_matrix().numpy()[0], M, atol=1e-9)),
+                    default=0)
+            self._links[name] = (k, M)
 
-    def _exp(self, i: int, q: np.ndarray) -> np.ndarray:
-        """(N, 4, 4) the motion of joint i by q (N,), in the base frame at q = 0."""
-        N = len(q)
-        E = np.tile(np.eye(4), (N, 1, 1))
-        if self.revolute[i]:
-            K, KK = self._K[i], self._KK[i]
-            s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
-            R = np.eye(3) + s * K + (1.0 - c) * KK  # Rodrigues
-            E[:, :3, :3] = R
-            E[:, :3, 3] = self.p[i] - R @ self.p[i]  # rotation about the axis through p
-        else:
-            E[:, :3, 3] = q[:, None] * self.v[i]
+    def _exps(self, q: np.ndarray) -> np.ndarray:
+        """(N, J, 4, 4) every joint's motion by q (N, J), in the base frame at q = 0, in one
+        vectorised Rodrigues step (a prismatic joint has no axis w, so its rotation is the identity
+        and its translation q v)."""
+        N, J = q.shape
+        E = np.zeros((N, J, 4, 4))
+        E[..., 3, 3] = 1.0
+        s, c = np.sin(q)[..., None, None], np.cos(q)[..., None, None]
+        R = np.eye(3) + s * self._K + (1.0 - c) * self._KK  # (N, J, 3, 3)
+        E[..., :3, :3] = R
+        # a rotation about the axis through p; p and v are zero where they do not apply
+        E[..., :3, 3] = self.p - (R @ self.p[..., None])[..., 0] + q[..., None] * self.v
         return E
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """T_base_tool (N, 4, 4) for joints q (N, J)."""
         q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-        P = np.tile(np.eye(4), (len(q), 1, 1))
-        for i in range(q.shape[1]):
-            P = P @ self._exp(i, q[:, i])
+        E = self._exps(q)
+        P = E[:, 0]
+        for i in range(1, q.shape[1]):
+            P = P @ E[:, i]
         return P @ self.M
+
+    def link_poses(self, q: np.ndarray, links) -> dict[str, np.ndarray]:
+        """Poses (N, 4, 4) in the base frame of the chain's `links` (names) for joints q (N, J), as
+        pytorch-kinematics' `forward_kinematics(q, end_only=False)` gives them, in numpy."""
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        N, J = q.shape
+        E = self._exps(q)
+        prefix = [np.broadcast_to(np.eye(4), (N, 4, 4))]
+        for i in range(max((self._links[n][0] for n in links), default=0)):
+            prefix.append(prefix[-1] @ E[:, i])
+        return {n: prefix[self._links[n][0]] @ self._links[n][1] for n in links}
+
+    @property
+    def link_names(self) -> list[str]:
+        """The chain's links, base to tool."""
+        return list(self._links)
 
     def fk_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tool poses (N, 4, 4) and geometric Jacobians (N, 6, J): rows 0-2 the tool origin's
         linear velocity, rows 3-5 the angular velocity, both in the base frame."""
         q = np.atleast_2d(np.asarray(q, dtype=np.float64))
         N, J = q.shape
-        P = np.tile(np.eye(4), (N, 1, 1))
-        w_now = np.zeros((N, J, 3))
-        p_now = np.zeros((N, J, 3))
-        v_now = np.zeros((N, J, 3))
-        for i in range(J):
-            R, t = P[:, :3, :3], P[:, :3, 3]
-            if self.revolute[i]:
-                w_now[:, i] = R @ self.w[i]
-                p_now[:, i] = R @ self.p[i] + t
-            else:
-                v_now[:, i] = R @ self.v[i]
-            P = P @ self._exp(i, q[:, i])
-        T = P @ self.M
-        Jac = np.zeros((N, 6, J))
-        lin = np.cross(w_now, T[:, None, :3, 3] - p_now)
-        Jac[:, :3] = np.swapaxes(np.where(self.revolute[None, :, None], lin, v_now), 1, 2)
-        Jac[:, 3:] = np.swapaxes(np.where(self.revolute[None, :, None], w_now, 0.0), 1, 2)
+        E = self._exps(q)
+        before = np.empty((N, J, 4, 4))  # the motion of the joints before joint i
+        before[:, 0] = np.eye(4)
+        for i in range(1, J):
+            before[:, i] = before[:, i - 1] @ E[:, i - 1]
+        T = before[:, -1] @ E[:, -1] @ self.M
+        # each joint's axis w, point p and translation axis v (columns) carried by the joints before it
+        wpv = before[..., :3, :3] @ self._wpv  # (N, J, 3, 3)
+        w_now, v_now = wpv[..., 0], wpv[..., 2]  # zero for prismatic, zero for revolute joints
+        r = T[:, None, :3, 3] - wpv[..., 1] - before[..., :3, 3]  # from each axis' point to the tool
+        lin = np.stack([w_now[..., 1] * r[..., 2] - w_now[..., 2] * r[..., 1],
+                        w_now[..., 2] * r[..., 0] - w_now[..., 0] * r[..., 2],
+                        w_now[..., 0] * r[..., 1] - w_now[..., 1] * r[..., 0]], axis=1)  # (N, 3, J): w x r
+        Jac = np.empty((N, 6, J))
+        Jac[:, :3] = lin + np.swapaxes(v_now, 1, 2)
+        Jac[:, 3:] = np.swapaxes(w_now, 1, 2)
         return T, Jac
 
 
@@ -241,8 +269,8 @@ class _Solver:
         self.client = None
 
     def set_q(self, q: np.ndarray) -> None:
-        for idx, v in zip(self.arm, q):
-            self.pb.resetJointState(self.body, idx, float(v), physicsClientId=self.client)
+        # one call for the arm (six resetJointState calls cost as much as the IK call they seed)
+        self.pb.resetJointStatesMultiDof(self.body, self.arm, [[float(v)] for v in q], physicsClientId=self.client)
 
     def tool_pose(self, q: np.ndarray) -> np.ndarray:
         """T_base_tool (4, 4) from PyBullet's forward kinematics."""
@@ -280,17 +308,26 @@ def _solver(robot: Robot) -> _Solver:
     return s
 
 
+LEASH_SLACK_RAD = 0.5
+"""The polish from the last good frame stops once it is this much farther from it than the joint
+step a frame may take (one full damped least-squares step, `refine` caps them at 0.5): it is
+heading for another branch, which the step bound would refuse."""
+
 STALL_ITERATIONS = 5
 STALL_GAIN = 0.05
 """`refine` gives a row up when `STALL_ITERATIONS` steps lowered its error by less than this share."""
 
 
-def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, settings: IKSettings) -> np.ndarray:
+def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, settings: IKSettings,
+           leash: float | None = None) -> np.ndarray:
     """Damped least-squares steps (batched) from q (N, J) towards T_target (N, 4, 4), within limits.
 
     A row stops when it is within 5% of the error bounds, or when `STALL_ITERATIONS` steps
     brought its (bound-scaled) error down by less than `STALL_GAIN` (a target out of reach, or
-    a start held at a joint limit: more steps do not bring it in).
+    a start held at a joint limit: more steps do not bring it in). With `leash` (rad or m), a row
+    also stops once a joint has moved more than that from where the row started: for a polish
+    whose result is only wanted near its start (on the kitchen clip 120 of 125 polishes from
+    the last good frame that met the bounds did so 0.7-3.5 rad away, and were thrown away).
     """
     chain = numpy_chain(robot)
     q = np.array(q, dtype=np.float64, copy=True)
@@ -299,7 +336,10 @@ def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, s
     w = float(settings.orientation_weight)
     active = np.ones(len(q), dtype=bool)
     ref_score = np.full(len(q), np.inf)  # each row's error STALL_ITERATIONS steps ago
+    q_start = q.copy() if leash is not None else None
     for it in range(iterations):
+        if leash is not None and it:
+            active &= np.max(np.abs(q - q_start), axis=1) <= leash
         idx = np.flatnonzero(active)
         if not len(idx):
             break
@@ -560,7 +600,8 @@ def solve_trajectory(
                 e = pose_error(numpy_chain(robot).fk(q)[0], T_target[t])
             if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= step):
                 # a longer polish from the last good frame first: cheap, and it stays on its branch
-                q2 = refine(robot, q_prev[None], T_target[t][None], 2 * settings.refine_iterations, settings)[0]
+                q2 = refine(robot, q_prev[None], T_target[t][None], 2 * settings.refine_iterations, settings,
+                            leash=step + LEASH_SLACK_RAD)[0]
                 e2 = pose_error(numpy_chain(robot).fk(q2)[0], T_target[t])
                 if np.all(e2 <= bound) and np.max(np.abs(q2 - q_prev)) <= step:
                     q, e = q2, e2

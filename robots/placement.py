@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from embodiswap.robots.ik import numpy_chain
 from embodiswap.robots.robot import Robot, load_meshes, visual_hulls
 from embodiswap.robots.spec import PlacementSettings
 
@@ -439,6 +440,9 @@ FOREARM_RADIUS_M = 0.045
 """Radius of the modelled human forearm, from the palm centre towards the shoulder."""
 NEAR_M = 0.03
 """Near plane of the silhouettes, metres in front of the camera (parts are clipped there)."""
+OFF_GRID_CELLS = 2
+"""`robot_masks` skips a part whose projected vertices all lie more than this many cells beyond one
+edge of the grid (it could fill none; the margin covers the polygon fill's rounding)."""
 DEFAULT_HFOV_DEG = 90.0
 """Horizontal field of view assumed when the caller gives no intrinsics (4:3 image)."""
 
@@ -659,49 +663,65 @@ def robot_masks(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_c
     front of the camera (a link passing the camera fills much of the image). The gripper is drawn
     at `aperture_m` ((N,) or one value, metres; None or NaN: the URDF's rest opening). None without meshes.
     """
-    import cv2
-    import torch
-
     if silhouette_model(robot) is None:
         return None
     q = np.atleast_2d(q)
     ap = np.broadcast_to(np.asarray(np.nan if aperture_m is None else aperture_m, dtype=np.float64), (len(q),))
     keys = np.where(np.isfinite(ap), np.round(np.nan_to_num(ap) / APERTURE_STEP_M), -1).astype(int)
-    with torch.no_grad():
-        frames = robot.chain.forward_kinematics(torch.from_numpy(q), end_only=False)
+    chain = numpy_chain(robot)
+    frames = chain.link_poses(q, chain.link_names)
     T_camera_world = np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64))
     T_camera_base = np.broadcast_to(T_camera_world @ T_world_base, (len(q), 4, 4))
     w, h = view.size
     out = np.zeros((len(q), h, w), np.uint8)
-    mats: dict[str, np.ndarray] = {}
-    for key in np.unique(keys):
-        rows = np.flatnonzero(keys == key)
-        model = silhouette_model(robot, aperture_m=None if key < 0 else key * APERTURE_STEP_M)
-        if model is None:
+    models = {}
+    for key in np.unique(keys).tolist():
+        models[key] = silhouette_model(robot, aperture_m=None if key < 0 else key * APERTURE_STEP_M)
+        if models[key] is None:
             return None
-        for anchor, v in zip(model.anchors, model.points):
-            if anchor not in mats:
-                mats[anchor] = T_camera_base @ frames[anchor].get_matrix().numpy()
-            T = mats[anchor][rows]
-            p = v @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]  # (n, m, 3) camera frame
-            near = p[..., 2] < NEAR_M
-            with np.errstate(divide="ignore", invalid="ignore"):  # rows with near points are redone below
-                uv_all = np.round(np.clip(_project(view.K, p), -1e5, 1e5) * 4).astype(np.int32)  # 1/4 cells (shift=2)
-            some, every = near.any(axis=1).tolist(), near.all(axis=1).tolist()
-            for i, k in enumerate(rows.tolist()):
-                if not some[i]:
-                    uv = uv_all[i]
-                elif every[i]:
-                    continue  # behind the camera
-                else:  # clip the convex part at the near plane: its front vertices and
-                    pk = p[i]  # where front-back segments cross it
-                    front, back = pk[~near[i]], pk[near[i]]
-                    t = (NEAR_M - front[:, None, 2]) / (back[None, :, 2] - front[:, None, 2])
-                    cut = front[:, None] + t[..., None] * (back[None] - front[:, None])
-                    pk = np.concatenate([front, cut.reshape(-1, 3)])
-                    uv = np.round(np.clip(_project(view.K, pk), -1e5, 1e5) * 4).astype(np.int32)
-                cv2.fillConvexPoly(out[k], cv2.convexHull(uv), 1, lineType=cv2.LINE_8, shift=2)
+    first = next(iter(models.values()))
+    mats: dict[str, np.ndarray] = {}
+    for j, anchor in enumerate(first.anchors):
+        if anchor not in mats:
+            mats[anchor] = T_camera_base @ frames[anchor]
+        # a part the gripper's opening does not move (the arm's links) is drawn for every frame at once
+        same = all(m.points[j] is first.points[j] or np.array_equal(m.points[j], first.points[j]) for m in models.values())
+        groups = [(first.points[j], np.arange(len(q)))] if same else [
+            (m.points[j], np.flatnonzero(keys == key)) for key, m in models.items()]
+        for v, rows in groups:
+            _fill_part(out, rows, v, mats[anchor][rows], view, w, h)
     return out.astype(bool)
+
+
+def _fill_part(out: np.ndarray, rows: np.ndarray, v: np.ndarray, T: np.ndarray, view: ImageView, w: int, h: int) -> None:
+    """Fill one convex part (vertices v (m, 3) in its anchor link) into masks out[rows] (uint8), the
+    anchor at camera-frame poses T (n, 4, 4): the hull of its projected vertices, clipped at NEAR_M."""
+    import cv2
+
+    p = v @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]  # (n, m, 3) camera frame
+    near = p[..., 2] < NEAR_M
+    with np.errstate(divide="ignore", invalid="ignore"):  # rows with near points are redone below
+        uv_all = np.round(np.clip(_project(view.K, p), -1e5, 1e5) * 4).astype(np.int32)  # 1/4 cells (shift=2)
+    some, every = near.any(axis=1), near.all(axis=1)
+    # a part with every vertex more than OFF_GRID_CELLS outside one side of the grid fills no cell
+    lo, hi = uv_all.min(axis=1), uv_all.max(axis=1)  # (n, 2)
+    m = 4 * OFF_GRID_CELLS
+    off = (hi[:, 0] < -m) | (hi[:, 1] < -m) | (lo[:, 0] > 4 * w + m) | (lo[:, 1] > 4 * h + m)
+    skip = (every | (off & ~some)).tolist()
+    some = some.tolist()
+    for i, k in enumerate(rows.tolist()):
+        if skip[i]:
+            continue  # behind the camera, or off the grid
+        if not some[i]:
+            uv = uv_all[i]
+        else:  # clip the convex part at the near plane: its front vertices and
+            pk = p[i]  # where front-back segments cross it
+            front, back = pk[~near[i]], pk[near[i]]
+            t = (NEAR_M - front[:, None, 2]) / (back[None, :, 2] - front[:, None, 2])
+            cut = front[:, None] + t[..., None] * (back[None] - front[:, None])
+            pk = np.concatenate([front, cut.reshape(-1, 3)])
+            uv = np.round(np.clip(_project(view.K, pk), -1e5, 1e5) * 4).astype(np.int32)
+        cv2.fillConvexPoly(out[k], cv2.convexHull(uv), 1, lineType=cv2.LINE_8, shift=2)
 
 
 def human_arm_masks(T_camera_hand: np.ndarray, hand: str | None, view: ImageView) -> np.ndarray:
@@ -756,7 +776,8 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
                   clearance_m: float, hand: str | None = None, *, view: ImageView | None = None,
                   actor: np.ndarray | None = None, aperture_m: np.ndarray | float | None = None,
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """How unlike a human arm configurations (K, J) look from cameras (K, 4, 4) or one (4, 4).
+    """How unlike a human arm configurations (K, J) look from cameras (K, 4, 4) or one (4, 4), with
+    the base at T_world_base (4, 4) or one per configuration (K, 4, 4).
 
     The arm is the polyline through its joint origins, sampled 8 times per segment. Cost =
     10 x the sum of clearance shortfalls (points nearer the camera than `clearance_m`) + the mean
@@ -772,12 +793,9 @@ def arm_look_cost(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world
     Returns:
         cost (K,) and the smallest distance of the arm to the camera (K,), metres.
     """
-    import torch
-
-    with torch.no_grad():
-        frames = robot.chain.forward_kinematics(torch.from_numpy(np.atleast_2d(q)), end_only=False)
     names = [robot.base_link] + [j.child for j in robot.arm_joints] + [robot.tool_link]
-    pts = np.stack([frames[n].get_matrix().numpy()[:, :3, 3] for n in names], axis=1)  # (K, L, 3) base frame
+    frames = numpy_chain(robot).link_poses(q, names)
+    pts = np.stack([frames[n][:, :3, 3] for n in names], axis=1)  # (K, L, 3) base frame
     w = np.linspace(0.0, 1.0, 8, endpoint=False)[None, None, :, None]
     dense = (pts[:, :-1, None] * (1 - w) + pts[:, 1:, None] * w).reshape(len(pts), -1, 3)
     dense = np.concatenate([dense, pts[:, -1:]], axis=1)
@@ -969,11 +987,11 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     actor = np.broadcast_to(ref.actor[S][None], (B, n) + ref.actor.shape[1:]).reshape((-1,) + ref.actor.shape[1:])
     # the cost without the image term first (cheap); a pair more than IMAGE_TERM_MAX (the image term's
     # range) above the best of those cannot win, and is not drawn
-    cost = np.empty((P, B))
-    for p in range(P):
-        T_wb, _, _, dist = bases[p]
-        look, _ = arm_look_cost(robot, q[p].reshape(-1, J), T_wb, cams, settings.camera_clearance_m, hand)
-        cost[p] = look.reshape(B, n).mean(axis=1) + 10.0 * (1.0 - solved[p].mean(axis=1)) + BASE_OFFSET_WEIGHT * dist
+    # every base's rows in one call (arm_look_cost takes a base pose per row)
+    T_wb_rows = np.repeat(np.stack([b[0] for b in bases]), B * n, axis=0)
+    look, _ = arm_look_cost(robot, q.reshape(-1, J), T_wb_rows, np.tile(cams, (P, 1, 1)), settings.camera_clearance_m, hand)
+    offset = np.array([b[3] for b in bases])
+    cost = look.reshape(P, B, n).mean(axis=2) + 10.0 * (1.0 - solved.mean(axis=2)) + BASE_OFFSET_WEIGHT * offset[:, None]
     drawn = cost <= cost.min() + IMAGE_TERM_MAX
     full = np.where(drawn, cost, np.inf)  # with the image term where drawn
 

@@ -147,6 +147,23 @@ def test_refine_gives_up_on_a_target_out_of_reach(robots):
     assert len(calls) < 60
 
 
+def test_refine_on_a_leash_stops_where_it_leaves_its_start(robots):
+    """With a leash a row stops once a joint has moved more than that from its start (the polish
+    from the last good frame, whose far results the joint-step bound refuses); a row whose
+    solution lies within it is polished to the bounds as without one."""
+    from embodiswap.robots.ik import refine
+
+    robot = robots("ur10_2f85")
+    q0 = robot.sample_joints(2, np.random.default_rng(6), shrink=0.5)
+    targets = robot.fk(q0 + np.array([[0.02] * 6, [1.2] * 6]))  # near, and 1.2 rad away
+    free = refine(robot, q0, targets, 60, robot.spec.ik)
+    held = refine(robot, q0, targets, 60, robot.spec.ik, leash=0.3)
+    assert np.all(pose_error(robot.fk(free), targets) <= BOUND)  # both reachable without a leash
+    np.testing.assert_array_equal(held[0], free[0])
+    assert 0.3 < np.abs(held[1] - q0[1]).max() <= 0.3 + 0.5  # stopped after the step that left it
+    assert np.any(pose_error(robot.fk(held[1:]), targets[1:]) > BOUND)
+
+
 def test_init_solves_and_resume_give_the_full_solve(robots):
     """`init_solves` keeps a q_init that meets the bounds on the first frame (no batched solve; one
     that does not is solved as before), and `resume` from a quick trajectory gives the same frames

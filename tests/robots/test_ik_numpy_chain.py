@@ -22,6 +22,13 @@ def test_numpy_chain_matches_pytorch_kinematics(robots, name):
     np.testing.assert_allclose(chain.fk(q), T_pk, atol=1e-12)
     np.testing.assert_allclose(T, T_pk, atol=1e-12)
     np.testing.assert_allclose(J, J_pk, atol=1e-12)
+    # every link of the chain, as placement's silhouettes and look cost read them
+    with torch.no_grad():
+        frames = robot.chain.forward_kinematics(torch.from_numpy(q), end_only=False)
+    assert set(chain.link_names) == set(frames)
+    poses = chain.link_poses(q, chain.link_names)
+    for name in chain.link_names:
+        np.testing.assert_allclose(poses[name], frames[name].get_matrix().numpy(), atol=1e-12, err_msg=name)
 
 
 def test_numpy_chain_is_faster_per_call(robots):

@@ -81,6 +81,34 @@ def test_silhouette_is_where_the_robot_is(robots):
     assert inside.mean() > 0.5
 
 
+def test_parts_off_the_grid_are_skipped_without_changing_a_cell(robots, monkeypatch):
+    """robot_masks skips a part whose vertices all lie beyond one edge of the grid and draws the
+    arm's parts for every frame at once: the masks are those of drawing every part of every frame,
+    for random arms seen from random cameras (some looking away, some at the arm from inside its
+    reach) with the gripper at many openings."""
+    robot = robots("ur10_2f85")
+    rng = np.random.default_rng(3)
+    q = robot.sample_joints(60, rng)
+    cams = []
+    for _ in range(len(q)):
+        c = rng.normal(size=3)
+        c *= rng.uniform(0.2, 2.0) / np.linalg.norm(c)
+        z = -c / np.linalg.norm(c) + rng.normal(scale=0.5, size=3)
+        z /= np.linalg.norm(z)
+        x = np.cross([0.0, 0.0, 1.0], z)
+        x /= np.linalg.norm(x)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = np.stack([x, np.cross(z, x), z], axis=1), c
+        cams.append(T)
+    view = pl.image_view(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), (640, 480))
+    aperture = rng.uniform(0.0, 0.085, len(q))
+    fast = pl.robot_masks(robot, q, np.eye(4), np.array(cams), view, aperture)
+    monkeypatch.setattr(pl, "OFF_GRID_CELLS", 10**9)  # nothing is off the grid by that much
+    every = np.stack([pl.robot_masks(robot, q[i:i + 1], np.eye(4), cams[i], view, aperture[i])[0] for i in range(len(q))])
+    assert 10 < fast.any(axis=(1, 2)).sum() < len(q)  # some frames see the arm, some do not
+    np.testing.assert_array_equal(fast, every)
+
+
 def test_human_arm_model_runs_from_the_hand_towards_the_shoulder():
     K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
     view = pl.image_view(K, (640, 480))
