@@ -75,3 +75,75 @@ def test_bench_composite_720p():
     copy = _best_of(lambda: scene.copy(), repeats=5)
     print(f"\n[robots] composite 1280x720: {hard * 1000:.1f} ms hard edges, {soft * 1000:.1f} ms feathered (3 px); "
           f"{hard / copy:.1f}x / {soft / copy:.1f}x a frame copy")
+
+
+def _step_seconds(path, clip_id, step, settings) -> float:
+    """One run of a pipeline step on a clip (its marker cleared first), seconds."""
+    from embodiswap.storage.dataset import Dataset
+    from embodiswap.tasks.base import StepJob, run_step
+    from embodiswap.tasks.dag import step_module
+
+    Dataset.open(path).clip(clip_id).clear_step(step)
+    mod = step_module(step)
+    job = StepJob(dataset=str(path), clip_id=clip_id, step=step, key=f"bench-{time.time_ns()}",
+                  settings=settings.model_dump(mode="json"), source={"kind": "dataset"})
+    t0 = time.perf_counter()
+    run_step(job, mod.compute, mod.OUTPUTS)
+    return time.perf_counter() - t0
+
+
+def test_bench_ik_step_against_render(tmp_path):
+    """The ik step (base placement, start configuration, the base screen on the image, the
+    trajectory) against the render step on the same clips, in this process, the robot and its
+    models loaded first and each step timed twice (best of), alternating: issue 11 wants IK no
+    slower than rendering. Synthetic clips of the five actions (36 frames, 640x480, seed 5),
+    annotation backends up to retarget, so the placement scores the true actor mask; with
+    EMBODISWAP_BENCH_IK_DATASET (a dataset whose clips have their retarget step done, e.g. the
+    kitchen clip run with the real-video backends) its clips instead."""
+    import os
+
+    from embodiswap.robots.ik import _solver
+    from embodiswap.robots.placement import silhouette_model, workspace
+    from embodiswap.storage.dataset import Dataset
+    from embodiswap.tasks.base import StepJob, run_step
+    from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
+    from embodiswap.tasks.robot_io import robot_for
+    from embodiswap.tasks.settings import PipelineSettings
+
+    given = os.environ.get("EMBODISWAP_BENCH_IK_DATASET")
+    if given:
+        path = tmp_path / "given.zarr"
+        import shutil
+
+        shutil.copytree(given, path)  # the steps are rerun on a copy
+        settings = PipelineSettings.model_validate(dict(Dataset.open(path).attrs)["pipeline"])
+        note = f"clips of {given}"
+    else:
+        from embodiswap.storage.sources.synthetic import SynthSettings, write_clips
+
+        path = tmp_path / "syn.zarr"
+        synth = SynthSettings(actions=["open", "close", "pour", "cut", "place"], clips=1, frames=36, size="640x480", seed=5)
+        write_clips(Dataset.create(path), synth, progress=False)
+        settings = PipelineSettings()
+        ds = Dataset.open(path)
+        dump = settings.model_dump(mode="json")
+        for cid in ds.clip_ids():
+            keys = clip_keys(ds.clip(cid).attrs["content_hash"], settings)
+            for step in STEP_NAMES[:STEP_NAMES.index("render") + 1]:
+                mod = step_module(step)
+                run_step(StepJob(dataset=str(path), clip_id=cid, step=step, key=keys[step], settings=dump,
+                                 source={"kind": "dataset"}), mod.compute, mod.OUTPUTS)
+        note = "synthetic clips (5 actions, 36 frames, 640x480, seed 5; annotation backends)"
+    robot = robot_for(settings.robot)
+    workspace(robot), silhouette_model(robot), _solver(robot)  # the one-time loads, not the steps' work
+    total = {"ik": 0.0, "render": 0.0}
+    for cid in Dataset.open(path).clip_ids():
+        best = {"ik": np.inf, "render": np.inf}
+        for _ in range(2):
+            for step in ("ik", "render"):
+                best[step] = min(best[step], _step_seconds(path, cid, step, settings))
+        for step in total:
+            total[step] += best[step]
+        print(f"\n[robots] {cid}: ik {best['ik']:.2f} s, render {best['render']:.2f} s ({best['ik'] / best['render']:.2f}x)")
+    print(f"\n[robots] ik step against render step, {note}: {total['ik']:.1f} s against {total['render']:.1f} s "
+          f"({total['ik'] / total['render']:.2f}x; goal at most 1.00)")
