@@ -9,7 +9,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.chunking import local, plan_for, windows
 
 STEP = "inpaint"
-VERSION = "1"
+VERSION = "2"
 UPSTREAM = ("ingest", "segment")
 OUTPUTS = "inpaint"
 
