@@ -18,9 +18,37 @@ def settings_of(settings) -> dict:
     return settings.inpaint.model_dump()
 
 
+ESTIMATED_MASK_GROWTH = 0.0125
+"""An estimated actor mask (any segment backend but the source's annotations) is grown by this
+share of the frame width before it is filled (8 px at 640), where the backend takes `dilate_px`
+and the run did not set it: the hand's soft, motion-blurred edge and its fingertips on a held
+object, which an estimated mask misses, scale with the image. Measured on the real clips (inpaint
+and what follows rerun, MediaPipe on the valid composites, `quality.hands_left`): 3 px (the
+backends' own default, kept for exact masks) / 8 / 12 px left a hand on 10 / 4 / 0 % of the
+kitchen clip's frames, 48 / 28 / 28 % of the spray clip's (16 px: 44 %), 0 % of the GIF's at 3
+and 8 (at this default, 8 / 6 / 5 px for their widths: 4, 28 and 0 %); a wider growth erases more of the held object's rim (the kitchen plate's). On exact masks
+growth only costs: temporal inpainting's PSNR inside the true mask (`make bench`) 23.01 dB at
+3 px, 21.65 at 8."""
+
+
+def backend_options(settings, width: int) -> dict:
+    """The inpaint backend's options for a clip `width` pixels wide: the run's, with `dilate_px`
+    from ESTIMATED_MASK_GROWTH for an estimated mask where the backend takes it and it is not set."""
+    import inspect
+
+    from embodiswap.models.registry import backend_class
+
+    options = dict(settings.inpaint.options)
+    if settings.segment.name == "annotations" or "dilate_px" in options:
+        return options
+    if "dilate_px" not in inspect.signature(backend_class("inpaint", settings.inpaint.name)).parameters:
+        return options
+    return {**options, "dilate_px": max(1, round(ESTIMATED_MASK_GROWTH * width))}
+
+
 def compute(ctx: StepContext) -> None:
     name = ctx.settings.inpaint.name
-    backend = load_backend("inpaint", name, **ctx.settings.inpaint.options)
+    backend = load_backend("inpaint", name, **backend_options(ctx.settings, ctx.clip.info.size[0]))
     plan = plan_for("inpaint", name, backend)
     T = ctx.num_frames
     W, H = ctx.clip.info.size

@@ -25,15 +25,6 @@ from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.threads import resolve_workers, thread_map
 
 
-DILATE_SHARE = 0.0125
-"""The default growth of the actor mask before filling, a share of the frame width (8 px at 640):
-the hand's soft, motion-blurred edge and its fingertips on a held object, which the mask misses,
-scale with the image. Measured on the real clips (inpaint and what follows rerun, MediaPipe on the
-valid composites, `quality.hands_left`): 3 px (the default before) / 8 / 12 px left a hand on 10 /
-4 / 0 % of the kitchen clip's frames, 48 / 28 / 28 % of the spray clip's (16 px: 44 %), 0 % of the
-GIF's at 3 and 8; a wider growth erases more of the held object's rim (the kitchen plate's)."""
-
-
 @dataclass
 class _Features:
     keypoints: np.ndarray  # (N, 2) pixels
@@ -44,8 +35,8 @@ class TemporalInpaint:
     """Fill masked pixels from homography-aligned frames of the clip, OpenCV where none shows them.
 
     Args:
-        dilate_px: grow the mask by this many pixels (the actor's soft edge and shadow go too);
-            default (None) `DILATE_SHARE` of the frame width, 8 px at 640.
+        dilate_px: grow the mask by this many pixels (the actor's soft edge and shadow go too;
+            the inpaint step sets it from the frame width for an estimated mask).
         max_sources: at most this many other frames fill pixels of one frame.
         max_tries: at most this many other frames are aligned per frame.
         votes: a pixel seen by at least this many frames takes their median (a prop that moved
@@ -67,7 +58,7 @@ class TemporalInpaint:
 
     def __init__(
         self,
-        dilate_px: int | None = None,
+        dilate_px: int = 3,
         max_sources: int = 8,
         max_tries: int = 16,
         votes: int = 3,
@@ -99,10 +90,9 @@ class TemporalInpaint:
 
     def _holes(self, mask: np.ndarray) -> np.ndarray:
         masks = np.asarray(mask, dtype=bool)
-        px = self.dilate_px if self.dilate_px is not None else max(1, round(DILATE_SHARE * masks.shape[-1]))
-        if px <= 0:
+        if self.dilate_px <= 0:
             return masks
-        kernel = np.ones((2 * px + 1,) * 2, np.uint8)
+        kernel = np.ones((2 * self.dilate_px + 1,) * 2, np.uint8)
         return np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in masks])
 
     def _features(self, rgb: np.ndarray, hole: np.ndarray, orb: cv2.ORB) -> _Features:

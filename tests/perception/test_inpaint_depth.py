@@ -39,19 +39,6 @@ def test_falls_back_to_opencv_where_no_frame_shows_the_pixel(blob):
     assert np.abs(out[3][inside].astype(int) - clip.rgb[3][inside]).mean() > 20
 
 
-@pytest.mark.parametrize("width, dilate_px, side", [(640, None, 17), (1280, None, 33), (640, 3, 7), (640, 0, 1)])
-def test_the_mask_grows_by_a_share_of_the_frame_width(width, dilate_px, side):
-    """By default the hole is the actor mask grown by 1.25 % of the frame width (8 px at 640: the
-    soft edge and the fingertips scale with the image); a given dilate_px is taken as it is."""
-    from embodiswap.models.inpainting.temporal import TemporalInpaint
-
-    mask = np.zeros((1, width * 3 // 4, width), bool)
-    mask[0, 100, 200] = True
-    hole = TemporalInpaint(dilate_px=dilate_px)._holes(mask)[0]
-    ys, xs = np.nonzero(hole)
-    assert hole.sum() == side * side and np.ptp(ys) + 1 == side and np.ptp(xs) + 1 == side
-
-
 def test_empty_mask_returns_the_frames():
     rgb = np.random.default_rng(0).integers(0, 255, (3, 32, 48, 3), dtype=np.uint8)
     clip = ClipFrames("c", rgb, np.eye(3), 30.0)
