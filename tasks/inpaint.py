@@ -26,9 +26,9 @@ object, which an estimated mask misses, scale with the image. Measured on the re
 and what follows rerun, MediaPipe on the valid composites, `quality.hands_left`): 3 px (the
 backends' own default, kept for exact masks) / 8 / 12 px left a hand on 10 / 4 / 0 % of the
 kitchen clip's frames, 48 / 28 / 28 % of the spray clip's (16 px: 44 %), 0 % of the GIF's at 3
-and 8 (at this default, 8 / 6 / 5 px for their widths: 4, 28 and 0 %); a wider growth erases more of the held object's rim (the kitchen plate's). On exact masks
-growth only costs: temporal inpainting's PSNR inside the true mask (`make bench`) 23.01 dB at
-3 px, 21.65 at 8."""
+and 8; at this default (8 / 6 / 5 px for their widths) 4, 28 and 0 %. A wider growth erases more
+of the held object's rim (the kitchen plate's). On exact masks growth only costs: temporal
+inpainting's PSNR inside the true mask (`make bench`) is 23.01 dB at 3 px, 21.65 at 8."""
 
 
 def backend_options(settings, width: int) -> dict:
