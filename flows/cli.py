@@ -52,7 +52,16 @@ def main(argv: list[str] | None = None) -> int:
     cmd_parser = argparse.ArgumentParser(prog=f"embodiswap {name}", description=commands[name][1])
     module.add_arguments(cmd_parser)
     args = cmd_parser.parse_args(argv[1:])
-    return int(module.run(args) or 0)
+    try:
+        return int(module.run(args) or 0)
+    except RuntimeError as exc:  # any command that runs a flow starts the embedded Prefect server
+        from embodiswap.flows.prefect_env import server_start_message
+
+        message = server_start_message(exc)
+        if message is None or getattr(args, "verbose", False):
+            raise
+        print(f"embodiswap {name}: {message}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -140,8 +140,29 @@ def shared_api_for_workers(runner: str, startup_timeout_s: int = 120) -> Iterato
         os.environ.pop("PREFECT_API_URL", None)
 
 
+EMBEDDED_SERVER_STARTUP_S = 180
+"""How long a run waits for its embedded Prefect server to start (Prefect's own default is 20 s).
+Measured here: 53 s for the first start on a fresh database (its migrations), 15-20 s for later
+starts with a busy machine, when two kitchen runs in a row failed at Prefect's 20 s."""
+
+SERVER_START_FAILED = "Timed out while attempting to connect to ephemeral Prefect API server"
+"""The start of Prefect's message when the embedded server did not come up in time."""
+
+
+def server_start_message(exc: BaseException) -> str | None:
+    """Our words for an embedded Prefect server that did not start, else None."""
+    if not (isinstance(exc, RuntimeError) and SERVER_START_FAILED in str(exc)):
+        return None
+    timeout = os.environ.get("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "20")
+    return (f"the embedded Prefect server did not start within {timeout} s (a busy machine, or a first start "
+            "that creates its database)\n  fix: run the same command again (finished steps are kept), set "
+            "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS higher, or start one with `prefect server start` "
+            "and set PREFECT_API_URL to it")
+
+
 def quiet_prefect(log_file: Path | None, verbose: bool = False) -> None:
     """Call before importing prefect: silence analytics and route Prefect's logs to a file."""
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", str(EMBEDDED_SERVER_STARTUP_S))
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     os.environ.setdefault("DO_NOT_TRACK", "1")
     # native libraries' own loggers (MediaPipe's glog/absl, TensorFlow Lite)
