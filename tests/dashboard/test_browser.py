@@ -208,7 +208,9 @@ def test_dashboard_in_a_browser(tmp_path, prefect_server, start_dashboard, brows
     while not rrd_fetched and time.time() < deadline:
         page.wait_for_timeout(500)
     assert any(r.endswith(f"/files/first/{clip_id}.rrd") for r in rrd_fetched), rrd_fetched
-    assert _wait_drawn(page, "#viewer", 90), "the Rerun viewer drew nothing in 90 s"
+    # software WebGL beside a busy machine: the viewer drew nothing in 90 s on a run beside a
+    # pipeline run and beside the test suite (2026-12-24), and drew at once on an idle machine
+    assert _wait_drawn(page, "#viewer", 240), "the Rerun viewer drew nothing in 240 s"
     _shot(page, tmp_path, "7-clip-viewer", full_page=False)
     phase("viewer drawn")
 
