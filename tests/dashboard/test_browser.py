@@ -43,9 +43,18 @@ def browser(tmp_path):
 
 
 def _shot(page, tmp_path: Path, name: str, full_page: bool = True) -> None:
+    """Save a picture of the page for people to look at (no check rests on it): a page kept busy
+    by the software-WebGL viewer on a loaded machine may not give one in time, and is skipped
+    (a screenshot timed out at 30 s in the test suite on 2026-12-24)."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     path = tmp_path / "shots" / f"{name}.png"
     path.parent.mkdir(exist_ok=True)
-    page.screenshot(path=str(path), full_page=full_page)
+    try:
+        page.screenshot(path=str(path), full_page=full_page, timeout=90_000)
+    except PlaywrightTimeout:
+        print(f"screenshot {name}: the page gave none in 90 s (busy); skipped")
+        return
     SHOTS.mkdir(exist_ok=True)
     shutil.copy(path, SHOTS / path.name)
 
