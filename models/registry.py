@@ -120,6 +120,14 @@ def backend_class(stage: str, name: str) -> type:
     return registry(stage).resolve(name)[0]
 
 
+def backend_parameters(stage: str, name: str) -> Mapping[str, Any]:
+    """The constructor parameters (`inspect.Parameter` by name) of the class registered for
+    `stage`/`name`: the options it takes."""
+    import inspect
+
+    return inspect.signature(backend_class(stage, name)).parameters
+
+
 def check_backend_options(stage: str, name: str, options: Mapping[str, Any]) -> None:
     """Refuse options of `stage`/`name` that its class could not take, before any step runs.
 
@@ -131,11 +139,10 @@ def check_backend_options(stage: str, name: str, options: Mapping[str, Any]) -> 
     Raises:
         ValueError: naming the backend and the option, and listing its options where one is unknown.
     """
-    import inspect
     import typing
 
     cls, fixed = registry(stage).resolve(name)
-    params = inspect.signature(cls).parameters
+    params = backend_parameters(stage, name)
     if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         unknown = sorted(set(options) - set(params))
         if unknown:

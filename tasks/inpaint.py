@@ -34,14 +34,12 @@ inpainting's PSNR inside the true mask (`make bench`) is 23.01 dB at 3 px, 21.65
 def backend_options(settings, width: int) -> dict:
     """The inpaint backend's options for a clip `width` pixels wide: the run's, with `dilate_px`
     from ESTIMATED_MASK_GROWTH for an estimated mask where the backend takes it and it is not set."""
-    import inspect
-
-    from embodiswap.models.registry import backend_class
+    from embodiswap.models.registry import backend_parameters
 
     options = dict(settings.inpaint.options)
     if settings.segment.name == "annotations" or "dilate_px" in options:
         return options
-    if "dilate_px" not in inspect.signature(backend_class("inpaint", settings.inpaint.name)).parameters:
+    if "dilate_px" not in backend_parameters("inpaint", settings.inpaint.name):
         return options
     return {**options, "dilate_px": max(1, round(ESTIMATED_MASK_GROWTH * width))}
 
