@@ -16,28 +16,15 @@ import shutil
 import time
 
 import pytest
+from step_loop import run_steps
 
 from embodiswap.storage.dataset import Dataset
-from embodiswap.tasks.base import StepJob, run_step
-from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
+from embodiswap.tasks.dag import STEP_NAMES
 from embodiswap.tasks.settings import PipelineSettings
 
 CLIPS = int(os.environ.get("EMBODISWAP_BENCH_CLIPS", 8))
 FRAMES = int(os.environ.get("EMBODISWAP_BENCH_FRAMES", 60))
 SIZE = os.environ.get("EMBODISWAP_BENCH_SIZE", "640x480")
-
-
-def _plain_loop(path, settings: PipelineSettings) -> float:
-    ds = Dataset.open(path)
-    dump = settings.model_dump(mode="json")
-    t0 = time.perf_counter()
-    for cid in ds.clip_ids():
-        keys = clip_keys(ds.clip(cid).attrs["content_hash"], settings)
-        for step in STEP_NAMES:
-            mod = step_module(step)
-            job = StepJob(dataset=str(path), clip_id=cid, step=step, key=keys[step], settings=dump, source={"kind": "dataset"})
-            run_step(job, mod.compute, mod.OUTPUTS)
-    return time.perf_counter() - t0
 
 
 def test_bench_flow(prefect_server, tmp_path):
@@ -68,8 +55,8 @@ def test_bench_flow(prefect_server, tmp_path):
     wds = Dataset.open(warm)
     for cid in wds.clip_ids()[1:]:
         wds.delete_clip(cid)
-    _plain_loop(warm, settings)
-    t_loop = _plain_loop(loop_path, settings)
+    run_steps(warm, settings)
+    t_loop = run_steps(loop_path, settings)
     entries = [{"clip_id": c, "source": {"kind": "dataset"}, "attrs": None} for c in Dataset.open(flow_path).clip_ids()]
     flow = dataset_flow.with_options(task_runner=task_runner("threads", 1))
     dump = settings.model_dump(mode="json")

@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 import torch
+from step_loop import run_steps
 
 from embodiswap.robots.camera import PinholeCamera, look_at
 from embodiswap.robots.composite import composite
@@ -105,8 +106,6 @@ def test_bench_ik_step_against_render(tmp_path):
     from embodiswap.robots.ik import _solver
     from embodiswap.robots.placement import silhouette_model, workspace
     from embodiswap.storage.dataset import Dataset
-    from embodiswap.tasks.base import StepJob, run_step
-    from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
     from embodiswap.tasks.robot_io import robot_for
     from embodiswap.tasks.settings import PipelineSettings
 
@@ -125,14 +124,7 @@ def test_bench_ik_step_against_render(tmp_path):
         synth = SynthSettings(actions=["open", "close", "pour", "cut", "place"], clips=1, frames=36, size="640x480", seed=5)
         write_clips(Dataset.create(path), synth, progress=False)
         settings = PipelineSettings()
-        ds = Dataset.open(path)
-        dump = settings.model_dump(mode="json")
-        for cid in ds.clip_ids():
-            keys = clip_keys(ds.clip(cid).attrs["content_hash"], settings)
-            for step in STEP_NAMES[:STEP_NAMES.index("render") + 1]:
-                mod = step_module(step)
-                run_step(StepJob(dataset=str(path), clip_id=cid, step=step, key=keys[step], settings=dump,
-                                 source={"kind": "dataset"}), mod.compute, mod.OUTPUTS)
+        run_steps(path, settings, last="render")
         note = "synthetic clips (5 actions, 36 frames, 640x480, seed 5; annotation backends)"
     robot = robot_for(settings.robot)
     workspace(robot), silhouette_model(robot), _solver(robot)  # the one-time loads, not the steps' work
