@@ -391,6 +391,9 @@ def stored_request(out: str, given: dict) -> dict | None:
 def yield_note(clip: dict) -> str:
     """Why a done clip has few robot frames or no label, where the numbers tell (else "")."""
     hands, ik, labels = clip.get("hand_detection_rate"), clip.get("ik_valid_fraction"), clip.get("labels_valid_fraction")
+    if clip.get("state") == "done" and hands == 0:
+        return ("no hand found in any frame: nothing for the robot to replace (a hand only partly in view, or "
+                "too small for the detector: a larger --size helps a small one)")
     if clip.get("state") != "done" or not hands or ik is None:
         return ""
     misfits, n = clip.get("misfit_frames") or 0, clip.get("num_frames")

@@ -20,8 +20,14 @@ def test_a_clip_whose_robot_reaches_few_hand_frames_says_so(capsys):
 
 def test_a_clip_the_robot_follows_has_no_note():
     assert yield_note(_summary(hand_detection_rate=0.8, ik_valid_fraction=0.79)["clips"]["c"]) == ""
-    assert yield_note(_summary(hand_detection_rate=0.0, ik_valid_fraction=0.0)["clips"]["c"]) == ""  # no hand: nothing to reach
     assert yield_note(_summary(state="failed", hand_detection_rate=0.5, ik_valid_fraction=0.0)["clips"]["c"]) == ""
+
+
+def test_a_done_clip_with_no_hand_says_so():
+    # e.g. ../shared/data/images/epic_P28_101: fingertips at the bottom of two of its 8 frames, all steps done
+    note = yield_note(_summary(hand_detection_rate=0.0, ik_valid_fraction=0.0, labels_valid_fraction=0.0)["clips"]["c"])
+    assert note.startswith("no hand found in any frame") and "--size" in note
+    assert yield_note(_summary(state="failed", hand_detection_rate=0.0, ik_valid_fraction=0.0)["clips"]["c"]) == ""
 
 
 def test_a_clip_shorter_than_its_look_ahead_says_why_it_has_no_label():
