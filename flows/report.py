@@ -17,11 +17,28 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
+def _tile(clip, t: int, tile_width: int, source_text: str, composite_text: str,
+          boxes: list | None = None) -> np.ndarray:
+    """Frame t's source above its composite (black before there is one), `tile_width` wide; `boxes`
+    ([x0, y0, x1, y1] in the frame's pixels) drawn in red on the composite."""
+    src = clip.read_array("source/rgb", frames=slice(t, t + 1))[0]  # one frame at a time
+    comp = clip.read_array("composite/rgb", frames=slice(t, t + 1))[0] if clip.has_array("composite/rgb") else np.zeros_like(src)
+    h = int(round(src.shape[0] * tile_width / src.shape[1]))
+    comp = cv2.resize(comp, (tile_width, h), interpolation=cv2.INTER_AREA)
+    k = tile_width / src.shape[1]
+    for x0, y0, x1, y1 in boxes or []:
+        cv2.rectangle(comp, (int(x0 * k) - 2, int(y0 * k) - 2), (int(round(x1 * k)) + 2, int(round(y1 * k)) + 2), (255, 0, 0), 1)
+    return np.concatenate([_label(cv2.resize(src, (tile_width, h), interpolation=cv2.INTER_AREA), source_text),
+                           _label(comp, composite_text)], axis=0)
+
+
 def contact_sheet(dataset: str | Path, out_png: str | Path, *, frames_per_clip: int = 4, tile_width: int = 240,
                   note: str = "") -> Path:
     """One row per clip: `frames_per_clip` evenly spaced frames, each the source above its composite.
 
-    Clips without a composite yet show their source only. Returns the PNG path.
+    Clips without a composite yet show their source only. A clip whose quality step found hands
+    left in its composites (`quality.hands_left_boxes`) gets a second row of up to `frames_per_clip`
+    of those frames, a red box round each hand the detector found. Returns the PNG path.
     """
     ds = Dataset.open(dataset, mode="r")
     rows = []
@@ -30,19 +47,16 @@ def contact_sheet(dataset: str | Path, out_png: str | Path, *, frames_per_clip: 
         if not clip.has_array("source/rgb"):
             continue
         T = clip.info.num_frames
-        idx = np.linspace(0, T - 1, min(frames_per_clip, T)).round().astype(int)
         valid_frames = clip.read_array("composite/valid") if clip.has_array("composite/valid") else np.zeros(T, bool)
-        tiles = []
-        for t in idx:  # one frame of each array at a time: a tile never needs the clip's images
-            src = clip.read_array("source/rgb", frames=slice(t, t + 1))[0]
-            comp = clip.read_array("composite/rgb", frames=slice(t, t + 1))[0] if clip.has_array("composite/rgb") else np.zeros_like(src)
-            valid = bool(valid_frames[t])
-            h = int(round(src.shape[0] * tile_width / src.shape[1]))
-            a = _label(cv2.resize(src, (tile_width, h), interpolation=cv2.INTER_AREA), f"{cid} t={t}")
-            b = _label(cv2.resize(comp, (tile_width, h), interpolation=cv2.INTER_AREA), "composite" + ("" if valid else " (invalid)"))
-            tiles.append(np.concatenate([a, b], axis=0))
-        row = np.concatenate(tiles, axis=1)
-        rows.append(row)
+        idx = np.linspace(0, T - 1, min(frames_per_clip, T)).round().astype(int)
+        rows.append(np.concatenate([_tile(clip, int(t), tile_width, f"{cid} t={t}",
+                                          "composite" + ("" if valid_frames[t] else " (invalid)")) for t in idx], axis=1))
+        boxes = (clip.attrs.get("quality") or {}).get("hands_left_boxes") or []
+        left = sorted({int(b[0]) for b in boxes if 0 <= int(b[0]) < T})
+        if left and clip.has_array("composite/rgb"):
+            pick = [left[i] for i in np.unique(np.linspace(0, len(left) - 1, min(frames_per_clip, len(left))).round().astype(int))]
+            rows.append(np.concatenate([_tile(clip, t, tile_width, f"{cid} t={t}", "hand left (quality)",
+                                              [b[1:] for b in boxes if int(b[0]) == t]) for t in pick], axis=1))
     if not rows:
         raise ValueError(f"{dataset} has no clips with frames to show")
     width = max(r.shape[1] for r in rows)

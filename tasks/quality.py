@@ -26,7 +26,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "quality"
-VERSION = "3"
+VERSION = "4"  # 4: hands_left_boxes, where each hand left was found (the contact sheet draws them)
 UPSTREAM = ("blend", "labels", "camera", "segment")
 OUTPUTS = ""
 IOU_FRAMES = 6  # render-at-true-pose costs an IK solve and a render per frame: a sample is enough
@@ -48,8 +48,9 @@ def looks_for_hands_left(settings) -> bool:
     return mode == "on" or (mode == "auto" and settings.hands.name == "mediapipe")
 
 
-def hands_left_frames(detections: list, actor_place: np.ndarray, robot: np.ndarray) -> list[bool]:
-    """Per frame, whether a detected hand is left where the actor was (see the module docstring).
+def left_hand_boxes(detections: list, actor_place: np.ndarray, robot: np.ndarray) -> list[list[list[int]]]:
+    """Per frame, the boxes [x0, y0, x1, y1] (pixels, the keypoints' extent) of the detected hands
+    left where the actor was (see the module docstring); [] where none is.
 
     Args:
         detections: per frame, the detector's hands (each with `uv` (21, 2) pixels).
@@ -58,18 +59,24 @@ def hands_left_frames(detections: list, actor_place: np.ndarray, robot: np.ndarr
     out = []
     for dets, place, rob in zip(detections, actor_place, robot):
         H, W = place.shape
-        left = False
+        boxes = []
         for d in dets:
             u = np.clip(np.round(d.uv).astype(int), 0, [W - 1, H - 1])
             if place[u[:, 1], u[:, 0]].mean() >= 0.5 and rob[u[:, 1], u[:, 0]].mean() < 0.5:
-                left = True
-        out.append(left)
+                boxes.append([int(u[:, 0].min()), int(u[:, 1].min()), int(u[:, 0].max()), int(u[:, 1].max())])
+        out.append(boxes)
     return out
 
 
+def hands_left_frames(detections: list, actor_place: np.ndarray, robot: np.ndarray) -> list[bool]:
+    """Per frame, whether a detected hand is left where the actor was (`left_hand_boxes`)."""
+    return [bool(b) for b in left_hand_boxes(detections, actor_place, robot)]
+
+
 def hands_left(ctx: StepContext) -> dict:
-    """`hands_left_share` of the valid composite frames and `hands_left_frames` (module docstring);
-    {"hands_left_share": None, "hands_left_note": why} where the detector cannot run."""
+    """`hands_left_share` of the valid composite frames, `hands_left_frames` and `hands_left_boxes`
+    ([t, x0, y0, x1, y1] per hand left, pixels: where the contact sheet draws them) (module
+    docstring); {"hands_left_share": None, "hands_left_note": why} where the detector cannot run."""
     import cv2
 
     from embodiswap.models.hands.mediapipe import MediaPipeHands, MissingModelError
@@ -85,6 +92,7 @@ def hands_left(ctx: StepContext) -> dict:
     r = max(1, round(HANDS_LEFT_GROW * info.size[0]))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     left: list[int] = []
+    boxes: list[list[int]] = []
     try:
         for sel in ctx.chunks():
             idx = np.arange(sel.start, sel.stop)[valid[sel]]
@@ -95,11 +103,14 @@ def hands_left(ctx: StepContext) -> dict:
             place = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in ctx.read("segment/mask", frames=sel)[rel]])
             robot = ctx.read("render/mask", frames=sel)[rel].astype(bool)
             found = detector.detect(ClipFrames(clip.id, rgb, np.asarray(info.K, dtype=np.float64), info.fps))
-            left += [int(t) for t, f in zip(idx, hands_left_frames(found, place, robot)) if f]
+            for t, frame_boxes in zip(idx, left_hand_boxes(found, place, robot)):
+                if frame_boxes:
+                    left.append(int(t))
+                    boxes += [[int(t), *b] for b in frame_boxes]
     except (MissingModelError, ImportError) as exc:
         return {"hands_left_share": None, "hands_left_note": str(exc).split(". ")[0]}
     return {"hands_left_share": round(len(left) / int(valid.sum()), 4), "hands_left_frames": left,
-            "hands_left_checked": int(valid.sum())}
+            "hands_left_boxes": boxes, "hands_left_checked": int(valid.sum())}
 
 
 def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

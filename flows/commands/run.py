@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true", help="exit non-zero if any clip failed")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--verbose", action="store_true", help="show Prefect's own logs")
-    parser.add_argument("--contact-sheet", metavar="PNG", help="also write a contact sheet of source frames beside composites")
+    parser.add_argument("--contact-sheet", metavar="PNG", help="also write a contact sheet of source frames above composites (and of the frames where the quality step found a hand left, boxed)")
     parser.add_argument("--repair", action="store_true",
                         help="verify every array (chunks present, checksums, images decode) and recompute exactly the steps "
                              "whose outputs are damaged; with only --out, replays the request the dataset was made with")

@@ -10,7 +10,7 @@ import pytest
 from embodiswap.models.hands.lifting import Detection
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH
 from embodiswap.storage.video import pinhole_from_fov, read_video
-from embodiswap.tasks.quality import hands_left, hands_left_frames, looks_for_hands_left
+from embodiswap.tasks.quality import hands_left, hands_left_frames, left_hand_boxes, looks_for_hands_left
 from embodiswap.tasks.settings import PipelineSettings
 
 
@@ -26,6 +26,7 @@ def test_a_hand_counts_as_left_on_the_actors_place_not_on_the_robot_or_the_scene
     robot[2, :10, :10] = True
     dets = [[_det(1, 1)], [_det(12, 12)], [_det(1, 1)], []]  # on the actor; on the scene; on the robot; none
     assert hands_left_frames(dets, place, robot) == [True, False, False, False]
+    assert left_hand_boxes(dets, place, robot) == [[[1, 1, 7, 3]], [], [], []]  # the keypoints' extent, pixels
     half = [[_det(6, 1)]]  # keypoints u 6..12: 4 of 7 columns on the actor's place
     assert hands_left_frames(half, place[:1], robot[:1]) == [True]
 
@@ -68,6 +69,8 @@ def test_the_real_hand_of_a_photo_is_found_where_the_actor_was(shared_data):
     base = {"composite/rgb": frames, "composite/valid": valid, "render/mask": np.zeros_like(on_hand)}
     left = hands_left(_Ctx({**base, "segment/mask": on_hand}, K))
     assert left["hands_left_share"] == 1.0 and left["hands_left_frames"] == [0, 2] and left["hands_left_checked"] == 2
+    assert sorted({b[0] for b in left["hands_left_boxes"]}) == [0, 2]
+    assert all(W // 2 - 16 <= x0 < x1 < W and 0 <= y0 < y1 < H for _, x0, y0, x1, y1 in left["hands_left_boxes"])
     assert hands_left(_Ctx({**base, "segment/mask": elsewhere}, K))["hands_left_share"] == 0.0
     robot_over = hands_left(_Ctx({**base, "segment/mask": on_hand, "render/mask": on_hand.copy()}, K))
     assert robot_over["hands_left_share"] == 0.0  # the robot drawn there: what the detector sees is the robot
