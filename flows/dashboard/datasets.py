@@ -130,6 +130,32 @@ def list_datasets(root: DataRoot) -> list[dict[str, Any]]:
     return out
 
 
+HANDS_LEFT_TILES = 8
+"""Most hands-left frames the clip page shows."""
+
+
+def hands_left_tiles(quality: dict | None, size, num_frames) -> list[dict[str, Any]]:
+    """The frames where the quality step found a hand left (`quality.hands_left_boxes`), at most
+    HANDS_LEFT_TILES spread over them, each {"t": frame, "boxes": [[left, top, width, height]]} with
+    the boxes in percent of the frame (the page lays them over the composite's thumbnail)."""
+    boxes = (quality or {}).get("hands_left_boxes") or []
+    try:
+        W, H = float(size[0]), float(size[1])
+        n = int(num_frames)
+    except (TypeError, ValueError, IndexError):
+        return []
+    by_frame: dict[int, list] = {}
+    for b in boxes:
+        if isinstance(b, (list, tuple)) and len(b) == 5 and 0 <= int(b[0]) < n:
+            t, x0, y0, x1, y1 = (float(v) for v in b)
+            by_frame.setdefault(int(t), []).append([round(100 * x0 / W, 2), round(100 * y0 / H, 2),
+                                                    round(100 * max(x1 - x0, 1) / W, 2), round(100 * max(y1 - y0, 1) / H, 2)])
+    ts = sorted(by_frame)
+    if len(ts) > HANDS_LEFT_TILES:
+        ts = [ts[round(i * (len(ts) - 1) / (HANDS_LEFT_TILES - 1))] for i in range(HANDS_LEFT_TILES)]
+    return [{"t": t, "boxes": by_frame[t]} for t in ts]
+
+
 def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
     """A clip's attributes, its step markers (status, seconds, reason, when) and what it has to show."""
     clip = open_clip(root, name, clip_id)
@@ -142,11 +168,13 @@ def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
                       "error": m.error if m else None})
     attrs = clip.attrs
     frames = {kind: clip.has_array(arr) for kind, arr in FRAME_ARRAYS.items()}
+    quality = attrs.get("quality") if isinstance(attrs.get("quality"), dict) else None
     return {
         "dataset": name, "clip": clip_id,
         "action": attrs.get("action"), "hand": clip.acting_hand, "fps": attrs.get("fps"),
         "size": attrs.get("size"), "num_frames": attrs.get("num_frames"), "source": attrs.get("source"),
-        "quality": attrs.get("quality"), "steps": steps, "frames": frames,
+        "quality": quality, "hands_left": hands_left_tiles(quality, attrs.get("size"), attrs.get("num_frames")),
+        "steps": steps, "frames": frames,
         "recording": recording_path(clip.dataset.path, clip_id).is_file(),
     }
 

@@ -225,3 +225,26 @@ def test_runs_need_prefect(client):
     assert r.status_code == 409 and "Prefect" in r.json()["error"]
     r = client.post("/api/runs", json={"out": "fresh", "actions": ["open"], "frames": "8", "size": "160x120"})
     assert r.status_code == 409
+
+
+def test_clip_page_shows_quality_and_the_hands_left_boxed(client, data_root):
+    from embodiswap.flows.dashboard.datasets import HANDS_LEFT_TILES, hands_left_tiles
+    from embodiswap.storage.dataset import Dataset
+
+    assert 'id="quality"' not in client.get("/datasets/kitchen/clips/c000").text  # no quality step yet: no section
+    quality = {"robot_actor_coverage": 0.6013, "robot_actor_area_ratio": 1.2755, "coverage_frames": 3,
+               "hands_left_share": 0.5, "hands_left_frames": [1, 3], "hands_left_checked": 4,
+               "hands_left_boxes": [[1, 8, 6, 16, 18], [3, 0, 0, 32, 24], [3, 2, 2, 4, 4], [9, 1, 1, 2, 2]],  # frame 9: not in the clip
+               "label_rot_err_deg": None}
+    Dataset.open(data_root / "kitchen.zarr").clip("c000").update_attrs(quality=quality)
+    html = client.get("/datasets/kitchen/clips/c000").text
+    assert 'id="quality"' in html and "60 % covered, area 1.28x" in html and "of 4 valid composite frames" in html
+    assert "label rotation error" not in html  # not measured: no row
+    strip = html[html.index('id="hands-left"'):]
+    assert "/frames/composite/1.jpg?w=200" in strip and "/frames/composite/3.jpg?w=200" in strip and "/composite/9.jpg" not in strip
+    assert strip.count('class="box"') == 3 and "left:25.0%;top:25.0%;width:25.0%;height:50.0%" in strip  # 32x24 frame
+    api = client.get("/api/datasets/kitchen/clips/c000").json()
+    assert [f["t"] for f in api["hands_left"]] == [1, 3] and api["quality"]["hands_left_share"] == 0.5
+    many = hands_left_tiles({"hands_left_boxes": [[t, 0, 0, 1, 1] for t in range(30)]}, (32, 24), 30)
+    assert len(many) == HANDS_LEFT_TILES and many[0]["t"] == 0 and many[-1]["t"] == 29
+    assert hands_left_tiles({"hands_left_boxes": [["x"]]}, (32, 24), 4) == [] and hands_left_tiles(None, None, None) == []
