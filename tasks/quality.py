@@ -68,11 +68,6 @@ def left_hand_boxes(detections: list, actor_place: np.ndarray, robot: np.ndarray
     return out
 
 
-def hands_left_frames(detections: list, actor_place: np.ndarray, robot: np.ndarray) -> list[bool]:
-    """Per frame, whether a detected hand is left where the actor was (`left_hand_boxes`)."""
-    return [bool(b) for b in left_hand_boxes(detections, actor_place, robot)]
-
-
 def hands_left(ctx: StepContext) -> dict:
     """`hands_left_share` of the valid composite frames, `hands_left_frames` and `hands_left_boxes`
     ([t, x0, y0, x1, y1] per hand left, pixels: where the contact sheet draws them) (module

@@ -10,7 +10,7 @@ import pytest
 from embodiswap.models.hands.lifting import Detection
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH
 from embodiswap.storage.video import pinhole_from_fov, read_video
-from embodiswap.tasks.quality import hands_left, hands_left_frames, left_hand_boxes, looks_for_hands_left
+from embodiswap.tasks.quality import hands_left, left_hand_boxes, looks_for_hands_left
 from embodiswap.tasks.settings import PipelineSettings
 
 
@@ -25,10 +25,9 @@ def test_a_hand_counts_as_left_on_the_actors_place_not_on_the_robot_or_the_scene
     robot = np.zeros_like(place)
     robot[2, :10, :10] = True
     dets = [[_det(1, 1)], [_det(12, 12)], [_det(1, 1)], []]  # on the actor; on the scene; on the robot; none
-    assert hands_left_frames(dets, place, robot) == [True, False, False, False]
     assert left_hand_boxes(dets, place, robot) == [[[1, 1, 7, 3]], [], [], []]  # the keypoints' extent, pixels
     half = [[_det(6, 1)]]  # keypoints u 6..12: 4 of 7 columns on the actor's place
-    assert hands_left_frames(half, place[:1], robot[:1]) == [True]
+    assert left_hand_boxes(half, place[:1], robot[:1]) == [[[6, 1, 12, 3]]]
 
 
 def test_the_check_runs_on_real_video_runs_or_when_asked():
