@@ -89,13 +89,27 @@ def describe(dataset: Dataset) -> dict[str, Any]:
     }
 
 
+SHOWN_FRAMES = 6
+"""Most hands-left frame numbers a row of `info`'s table lists."""
+
+
+def _frames_list(frames: list | None) -> str:
+    """" (frames 1, 40, 84)" for the hands-left frames, the first SHOWN_FRAMES and a count of the rest."""
+    frames = list(frames or [])
+    if not frames:
+        return ""
+    more = f" and {len(frames) - SHOWN_FRAMES} more" if len(frames) > SHOWN_FRAMES else ""
+    return f" (frame{'s' if len(frames) > 1 else ''} {', '.join(str(t) for t in frames[:SHOWN_FRAMES])}{more})"
+
+
 def _coverage(attrs: dict[str, Any]) -> dict[str, Any] | None:
     """How well the robot covers the human arm it replaces (the `quality` step's numbers), or None."""
     q = attrs.get("quality") or {}
     if "robot_actor_coverage" not in q:
         return None
     return {"coverage": q["robot_actor_coverage"], "area_ratio": q.get("robot_actor_area_ratio"),
-            "frames": q.get("coverage_frames", 0), "hands_left": q.get("hands_left_share")}
+            "frames": q.get("coverage_frames", 0), "hands_left": q.get("hands_left_share"),
+            "hands_left_frames": list(q.get("hands_left_frames") or [])}
 
 
 def _yield(attrs: dict[str, Any]) -> dict[str, Any] | None:
@@ -178,7 +192,7 @@ def _print_tables(report: dict[str, Any]) -> None:
         for cid, q in covered:
             cover.add_row(cid, "-" if q["coverage"] is None else f"{q['coverage']:.0%}",
                           "-" if q["area_ratio"] is None else f"{q['area_ratio']:.2f}", str(q["frames"]),
-                          "-" if q.get("hands_left") is None else f"{q['hands_left']:.0%}")
+                          "-" if q.get("hands_left") is None else f"{q['hands_left']:.0%}" + _frames_list(q.get("hands_left_frames")))
         console.print(cover)
     if problems:
         failed = Table(title="failures")

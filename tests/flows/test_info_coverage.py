@@ -10,7 +10,17 @@ def test_info_reports_robot_over_actor(tmp_path):
     for cid in ("a", "b"):
         ds.create_clip(cid, ClipAttrs(source="test", action="place", hand="right", fps=30.0, K=K, size=(32, 24), num_frames=2))
     ds.clip("a").update_attrs(quality={"robot_actor_coverage": 0.71, "robot_actor_area_ratio": 1.3, "coverage_frames": 2,
-                                       "hands_left_share": 0.05})
+                                       "hands_left_share": 0.5, "hands_left_frames": [1]})
     clips = {c["id"]: c for c in describe(Dataset.open(ds.path, mode="r"))["clips"]}
-    assert clips["a"]["robot_over_actor"] == {"coverage": 0.71, "area_ratio": 1.3, "frames": 2, "hands_left": 0.05}
+    assert clips["a"]["robot_over_actor"] == {"coverage": 0.71, "area_ratio": 1.3, "frames": 2, "hands_left": 0.5,
+                                              "hands_left_frames": [1]}
     assert clips["b"]["robot_over_actor"] is None
+
+
+def test_info_lists_the_hands_left_frames():
+    from embodiswap.flows.commands.info import _frames_list
+
+    assert _frames_list([]) == "" and _frames_list(None) == ""
+    assert _frames_list([40]) == " (frame 40)"
+    assert _frames_list([1, 40, 84, 108]) == " (frames 1, 40, 84, 108)"
+    assert _frames_list(list(range(10))) == " (frames 0, 1, 2, 3, 4, 5 and 4 more)"
