@@ -235,11 +235,12 @@ def test_clip_page_shows_quality_and_the_hands_left_boxed(client, data_root):
     quality = {"robot_actor_coverage": 0.6013, "robot_actor_area_ratio": 1.2755, "coverage_frames": 3,
                "hands_left_share": 0.5, "hands_left_frames": [1, 3], "hands_left_checked": 4,
                "hands_left_boxes": [[1, 8, 6, 16, 18], [3, 0, 0, 32, 24], [3, 2, 2, 4, 4], [9, 1, 1, 2, 2]],  # frame 9: not in the clip
-               "label_rot_err_deg": None}
+               "label_rot_err_deg": None, "label_trans_err_mm": 18.1}
     Dataset.open(data_root / "kitchen.zarr").clip("c000").update_attrs(quality=quality)
     html = client.get("/datasets/kitchen/clips/c000").text
     assert 'id="quality"' in html and "60 % covered, area 1.28x" in html and "of 4 valid composite frames" in html
     assert "label rotation error" not in html  # not measured: no row
+    assert "label translation error" in html and "18.1 mm" in html and "synthetic source's exact ground truth" in html
     strip = html[html.index('id="hands-left"'):]
     assert "/frames/composite/1.jpg?w=200" in strip and "/frames/composite/3.jpg?w=200" in strip and "/composite/9.jpg" not in strip
     assert strip.count('class="box"') == 3 and "left:25.0%;top:25.0%;width:25.0%;height:50.0%" in strip  # 32x24 frame
