@@ -17,6 +17,20 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
+def hands_left_by_frame(quality: dict | None, num_frames: int, most: int) -> list[tuple[int, list[list[float]]]]:
+    """The frames where the quality step found a hand left (`quality.hands_left_boxes`), at most
+    `most` of them spread evenly over those frames in order, each (t, [[x0, y0, x1, y1], ...] pixels).
+    Entries that are not [t, x0, y0, x1, y1] with t inside the clip are skipped."""
+    by_frame: dict[int, list[list[float]]] = {}
+    for b in (quality or {}).get("hands_left_boxes") or []:
+        if isinstance(b, (list, tuple)) and len(b) == 5 and 0 <= int(b[0]) < num_frames:
+            by_frame.setdefault(int(b[0]), []).append([float(v) for v in b[1:]])
+    ts = sorted(by_frame)
+    if len(ts) > most:
+        ts = [ts[i] for i in np.unique(np.linspace(0, len(ts) - 1, most).round().astype(int))]
+    return [(t, by_frame[t]) for t in ts]
+
+
 def _tile(clip, t: int, tile_width: int, source_text: str, composite_text: str,
           boxes: list | None = None) -> np.ndarray:
     """Frame t's source above its composite (black before there is one), `tile_width` wide; `boxes`
@@ -51,12 +65,10 @@ def contact_sheet(dataset: str | Path, out_png: str | Path, *, frames_per_clip: 
         idx = np.linspace(0, T - 1, min(frames_per_clip, T)).round().astype(int)
         rows.append(np.concatenate([_tile(clip, int(t), tile_width, f"{cid} t={t}",
                                           "composite" + ("" if valid_frames[t] else " (invalid)")) for t in idx], axis=1))
-        boxes = (clip.attrs.get("quality") or {}).get("hands_left_boxes") or []
-        left = sorted({int(b[0]) for b in boxes if 0 <= int(b[0]) < T})
+        left = hands_left_by_frame(clip.attrs.get("quality"), T, frames_per_clip)
         if left and clip.has_array("composite/rgb"):
-            pick = [left[i] for i in np.unique(np.linspace(0, len(left) - 1, min(frames_per_clip, len(left))).round().astype(int))]
-            rows.append(np.concatenate([_tile(clip, t, tile_width, f"{cid} t={t}", "hand left (quality)",
-                                              [b[1:] for b in boxes if int(b[0]) == t]) for t in pick], axis=1))
+            rows.append(np.concatenate([_tile(clip, t, tile_width, f"{cid} t={t}", "hand left (quality)", boxes)
+                                        for t, boxes in left], axis=1))
     if not rows:
         raise ValueError(f"{dataset} has no clips with frames to show")
     width = max(r.shape[1] for r in rows)

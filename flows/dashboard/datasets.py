@@ -135,25 +135,20 @@ HANDS_LEFT_TILES = 8
 
 
 def hands_left_tiles(quality: dict | None, size, num_frames) -> list[dict[str, Any]]:
-    """The frames where the quality step found a hand left (`quality.hands_left_boxes`), at most
-    HANDS_LEFT_TILES spread over them, each {"t": frame, "boxes": [[left, top, width, height]]} with
-    the boxes in percent of the frame (the page lays them over the composite's thumbnail)."""
-    boxes = (quality or {}).get("hands_left_boxes") or []
+    """The frames where the quality step found a hand left, at most HANDS_LEFT_TILES spread over them
+    (`report.hands_left_by_frame`, as the contact sheet picks them), each {"t": frame, "boxes":
+    [[left, top, width, height]]} with the boxes in percent of the frame (the page lays them over
+    the composite's thumbnail)."""
+    from embodiswap.flows.report import hands_left_by_frame
+
     try:
         W, H = float(size[0]), float(size[1])
         n = int(num_frames)
     except (TypeError, ValueError, IndexError):
         return []
-    by_frame: dict[int, list] = {}
-    for b in boxes:
-        if isinstance(b, (list, tuple)) and len(b) == 5 and 0 <= int(b[0]) < n:
-            t, x0, y0, x1, y1 = (float(v) for v in b)
-            by_frame.setdefault(int(t), []).append([round(100 * x0 / W, 2), round(100 * y0 / H, 2),
-                                                    round(100 * max(x1 - x0, 1) / W, 2), round(100 * max(y1 - y0, 1) / H, 2)])
-    ts = sorted(by_frame)
-    if len(ts) > HANDS_LEFT_TILES:
-        ts = [ts[round(i * (len(ts) - 1) / (HANDS_LEFT_TILES - 1))] for i in range(HANDS_LEFT_TILES)]
-    return [{"t": t, "boxes": by_frame[t]} for t in ts]
+    return [{"t": t, "boxes": [[round(100 * x0 / W, 2), round(100 * y0 / H, 2), round(100 * max(x1 - x0, 1) / W, 2),
+                                round(100 * max(y1 - y0, 1) / H, 2)] for x0, y0, x1, y1 in boxes]}
+            for t, boxes in hands_left_by_frame(quality, n, HANDS_LEFT_TILES)]
 
 
 def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
