@@ -7,6 +7,8 @@ keypoints, and the paper's SAM2 is prompted with points from them.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from embodiswap.models.registry import load_backend
@@ -15,7 +17,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "5"  # 5: the detector pass skips hands hanging down (GrabCutMask.max_finger_angle_deg)
+VERSION = "6"  # 6: an other-hand track or a detection not connected to the image border is not the wearer's (GrabCutMask.wearer_at_border)
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 
@@ -28,6 +30,14 @@ def compute(ctx: StepContext) -> dict:
     name = ctx.settings.segment.name
     backend = load_backend("segment", name, **ctx.settings.segment.options)
     track = read_track(ctx)
+    not_wearer = 0
+    if hasattr(backend, "not_wearer_frames") and getattr(track, "other_valid", None) is not None:
+        # judged once over the whole clip (a run of the other hand spans windows); the windows then
+        # leave those frames out of the actor
+        other_hand = {"left": "right", "right": "left"}.get(track.hand)
+        flags = backend.not_wearer_frames(ctx.lazy_frames, track.other_keypoints_2d, track.other_valid, other_hand)
+        track = dataclasses.replace(track, other_not_wearer=flags)
+        not_wearer = int(flags.sum())
     plan = plan_for("segment", name, backend)
     W, H = ctx.clip.info.size
     other_frames = 0
@@ -50,7 +60,7 @@ def compute(ctx: StepContext) -> dict:
                 w_mask.append(m)
                 w_dom.append(d & m)
                 other_frames += int(np.any(m & ~d, axis=(1, 2)).sum())
-    return {"segment_other_hand_frames": other_frames}
+    return {"segment_other_hand_frames": other_frames, "segment_not_wearer_frames": not_wearer}
 
 
 task = make_task(STEP, compute, OUTPUTS)

@@ -196,10 +196,14 @@ class ActorHandTrack(HandTrack):
     Attributes:
         other_keypoints_2d: (T, 21, 2) float32 pixels of the non-dominant hand (0 where absent).
         other_valid: (T,) bool, the non-dominant hand was found.
+        other_not_wearer: (T,) bool, frames where that hand was judged not to be the wearer's
+            (an object the detector took for a hand; the segment step's `not_wearer_frames`),
+            or None: not judged.
     """
 
     other_keypoints_2d: np.ndarray | None = None
     other_valid: np.ndarray | None = None
+    other_not_wearer: np.ndarray | None = None
 
 
 @dataclass

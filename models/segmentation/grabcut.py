@@ -25,6 +25,16 @@ tracks missed, since the criterion is that no hand a detector finds survives the
   touches the mask (fingers left around a held object, the back of the hand) the mask grows by that
   detection's mask and its keypoint hull with a margin (`recheck_grow`). The hull may take a
   little of a held object with it.
+
+The wearer's arms enter a first-person image at its border (`wearer_at_border`): an other-hand
+track whose mask reaches the border in fewer than `WEARER_BORDER_SHARE` of its frames (each run
+of frames judged on `WEARER_SAMPLES` of them) is not the wearer's hand but the detector's on an
+object (the spray clip's red cloth, tracked over 14 frames, reached it in one, through GrabCut
+leaking over the table), so it is not masked, nor are detections on it. A tracked hand whose
+forearm GrabCut loses in some frames (the kitchen clip's left forearm against the floor of its
+colour) stays masked: its track reaches the border in most frames. Single detections are not
+judged so: where GrabCut keeps the hand but not its sleeve (the synthetic actor's, in some
+frames), a real hand would be left.
 """
 
 from __future__ import annotations
@@ -40,6 +50,14 @@ from embodiswap.models.threads import resolve_workers, thread_map
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 log = logging.getLogger(__name__)
+
+WEARER_BORDER_SHARE = 0.5
+"""With `wearer_at_border`, an other-hand track is the wearer's when its mask reaches the image
+border in at least this share of its frames."""
+WEARER_SAMPLES = 8
+"""Frames of each run of an other-hand track looked at to judge it (spread over the run)."""
+BORDER_MARGIN = 0.01
+"""A mask reaches the border when it comes within this share of the image width of it (at least 3 px)."""
 
 GRABCUT_SEED = 0x2545F491
 """Seed of OpenCV's generator before each frame's GrabCut (its GMMs start from k-means++)."""
@@ -98,6 +116,10 @@ class GrabCutMask:
             `max_finger_angle_deg`): they are not the wearer's hands but another person's or the
             detector's on an object (the GIF clip's blender was masked, inpainted and its blob
             found again as a hand left). 180 masks every detection.
+        wearer_at_border: first-person video: the wearer's arms enter the image at its border,
+            so an other-hand track whose mask seldom reaches it is not masked, nor are the
+            detections on it (module docstring). False masks them (third-person views, where
+            arms need not reach the border).
     """
 
     CHEAP_TO_BUILD = True
@@ -125,6 +147,7 @@ class GrabCutMask:
         recheck_grow: float = 0.35,
         detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3), (0.5, 0.4, 3)),
         max_finger_angle_deg: float = 120.0,
+        wearer_at_border: bool = True,
         workers: int | None = None,
     ) -> None:
         self.workers = resolve_workers(workers)
@@ -140,6 +163,7 @@ class GrabCutMask:
         self.recheck_grow = recheck_grow
         self.detect_tiles = tuple(tuple(x) for x in (detect_tiles or ()))
         self.max_finger_angle_deg = float(max_finger_angle_deg)
+        self.wearer_at_border = bool(wearer_at_border)
         self._warned = False
         self.iterations = iterations
         self.work_px = work_px
@@ -304,13 +328,30 @@ class GrabCutMask:
         """The whole actor's mask (both hands and forearms) and the dominant arm's part of it.
 
         The other hand comes from `hands.other_keypoints_2d` where the hands backend found it
-        (`ActorHandTrack`); it is masked the same way, with the opposite side's forearm prior.
+        (`ActorHandTrack`); it is masked the same way, with the opposite side's forearm prior,
+        unless `wearer_at_border` finds it is not the wearer's (module docstring).
         """
         dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand)
         other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
         if other_uv is None or other_valid is None or not np.any(other_valid):
             return self.detected_hands(clip, hands, dominant, dominant) if self.detector else (dominant, dominant.copy())
         other_hand = {"left": "right", "right": "left"}.get(hands.hand)
+        other_valid = np.asarray(other_valid, dtype=bool)
+        not_wearer = getattr(hands, "other_not_wearer", None)
+        if not_wearer is None:  # not judged over the whole clip by the caller: judged here
+            not_wearer = self.not_wearer_frames(clip, other_uv, other_valid, other_hand)
+        not_wearer = np.asarray(not_wearer, dtype=bool) & other_valid
+        not_actor = None
+        if not_wearer.any():
+            H, W = dominant.shape[1:]
+            not_actor = np.zeros_like(dominant)
+            for t in np.flatnonzero(not_wearer):
+                not_actor[t] = hull_mask(other_uv[t], H, W, hand_size(other_uv[t])) > 0
+            other_valid = other_valid & ~not_wearer
+        if not other_valid.any():
+            if self.detector:
+                return self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor)
+            return dominant, dominant.copy()
         other = self.hand_masks(clip, other_uv, other_valid, other_hand)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
         # to the arm whose sure-foreground seeds (skeleton and forearm axis) are nearer
@@ -318,8 +359,30 @@ class GrabCutMask:
             dominant[t] &= ~(other[t] & self.nearer(clip.rgb[t], other_uv[t], other_hand, hands.keypoints_2d[t], hands.hand))
         whole = dominant | other
         if self.detector is not None:
-            whole, dominant = self.detected_hands(clip, hands, whole, dominant)
+            whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor)
         return whole, dominant
+
+    def not_wearer_frames(self, clip: ClipFrames, uv: np.ndarray, valid: np.ndarray, hand: str | None) -> np.ndarray:
+        """(T,) bool: the frames of a hand track (keypoints (T, 21, 2), valid (T,)) that are not the
+        wearer's hand. Each run of consecutive valid frames is judged on up to `WEARER_SAMPLES` of
+        its frames, spread over it: the run is not the wearer's where the hand's mask reaches the
+        image border in fewer than `WEARER_BORDER_SHARE` of them (module docstring). All False
+        without `wearer_at_border`. `clip` may be lazy: only the sampled frames are read."""
+        valid = np.asarray(valid, dtype=bool)
+        out = np.zeros(len(valid), bool)
+        if not self.wearer_at_border or not valid.any():
+            return out
+        uv = np.asarray(uv, dtype=np.float64)
+        edges = np.diff(np.r_[0, valid.astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            frames = np.unique(np.linspace(a, b - 1, min(WEARER_SAMPLES, b - a)).round().astype(int)).tolist()
+            reach = thread_map(lambda t: reaches_border(self.frame_mask(np.asarray(clip.rgb[t]), uv[t], hand), uv[t]), frames, self.workers)
+            if np.mean(reach) < WEARER_BORDER_SHARE:
+                log.info("grabcut: clip %s: the other hand's track in frames %d-%d reaches the image border in %d of %d "
+                         "frames looked at: not the wearer's arm (an object the detector took for a hand), not masked",
+                         clip.clip_id, a, b - 1, int(np.sum(reach)), len(frames))
+                out[a:b] = True
+        return out
 
     def nearer(self, rgb: np.ndarray, uv_a: np.ndarray, hand_a: str | None, uv_b: np.ndarray, hand_b: str | None) -> np.ndarray:
         """(H, W) bool: pixels nearer hand a's sure-foreground seeds (skeleton, forearm axis) than hand b's."""
@@ -345,8 +408,12 @@ class GrabCutMask:
         found = det.detect(ClipFrames(clip.clip_id, rgb, clip.K, clip.fps))
         return [[d for d in ds if d.score >= self.detect_score] for ds in found]
 
-    def detected_hands(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, dominant: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Grow the masks by the hands a detector finds that the tracks missed (module docstring)."""
+    def detected_hands(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, dominant: np.ndarray,
+                       not_actor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Grow the masks by the hands a detector finds that the tracks missed (module docstring).
+
+        `not_actor` (T, H, W) bool: where a track found not to be the wearer's lies (what the
+        detector finds there is that object again, and stays)."""
         from embodiswap.models.hands.mediapipe import MissingModelError
 
         rgb = np.asarray(clip.rgb)
@@ -381,6 +448,8 @@ class GrabCutMask:
                     continue  # hanging down: not the wearer's hand
                 p = np.round(d.uv).astype(int)
                 inside = (p[:, 0] >= 0) & (p[:, 0] < W) & (p[:, 1] >= 0) & (p[:, 1] < H)
+                if not_actor is not None and inside.any() and not_actor[t][p[inside, 1], p[inside, 0]].mean() >= 0.5:
+                    continue  # on a track found not to be the wearer's
                 covered = whole[t][p[inside, 1], p[inside, 0]].sum() / max(1, inside.sum())
                 if inside.sum() == 0 or covered < self.detect_covered:
                     add(t, d.uv, 0.0)
@@ -408,6 +477,21 @@ class GrabCutMask:
 def hand_size(uv: np.ndarray) -> float:
     """Wrist to middle knuckle in pixels (at least 4)."""
     return max(float(np.linalg.norm(uv[MIDDLE_MCP] - uv[WRIST])), 4.0)
+
+
+def reaches_border(mask: np.ndarray, uv: np.ndarray) -> bool:
+    """Whether the part of `mask` (H, W) bool at a hand (keypoints uv (21, 2) pixels: the mask's
+    components that meet their hull grown by half the hand's size) comes within `BORDER_MARGIN`
+    of the image's border."""
+    H, W = mask.shape
+    n, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    at_hand = np.unique(comp[(hull_mask(uv, H, W, 0.5 * hand_size(uv)) > 0) & mask])
+    at_hand = at_hand[at_hand > 0]
+    if at_hand.size == 0:
+        return False
+    e = max(3, int(round(BORDER_MARGIN * W)))
+    edge = np.concatenate([comp[:e].ravel(), comp[-e:].ravel(), comp[:, :e].ravel(), comp[:, -e:].ravel()])
+    return bool(np.isin(at_hand, edge).any())
 
 
 def hull_mask(uv: np.ndarray, height: int, width: int, grow_px: float) -> np.ndarray:

@@ -136,3 +136,42 @@ def two_hands_scene(W: int = 320, H: int = 240, T: int = 3, other_tracked: bool 
         other_valid=valid.copy() if other_tracked else np.zeros(T, bool),
     )
     return clip, track, right_uv, left_uv, right_mask, left_mask
+
+
+def object_hand_scene(W: int = 320, H: int = 240, T: int = 3):
+    """The right arm of `two_hands_scene` (dominant, tracked) and, up on the left, an object
+    shaped and coloured like a hand with nothing joining it to the image border (a glove on the
+    table): the track's other hand is that object, as a detector on real video sometimes has it.
+
+    Returns:
+        clip (ClipFrames), track (ActorHandTrack), object_uv (21, 2), object_mask (H, W) bool.
+    """
+    from embodiswap.models.hands.lifting import ActorHandTrack, project
+    from embodiswap.models.protocols import ClipFrames
+    from embodiswap.robots.geometry import HAND_BONES
+    from embodiswap.storage.video import pinhole_from_fov
+
+    K = pinhole_from_fov(W, H, 70.0)
+    # a grey-green table top, lightly textured (the real clips' tables are plainer than the
+    # many-coloured texture of the other scenes, where GrabCut's probable forearm band grows
+    # over whatever colour lies in it)
+    rng = np.random.default_rng(5)
+    bg = np.clip(np.array([110.0, 125.0, 105.0]) + rng.normal(0, 8, (H, W, 3)), 0, 255).astype(np.uint8)
+    right_uv = project(right_hand_shape() + np.array([0.06, 0.0, 0.35]), K)
+    rgb, _ = drawn_hand(right_uv, bg, forearm_to=(W * 1.05, H * 1.15))
+    object_uv = project(right_hand_shape() * [-1.0, 1.0, 1.0] + np.array([-0.12, -0.02, 0.6]), K)
+    pts = np.round(object_uv).astype(np.int32)
+    hand_px = float(np.linalg.norm(object_uv[9] - object_uv[0]))
+    mask = np.zeros((H, W), np.uint8)
+    for layer, colour in ((rgb, (205, 150, 120)), (mask, 1)):
+        cv2.fillConvexPoly(layer, cv2.convexHull(pts[[0, 1, 5, 9, 13, 17]]), colour)
+        for a, b in HAND_BONES:
+            cv2.line(layer, tuple(map(int, pts[a])), tuple(map(int, pts[b])), colour, max(2, int(0.2 * hand_px)))
+    clip = ClipFrames("object-hand", np.repeat(rgb[None], T, 0), K, 30.0)
+    valid = np.ones(T, bool)
+    track = ActorHandTrack(
+        keypoints_2d=np.repeat(right_uv[None], T, 0).astype(np.float32), keypoints_3d=np.zeros((T, 21, 3), np.float32),
+        valid=valid, camera_pose=np.tile(np.eye(4), (T, 1, 1)), hand="right", confidence=valid.astype(np.float32),
+        other_keypoints_2d=np.repeat(object_uv[None], T, 0).astype(np.float32), other_valid=valid.copy(),
+    )
+    return clip, track, object_uv, mask > 0
