@@ -412,6 +412,13 @@ def yield_note(clip: dict) -> str:
     return ""
 
 
+def not_wearer_note(frames: int) -> str:
+    """What the segment step decided about an other-hand track that is not the wearer's arm."""
+    return (f"the other hand's track in {frames} frames is not joined to the image border, so it was taken for an "
+            "object the detector saw as a hand and not removed (third-person video: --set "
+            "segment.options.wearer_at_border=false removes it)")
+
+
 def print_summary(summary: dict) -> None:
     """Two small tables: steps (how many clips are done, failed, pending, and their time) and clips."""
     from rich.console import Console
@@ -437,6 +444,9 @@ def print_summary(summary: dict) -> None:
         clips.add_row(cid, c["action"] or "", f"[{color}]{c['state']}[/]", *rates, why)
     console.print(steps)
     console.print(clips)
+    for cid, c in summary["clips"].items():
+        if c.get("not_wearer_frames"):
+            console.print(f"{cid}: {not_wearer_note(c['not_wearer_frames'])}")
     st = summary["clip_states"]
     console.print(f"{summary['dataset']}: clips {st['done']} done, {st['failed']} failed, {st['partial']} partial; "
                   f"steps {summary['steps_ran']} ran, {summary['steps_cached']} from the cache; {summary.get('seconds', 0):.1f} s")

@@ -46,3 +46,13 @@ def test_a_clip_whose_hands_were_misfits_says_so_not_that_the_robot_cannot_reach
     assert "reach" not in note
     c["misfit_frames"] = 2  # a few misfits: the reach is what is missing
     assert "reaches 0% of the frames with a hand" in yield_note(c)
+
+
+def test_an_other_hand_track_taken_for_an_object_is_said_after_the_table(capsys):
+    # e.g. the Ego4D spray clip: a red cloth tracked as the left hand over 14 frames
+    print_summary(_summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, labels_valid_fraction=0.52, not_wearer_frames=14))
+    out = " ".join(capsys.readouterr().out.split())
+    assert "c: the other hand's track in 14 frames is not joined to the image border" in out
+    assert "segment.options.wearer_at_border=false" in out
+    print_summary(_summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, not_wearer_frames=0))
+    assert "image border" not in capsys.readouterr().out
