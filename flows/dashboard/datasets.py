@@ -169,6 +169,7 @@ def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
         "action": attrs.get("action"), "hand": clip.acting_hand, "fps": attrs.get("fps"),
         "size": attrs.get("size"), "num_frames": attrs.get("num_frames"), "source": attrs.get("source"),
         "quality": quality, "hands_left": hands_left_tiles(quality, attrs.get("size"), attrs.get("num_frames")),
+        "not_wearer_frames": attrs.get("segment_not_wearer_frames") or 0,
         "steps": steps, "frames": frames,
         "recording": recording_path(clip.dataset.path, clip_id).is_file(),
     }

@@ -244,8 +244,13 @@ def test_clip_page_shows_quality_and_the_hands_left_boxed(client, data_root):
     strip = html[html.index('id="hands-left"'):]
     assert "/frames/composite/1.jpg?w=200" in strip and "/frames/composite/3.jpg?w=200" in strip and "/composite/9.jpg" not in strip
     assert strip.count('class="box"') == 3 and "left:25.0%;top:25.0%;width:25.0%;height:50.0%" in strip  # 32x24 frame
+    assert "other hand taken for an object" not in html  # the segment step judged no run so
     api = client.get("/api/datasets/kitchen/clips/c000").json()
     assert [f["t"] for f in api["hands_left"]] == [1, 3] and api["quality"]["hands_left_share"] == 0.5
+    Dataset.open(data_root / "kitchen.zarr").clip("c000").update_attrs(segment_not_wearer_frames=14)
+    html = client.get("/datasets/kitchen/clips/c000").text
+    assert "other hand taken for an object</th><td class=\"num\">14 frames" in html
+    assert client.get("/api/datasets/kitchen/clips/c000").json()["not_wearer_frames"] == 14
     many = hands_left_tiles({"hands_left_boxes": [[t, 0, 0, 1, 1] for t in range(30)]}, (32, 24), 30)
     assert len(many) == HANDS_LEFT_TILES and many[0]["t"] == 0 and many[-1]["t"] == 29
     assert hands_left_tiles({"hands_left_boxes": [["x"]]}, (32, 24), 4) == [] and hands_left_tiles(None, None, None) == []
