@@ -74,7 +74,7 @@ def right_hand_shape() -> np.ndarray:
 
 
 def drawn_hand(
-    uv: np.ndarray, background: np.ndarray, forearm_to=None, skin=(205, 150, 120), sleeve=(40, 60, 150)
+    uv: np.ndarray, background: np.ndarray, forearm_to=None, skin=(205, 150, 120), sleeve=(40, 60, 150), forearm: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """Draw a flat hand (thick bones, filled palm) and a sleeved forearm to the border.
 
@@ -83,6 +83,8 @@ def drawn_hand(
         background: (H, W, 3) uint8.
         forearm_to: (x, y) pixel the forearm runs towards (a shoulder); None continues the
             hand's axis (a straight wrist).
+        forearm: False draws the hand alone (nothing joins it to the border: an object shaped
+            like a hand).
 
     Returns:
         rgb (H, W, 3) uint8 and the true mask (H, W) bool.
@@ -98,7 +100,7 @@ def drawn_hand(
     end = uv[0] + d * 3 * (W + H)
     width = int(0.9 * np.linalg.norm(uv[5] - uv[17]))
     pts = np.round(uv).astype(np.int32)
-    for layer, colour in ((img, sleeve), (mask, 1)):
+    for layer, colour in ((img, sleeve), (mask, 1)) if forearm else ():
         cv2.line(layer, tuple(map(int, uv[0] + 0.2 * hand_px * d)), tuple(map(int, end)), colour, width)
     for layer, colour in ((img, skin), (mask, 1)):
         cv2.fillConvexPoly(layer, cv2.convexHull(pts[[0, 1, 5, 9, 13, 17]]), colour)
@@ -148,7 +150,6 @@ def object_hand_scene(W: int = 320, H: int = 240, T: int = 3):
     """
     from embodiswap.models.hands.lifting import ActorHandTrack, project
     from embodiswap.models.protocols import ClipFrames
-    from embodiswap.robots.geometry import HAND_BONES
     from embodiswap.storage.video import pinhole_from_fov
 
     K = pinhole_from_fov(W, H, 70.0)
@@ -160,13 +161,7 @@ def object_hand_scene(W: int = 320, H: int = 240, T: int = 3):
     right_uv = project(right_hand_shape() + np.array([0.06, 0.0, 0.35]), K)
     rgb, _ = drawn_hand(right_uv, bg, forearm_to=(W * 1.05, H * 1.15))
     object_uv = project(right_hand_shape() * [-1.0, 1.0, 1.0] + np.array([-0.12, -0.02, 0.6]), K)
-    pts = np.round(object_uv).astype(np.int32)
-    hand_px = float(np.linalg.norm(object_uv[9] - object_uv[0]))
-    mask = np.zeros((H, W), np.uint8)
-    for layer, colour in ((rgb, (205, 150, 120)), (mask, 1)):
-        cv2.fillConvexPoly(layer, cv2.convexHull(pts[[0, 1, 5, 9, 13, 17]]), colour)
-        for a, b in HAND_BONES:
-            cv2.line(layer, tuple(map(int, pts[a])), tuple(map(int, pts[b])), colour, max(2, int(0.2 * hand_px)))
+    rgb, mask = drawn_hand(object_uv, rgb, forearm=False)
     clip = ClipFrames("object-hand", np.repeat(rgb[None], T, 0), K, 30.0)
     valid = np.ones(T, bool)
     track = ActorHandTrack(
@@ -174,4 +169,4 @@ def object_hand_scene(W: int = 320, H: int = 240, T: int = 3):
         valid=valid, camera_pose=np.tile(np.eye(4), (T, 1, 1)), hand="right", confidence=valid.astype(np.float32),
         other_keypoints_2d=np.repeat(object_uv[None], T, 0).astype(np.float32), other_valid=valid.copy(),
     )
-    return clip, track, object_uv, mask > 0
+    return clip, track, object_uv, mask
