@@ -30,14 +30,11 @@ def compute(ctx: StepContext) -> dict:
     name = ctx.settings.segment.name
     backend = load_backend("segment", name, **ctx.settings.segment.options)
     track = read_track(ctx)
-    not_wearer = 0
-    if hasattr(backend, "not_wearer_frames") and getattr(track, "other_valid", None) is not None:
-        # judged once over the whole clip (a run of the other hand spans windows); the windows then
-        # leave those frames out of the actor
-        other_hand = {"left": "right", "right": "left"}.get(track.hand)
-        flags = backend.not_wearer_frames(ctx.lazy_frames, track.other_keypoints_2d, track.other_valid, other_hand)
+    # judged once over the whole clip (a run of the other hand spans windows); the windows then
+    # leave those frames out of the actor
+    flags = backend.other_not_wearer(ctx.lazy_frames, track) if hasattr(backend, "other_not_wearer") else None
+    if flags is not None:
         track = dataclasses.replace(track, other_not_wearer=flags)
-        not_wearer = int(flags.sum())
     plan = plan_for("segment", name, backend)
     W, H = ctx.clip.info.size
     other_frames = 0
@@ -60,7 +57,7 @@ def compute(ctx: StepContext) -> dict:
                 w_mask.append(m)
                 w_dom.append(d & m)
                 other_frames += int(np.any(m & ~d, axis=(1, 2)).sum())
-    return {"segment_other_hand_frames": other_frames, "segment_not_wearer_frames": not_wearer}
+    return {"segment_other_hand_frames": other_frames, "segment_not_wearer_frames": 0 if flags is None else int(flags.sum())}
 
 
 task = make_task(STEP, compute, OUTPUTS)

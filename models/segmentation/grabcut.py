@@ -59,6 +59,9 @@ WEARER_SAMPLES = 8
 BORDER_MARGIN = 0.01
 """A mask reaches the border when it comes within this share of the image width of it (at least 3 px)."""
 
+OTHER_SIDE = {"left": "right", "right": "left"}
+"""The other hand's side, by the dominant hand's."""
+
 GRABCUT_SEED = 0x2545F491
 """Seed of OpenCV's generator before each frame's GrabCut (its GMMs start from k-means++)."""
 
@@ -333,25 +336,21 @@ class GrabCutMask:
         """
         dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand)
         other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
-        if other_uv is None or other_valid is None or not np.any(other_valid):
-            return self.detected_hands(clip, hands, dominant, dominant) if self.detector else (dominant, dominant.copy())
-        other_hand = {"left": "right", "right": "left"}.get(hands.hand)
-        other_valid = np.asarray(other_valid, dtype=bool)
-        not_wearer = getattr(hands, "other_not_wearer", None)
-        if not_wearer is None:  # not judged over the whole clip by the caller: judged here
-            not_wearer = self.not_wearer_frames(clip, other_uv, other_valid, other_hand)
-        not_wearer = np.asarray(not_wearer, dtype=bool) & other_valid
+        other_hand = OTHER_SIDE.get(hands.hand)
         not_actor = None
-        if not_wearer.any():
-            H, W = dominant.shape[1:]
-            not_actor = np.zeros_like(dominant)
-            for t in np.flatnonzero(not_wearer):
-                not_actor[t] = hull_mask(other_uv[t], H, W, hand_size(other_uv[t])) > 0
-            other_valid = other_valid & ~not_wearer
-        if not other_valid.any():
-            if self.detector:
-                return self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor)
-            return dominant, dominant.copy()
+        if other_uv is not None and other_valid is not None and np.any(other_valid):
+            not_wearer = getattr(hands, "other_not_wearer", None)
+            if not_wearer is None:  # not judged over the whole clip by the caller: judged here
+                not_wearer = self.other_not_wearer(clip, hands)
+            not_wearer = np.asarray(not_wearer, dtype=bool) & np.asarray(other_valid, dtype=bool)
+            if not_wearer.any():
+                H, W = dominant.shape[1:]
+                not_actor = np.zeros_like(dominant)
+                for t in np.flatnonzero(not_wearer):
+                    not_actor[t] = hull_mask(other_uv[t], H, W, hand_size(other_uv[t])) > 0
+            other_valid = np.asarray(other_valid, dtype=bool) & ~not_wearer
+        if other_uv is None or other_valid is None or not np.any(other_valid):
+            return self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor) if self.detector else (dominant, dominant.copy())
         other = self.hand_masks(clip, other_uv, other_valid, other_hand)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
         # to the arm whose sure-foreground seeds (skeleton and forearm axis) are nearer
@@ -361,6 +360,14 @@ class GrabCutMask:
         if self.detector is not None:
             whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor)
         return whole, dominant
+
+    def other_not_wearer(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray | None:
+        """(T,) bool: the frames of `hands`' other-hand track (`ActorHandTrack`) judged not the
+        wearer's (`not_wearer_frames`, with the opposite side's forearm prior), or None without that track."""
+        uv, valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
+        if uv is None or valid is None:
+            return None
+        return self.not_wearer_frames(clip, uv, valid, OTHER_SIDE.get(hands.hand))
 
     def not_wearer_frames(self, clip: ClipFrames, uv: np.ndarray, valid: np.ndarray, hand: str | None) -> np.ndarray:
         """(T,) bool: the frames of a hand track (keypoints (T, 21, 2), valid (T,)) that are not the

@@ -9,6 +9,7 @@ import numpy as np
 
 from embodiswap.flows.pipeline import prepare_clip
 from embodiswap.flows.requests import RunRequest, synthetic_clips
+from embodiswap.models.segmentation.grabcut import GrabCutMask
 from embodiswap.storage.dataset import ClipAttrs, Dataset
 from embodiswap.tasks import segment
 from embodiswap.tasks.base import StepJob, run_step
@@ -36,6 +37,8 @@ def test_the_other_hand_is_judged_once_over_the_whole_clip(tmp_path, monkeypatch
     calls = []
 
     class Backend:
+        other_not_wearer = GrabCutMask.other_not_wearer  # the real entry: picks the other hand's side
+
         def not_wearer_frames(self, clip, uv, valid, hand):
             calls.append(("judge", clip.num_frames, len(valid), hand))
             return flags.copy()
