@@ -6,14 +6,18 @@ STAMP := $(VENV)/.installed
 MEDIAPIPE_TASK := $(VENV)/share/embodiswap/hand_landmarker.task
 DEMO_OUT ?= out/demo
 
-.PHONY: venv demo test bench faults clean mediapipe-model zero-shot
+.PHONY: venv demo test bench faults clean mediapipe-model zero-shot constraints
 
-$(STAMP): pyproject.toml setup.py Makefile
+# The exact versions `make test` last passed with (pip freeze of the venv; `make constraints`
+# writes it again): a fresh venv gets them, so its results match the README's numbers
+CONSTRAINTS := docker/constraints.txt
+
+$(STAMP): pyproject.toml setup.py Makefile $(CONSTRAINTS)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip "setuptools>=64" wheel
 	# the CPU build of torch that lies on this machine's disk, before anything can ask for torch
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test,dask,depth,sam2]' && SAM2_BUILD_CUDA=0 $(BIN)/pip install -q --no-deps --no-build-isolation 'sam2>=1.1,<1.2'
+	$(BIN)/pip install -q -c $(CONSTRAINTS) -e '.[test,dask,depth,sam2]' && SAM2_BUILD_CUDA=0 $(BIN)/pip install -q -c $(CONSTRAINTS) --no-deps --no-build-isolation 'sam2>=1.1,<1.2'
 	$(MAKE) mediapipe-model
 	touch $(STAMP)
 
@@ -22,7 +26,7 @@ $(STAMP): pyproject.toml setup.py Makefile
 mediapipe-model: $(MEDIAPIPE_TASK)
 
 $(MEDIAPIPE_TASK):
-	$(BIN)/pip install -q --no-deps "mediapipe>=1.2,<1.3"
+	$(BIN)/pip install -q -c $(CONSTRAINTS) --no-deps "mediapipe>=1.2,<1.3"
 	$(BIN)/python -m embodiswap.models.hands.build_mediapipe_model --out $@
 
 venv: $(STAMP)
@@ -55,6 +59,11 @@ faults: venv
 
 bench: venv
 	$(BIN)/pytest -q -s tests/benchmarks
+
+# after an upgrade that passed `make test`: record the venv's versions (torch stays the Makefile's)
+constraints: venv
+	{ echo "# pip freeze of a venv that passed make test (make constraints); torch is installed by the Makefile"; \
+	  $(BIN)/pip freeze --exclude-editable | grep -v -i -e '^torch==' -e ' @ '; } > $(CONSTRAINTS)
 
 clean:
 	rm -rf $(VENV) out build dist *.egg-info

@@ -15,7 +15,9 @@ COPY tasks tasks
 COPY models models
 COPY robots robots
 COPY storage storage
-RUN pip install '.[dask]'
+# the versions `make test` last passed with (written by `make constraints`)
+COPY docker/constraints.txt /tmp/constraints.txt
+RUN pip install -c /tmp/constraints.txt '.[dask]'
 
 RUN useradd --create-home --uid 1000 embodiswap && mkdir /data && chown embodiswap /data
 USER embodiswap
