@@ -7,8 +7,12 @@ the robot replaces).
 Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
 - sure foreground: the skeleton's bones drawn thick, and the first part of the forearm axis;
 - probable foreground: the keypoints' convex hull dilated, and a forearm band running from the
-  wrist to the image border towards the shoulder of the hand's side (the sleeve is part of
-  the actor);
+  wrist to the image border (the sleeve is part of the actor). Its direction is searched in a
+  fan between the hand's axis and the shoulder of the hand's side, each direction scored by
+  how uniform the image is along it and how different beside it; the near-best directions of a
+  frame are its ties, and along a track's run of frames the path through the ties that turns
+  least wins (`forearm_directions`), so a frame where the sleeve has the colour of what lies
+  beside it keeps its neighbours' direction;
 - probable background: a ring around those; sure background: everything farther.
 GrabCut then grows the mask over the skin and sleeve colours. Over time, each frame's mask
 is voted with its two neighbours' masks shifted by the hand's 2D motion (a majority of three),
@@ -184,7 +188,41 @@ class GrabCutMask:
         self.shoulder_xy = tuple(shoulder_xy)
 
     def forearm_direction(self, uv: np.ndarray, height: int, width: int, hand: str | None, rgb: np.ndarray | None = None) -> np.ndarray:
-        """Unit 2D direction from the wrist along the forearm.
+        """Unit 2D direction from the wrist along the forearm (one frame; `forearm_directions`
+        chooses a track's directions together). See `forearm_fan`."""
+        fan = self.forearm_fan(uv, height, width, hand, rgb)
+        if not isinstance(fan, tuple):
+            return fan
+        angles, scores, a_prior = fan
+        a = angles[_fan_path([(angles, scores, a_prior)])[0]]
+        return np.array([np.cos(a), np.sin(a)])
+
+    def forearm_directions(self, clip: ClipFrames, uv: np.ndarray, valid: np.ndarray, hand: str | None) -> np.ndarray:
+        """(T, 2) unit forearm directions of a hand track (keypoints (T, 21, 2), valid (T,)), NaN
+        where not valid. Each frame's fan is scored as `forearm_fan` does; within a run of
+        consecutive valid frames the near-best directions of each frame are its ties, and the
+        path through them that turns least from frame to frame wins (then the one nearest the
+        priors): a sleeve the colour of the floor in some frames keeps the direction it had in
+        the frames where it showed, instead of jumping to an edge of the fan."""
+        valid = np.asarray(valid, dtype=bool)
+        uv = np.asarray(uv, dtype=np.float64)
+        T, (W, H) = len(valid), clip.size
+        out = np.full((T, 2), np.nan)
+        todo = np.flatnonzero(valid)
+        fans = dict(zip(todo.tolist(), thread_map(lambda t: self.forearm_fan(uv[t], H, W, hand, clip.rgb[t]), todo, self.workers)))
+        edges = np.diff(np.r_[0, valid.astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            run = [fans[t] for t in range(a, b)]
+            if not isinstance(run[0], tuple):  # no side given (the same for the whole track): each frame's axis
+                out[a:b] = np.stack(run)
+                continue
+            ang = np.array([fan[0][k] for fan, k in zip(run, _fan_path(run))])
+            out[a:b] = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        return out
+
+    def forearm_fan(self, uv: np.ndarray, height: int, width: int, hand: str | None, rgb: np.ndarray | None = None):
+        """The scored directions from the wrist along the forearm: (angles (13,) radians, scores
+        (13,), the prior's angle); without an image or a side, the direction itself (2,).
 
         Two priors bound it: the hand's own axis continued (middle knuckle -> wrist; right for
         a straight wrist) and, in first-person video, the direction to the shoulder of the
@@ -234,13 +272,7 @@ class GrabCutMask:
             beside = np.concatenate([colours(uv[WRIST] + along[:, None] * d + k * 1.3 * palm_px * n) for k in (-1, 1)])
             contrast = np.mean(np.linalg.norm(beside - median, axis=1) >= 30.0) if len(beside) else 0.0
             scores.append(coherent * contrast)
-        scores = np.array(scores)
-        a_prior = np.arctan2(prior[1], prior[0])
-        gap = np.abs((angles - a_prior + np.pi) % (2 * np.pi) - np.pi)
-        # near-best directions count as ties: the one nearest the prior wins
-        best = np.flatnonzero(scores >= scores.max() - 0.1)
-        a = angles[best[np.argmin(gap[best])]]
-        return np.array([np.cos(a), np.sin(a)])
+        return angles, np.array(scores), float(np.arctan2(prior[1], prior[0]))
 
     def seeds(self, uv: np.ndarray, height: int, width: int, forearm_dir: np.ndarray | None = None) -> np.ndarray:
         """(H, W) uint8 GrabCut labels (cv2.GC_*) for one frame's keypoints (21, 2) pixels.
@@ -279,10 +311,12 @@ class GrabCutMask:
         labels[sure > 0] = cv2.GC_FGD
         return labels
 
-    def frame_mask(self, rgb: np.ndarray, uv: np.ndarray, hand: str | None = None) -> np.ndarray:
-        """(H, W) bool mask of one frame from its keypoints (21, 2) pixels; `hand` left/right."""
+    def frame_mask(self, rgb: np.ndarray, uv: np.ndarray, hand: str | None = None, direction: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) bool mask of one frame from its keypoints (21, 2) pixels; `hand` left/right;
+        `direction` the forearm's (default: this frame's `forearm_direction`)."""
         H, W = rgb.shape[:2]
-        direction = self.forearm_direction(uv, H, W, hand, rgb) if self.forearm else None
+        if self.forearm and direction is None:
+            direction = self.forearm_direction(uv, H, W, hand, rgb)
         labels = self.seeds(uv, H, W, direction)
         ys, xs = np.nonzero(labels != cv2.GC_BGD)
         if len(xs) == 0:
@@ -314,14 +348,20 @@ class GrabCutMask:
         out[y0:y1, x0:x1] = crop_mask > 0
         return out
 
-    def hand_masks(self, clip: ClipFrames, uv: np.ndarray, valid: np.ndarray, hand: str | None) -> np.ndarray:
-        """(T, H, W) bool masks of one hand and its forearm from its keypoints (T, 21, 2)."""
+    def hand_masks(self, clip: ClipFrames, uv: np.ndarray, valid: np.ndarray, hand: str | None,
+                   directions: np.ndarray | None = None) -> np.ndarray:
+        """(T, H, W) bool masks of one hand and its forearm from its keypoints (T, 21, 2), the
+        forearm along `directions` (T, 2) (default: the track's `forearm_directions`)."""
         T, (W, H) = clip.num_frames, clip.size
         valid = np.asarray(valid, dtype=bool)
         uv = np.asarray(uv, dtype=np.float64)
         masks = np.zeros((T, H, W), bool)
         todo = np.flatnonzero(valid)
-        for t, m in zip(todo, thread_map(lambda t: self.frame_mask(clip.rgb[t], uv[t], hand), todo, self.workers)):
+        if not self.forearm:
+            directions = [None] * T
+        elif directions is None:
+            directions = self.forearm_directions(clip, uv, valid, hand)
+        for t, m in zip(todo, thread_map(lambda t: self.frame_mask(clip.rgb[t], uv[t], hand, directions[t]), todo, self.workers)):
             masks[t] = m
         if self.temporal and T > 1:
             masks = temporal_vote(masks, uv, valid)
@@ -334,7 +374,8 @@ class GrabCutMask:
         (`ActorHandTrack`); it is masked the same way, with the opposite side's forearm prior,
         unless `wearer_at_border` finds it is not the wearer's (module docstring).
         """
-        dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand)
+        dom_dirs = self.forearm_directions(clip, hands.keypoints_2d, hands.valid, hands.hand) if self.forearm else None
+        dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand, dom_dirs)
         other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
         other_hand = OTHER_SIDE.get(hands.hand)
         not_actor = None
@@ -351,11 +392,13 @@ class GrabCutMask:
             other_valid = np.asarray(other_valid, dtype=bool) & ~not_wearer
         if other_uv is None or other_valid is None or not np.any(other_valid):
             return self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor) if self.detector else (dominant, dominant.copy())
-        other = self.hand_masks(clip, other_uv, other_valid, other_hand)
+        other_dirs = self.forearm_directions(clip, other_uv, other_valid, other_hand) if self.forearm else None
+        other = self.hand_masks(clip, other_uv, other_valid, other_hand, other_dirs)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
         # to the arm whose sure-foreground seeds (skeleton and forearm axis) are nearer
         for t in np.flatnonzero(np.any(dominant & other, axis=(1, 2))):
-            dominant[t] &= ~(other[t] & self.nearer(clip.rgb[t], other_uv[t], other_hand, hands.keypoints_2d[t], hands.hand))
+            dirs = None if not self.forearm else (other_dirs[t], dom_dirs[t])
+            dominant[t] &= ~(other[t] & self.nearer(clip.rgb[t], other_uv[t], other_hand, hands.keypoints_2d[t], hands.hand, dirs))
         whole = dominant | other
         if self.detector is not None:
             whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor)
@@ -391,13 +434,17 @@ class GrabCutMask:
                 out[a:b] = True
         return out
 
-    def nearer(self, rgb: np.ndarray, uv_a: np.ndarray, hand_a: str | None, uv_b: np.ndarray, hand_b: str | None) -> np.ndarray:
-        """(H, W) bool: pixels nearer hand a's sure-foreground seeds (skeleton, forearm axis) than hand b's."""
+    def nearer(self, rgb: np.ndarray, uv_a: np.ndarray, hand_a: str | None, uv_b: np.ndarray, hand_b: str | None,
+               directions: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """(H, W) bool: pixels nearer hand a's sure-foreground seeds (skeleton, forearm axis) than
+        hand b's; `directions` the two forearms' (default: each one's `forearm_direction`)."""
         H, W = rgb.shape[:2]
         dist = []
-        for uv, hand in ((uv_a, hand_a), (uv_b, hand_b)):
+        for i, (uv, hand) in enumerate(((uv_a, hand_a), (uv_b, hand_b))):
             uv = np.asarray(uv, dtype=np.float64)
-            d = self.forearm_direction(uv, H, W, hand, rgb) if self.forearm else None
+            d = None
+            if self.forearm:
+                d = directions[i] if directions is not None else self.forearm_direction(uv, H, W, hand, rgb)
             sure = (self.seeds(uv, H, W, d) == cv2.GC_FGD).astype(np.uint8)
             dist.append(cv2.distanceTransform(1 - sure, cv2.DIST_L2, 3))
         return dist[0] < dist[1]
@@ -479,6 +526,37 @@ class GrabCutMask:
 
     def __call__(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray:
         return self.split_masks(clip, hands)[0]
+
+
+FOREARM_TIE = 0.1
+"""Forearm directions scoring within this of a frame's best are ties (`forearm_fan`'s scores lie in [0, 1])."""
+
+PRIOR_WEIGHT = 1e-3
+"""Per radian from the prior: what breaks ties between equally smooth paths (so one frame takes
+the tie nearest its prior, as before)."""
+
+
+def _fan_path(fans: list) -> list[int]:
+    """The index of each frame's chosen direction for consecutive frames' fans [(angles, scores,
+    prior angle)]: only a frame's ties (within FOREARM_TIE of its best) can be chosen, and of those
+    paths the one with the least turn between consecutive frames, then nearest the priors (Viterbi)."""
+    def wrap(x):
+        return np.abs((x + np.pi) % (2 * np.pi) - np.pi)
+
+    ties = [np.flatnonzero(s >= s.max() - FOREARM_TIE) for _, s, _ in fans]
+    cost = PRIOR_WEIGHT * wrap(fans[0][0][ties[0]] - fans[0][2])
+    back = []
+    for i in range(1, len(fans)):
+        prev, cur = fans[i - 1][0][ties[i - 1]], fans[i][0][ties[i]]
+        total = cost[:, None] + wrap(cur[None, :] - prev[:, None])  # (from, to)
+        back.append(np.argmin(total, axis=0))
+        cost = total.min(axis=0) + PRIOR_WEIGHT * wrap(cur - fans[i][2])
+    k = int(np.argmin(cost))
+    path = [k]
+    for b in reversed(back):
+        k = int(b[k])
+        path.append(k)
+    return [int(ties[i][j]) for i, j in enumerate(reversed(path))]
 
 
 def hand_size(uv: np.ndarray) -> float:

@@ -98,3 +98,59 @@ def test_temporal_vote_removes_one_frame_flicker_and_follows_motion():
     assert not out[2, 0:5, 50:55].any()
     assert out[3, 12:20, 22:28].all()
     assert out[3, 10:30, 20:30].all() and not out[3, :, :18].any()  # shifted, not smeared
+
+
+def _fan(best_deg: list[float], prior_deg: float, n: int = 13) -> tuple[np.ndarray, np.ndarray, float]:
+    """A fan of n directions from 60 to 200 degrees scoring 1 at `best_deg` (its ties), 0.2 elsewhere."""
+    angles = np.deg2rad(np.linspace(60.0, 200.0, n))
+    scores = np.full(n, 0.2)
+    for b in best_deg:
+        scores[np.argmin(np.abs(angles - np.deg2rad(b)))] = 1.0
+    return angles, scores, float(np.deg2rad(prior_deg))
+
+
+def _deg(d: np.ndarray) -> float:
+    return float(np.rad2deg(np.arctan2(d[1], d[0])))
+
+
+def test_forearm_directions_follow_the_run_through_a_frames_ties(monkeypatch):
+    # frame 1 scores two directions alike (a sleeve the colour of the floor): alone it takes the
+    # tie nearest its prior, within a run the one its neighbours' directions continue
+    from embodiswap.models.segmentation.grabcut import _fan_path
+
+    fans = [_fan([95.0], 170.0), _fan([95.0, 165.0], 170.0), _fan([106.0], 170.0)]
+    ang = [np.rad2deg(f[0][k]) for f, k in zip(fans, _fan_path(fans))]
+    assert abs(ang[1] - ang[0]) < 15 and abs(ang[2] - ang[1]) < 15
+    assert abs(np.rad2deg(fans[1][0][_fan_path(fans[1:2])[0]]) - 165.0) < 12  # alone: nearest the prior
+
+    g = GrabCutMask(detector=None)
+    monkeypatch.setattr(g, "forearm_fan", lambda uv, H, W, hand, rgb=None: fans[int(uv[0, 0])])
+    clip = ClipFrames("fans", np.zeros((4, 24, 32, 3), np.uint8), pinhole_from_fov(32, 24, 70.0), 30.0)
+    uv = np.zeros((4, 21, 2))
+    uv[:3, 0, 0] = [0, 1, 2]
+    d = g.forearm_directions(clip, uv, np.array([True, True, True, False]), "right")
+    assert abs(_deg(d[1]) - _deg(d[0])) < 15 and np.isnan(d[3]).all()
+    # a run cut by a frame without the hand: frame 1 is a run of its own again
+    uv[2, 0, 0] = 1
+    d = g.forearm_directions(clip, uv, np.array([False, True, False, False]), "right")
+    assert abs(_deg(d[1]) - 165.0) < 12 and np.isnan(d[[0, 2, 3]]).all()
+    # and the single-frame direction is the same rule
+    assert abs(_deg(g.forearm_direction(uv[1], 24, 32, "right", clip.rgb[1])) - 165.0) < 12
+
+
+def test_hand_masks_draw_each_frame_along_the_tracks_directions(monkeypatch):
+    clip, truth, uv = drawn_clip(T=3)
+    g = GrabCutMask(detector=None)
+    want = g.forearm_directions(clip, uv, np.ones(3, bool), "right")
+    seen = {}
+    real = g.frame_mask
+
+    def frame_mask(rgb, uv_t, hand=None, direction=None):
+        seen[int(round(uv_t[0, 0]))] = direction
+        return real(rgb, uv_t, hand, direction)
+
+    monkeypatch.setattr(g, "frame_mask", frame_mask)
+    g.hand_masks(clip, uv, np.ones(3, bool), "right")
+    assert len(seen) == 3
+    for t in range(3):
+        np.testing.assert_allclose(seen[int(round(uv[t, 0, 0]))], want[t])
