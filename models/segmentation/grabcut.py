@@ -11,7 +11,7 @@ Seeds per frame, from the 21 keypoints (scaled by the hand's size in pixels):
   fan between the hand's axis and the shoulder of the hand's side, each direction scored by
   how uniform the image is along it and how different beside it; the near-best directions of a
   frame are its ties, and along a track's run of frames the path through the ties that turns
-  least wins (`forearm_directions`), so a frame where the sleeve has the colour of what lies
+  least, while keeping near the priors, wins (`forearm_directions`), so a frame where the sleeve has the colour of what lies
   beside it keeps its neighbours' direction;
 - probable background: a ring around those; sure background: everything farther.
 GrabCut then grows the mask over the skin and sleeve colours. Over time, each frame's mask
@@ -201,8 +201,8 @@ class GrabCutMask:
         """(T, 2) unit forearm directions of a hand track (keypoints (T, 21, 2), valid (T,)), NaN
         where not valid. Each frame's fan is scored as `forearm_fan` does; within a run of
         consecutive valid frames the near-best directions of each frame are its ties, and the
-        path through them that turns least from frame to frame wins (then the one nearest the
-        priors): a sleeve the colour of the floor in some frames keeps the direction it had in
+        path through them that turns least from frame to frame, while keeping near the priors
+        (`PRIOR_WEIGHT`), wins: a sleeve the colour of the floor in some frames keeps the direction it had in
         the frames where it showed, instead of jumping to an edge of the fan."""
         valid = np.asarray(valid, dtype=bool)
         uv = np.asarray(uv, dtype=np.float64)
@@ -531,15 +531,19 @@ class GrabCutMask:
 FOREARM_TIE = 0.1
 """Forearm directions scoring within this of a frame's best are ties (`forearm_fan`'s scores lie in [0, 1])."""
 
-PRIOR_WEIGHT = 1e-3
-"""Per radian from the prior: what breaks ties between equally smooth paths (so one frame takes
-the tie nearest its prior, as before)."""
+PRIOR_WEIGHT = 0.3
+"""A path's cost per radian from each frame's prior, against 1 per radian of turn between frames
+(one frame alone takes the tie nearest its prior, as before). Measured on `make bench`'s seven
+clips (grabcut IoU on true / MediaPipe keypoints; one frame at a time: 0.803 / 0.625): 0.001 (the
+turn alone) 0.825 / 0.613, a straight wrong edge of the fan held through a clip's first frames;
+1.0: 0.802 / 0.614; 0.3: 0.821 / 0.633."""
 
 
 def _fan_path(fans: list) -> list[int]:
     """The index of each frame's chosen direction for consecutive frames' fans [(angles, scores,
     prior angle)]: only a frame's ties (within FOREARM_TIE of its best) can be chosen, and of those
-    paths the one with the least turn between consecutive frames, then nearest the priors (Viterbi)."""
+    paths the one with the least turn between consecutive frames plus PRIOR_WEIGHT x its distance
+    from the priors (Viterbi)."""
     def wrap(x):
         return np.abs((x + np.pi) % (2 * np.pi) - np.pi)
 
