@@ -8,8 +8,8 @@ DEMO_OUT ?= out/demo
 
 .PHONY: venv demo test bench faults clean mediapipe-model zero-shot constraints
 
-# The exact versions `make test` last passed with (pip freeze of the venv; `make constraints`
-# writes it again): a fresh venv gets them, so its results match the README's numbers
+# Exact versions (a pip freeze of a venv that passed `make test`; `make constraints` writes it
+# again): every fresh venv gets the same packages, so two machines give the same results
 CONSTRAINTS := docker/constraints.txt
 
 $(STAMP): pyproject.toml setup.py Makefile $(CONSTRAINTS)
