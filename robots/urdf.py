@@ -217,6 +217,9 @@ def _parse(path: Path, text: str) -> ET.Element:
     # Undeclared prefixes (e.g. `drake:collision_filter_group`) make the XML invalid; drop them.
     cleaned = re.sub(r"<(/?)([A-Za-z_][\w.-]*):([\w.-]+)", r"<\1\2__ns__\3", text)
     cleaned = re.sub(r'\sxmlns:[\w.-]+="[^"]*"', "", cleaned)
+    # NUL bytes after the root element (a C string's terminator written with it, as in pybullet_data's
+    # humanoid.urdf) are not XML, but PyBullet reads such files: so do we
+    cleaned = cleaned.rstrip("\x00\t\r\n ")
     try:
         root = ET.fromstring(cleaned)
     except ET.ParseError as e:

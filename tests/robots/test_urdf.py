@@ -321,3 +321,14 @@ def test_a_spec_file_finds_packages_relative_to_itself(fixtures, tmp_path, monke
     monkeypatch.chdir(tmp_path)  # not the spec's folder
     robot = load_robot(tmp_path / "fx" / "robot.json")
     assert robot.dof == 2 and all(p.is_file() for p in robot.urdf.meshes)
+
+
+def test_nul_bytes_after_the_root_element_are_read_as_pybullet_reads_them(tmp_path):
+    """pybullet_data's humanoid.urdf ends in a NUL byte after </robot>: not XML, but PyBullet loads it."""
+    (tmp_path / "jaw.urdf").write_text(jaw_arm_urdf("moving_jaw") + "\r\n\x00\x00")
+    robot = load_robot(tmp_path / "jaw.urdf")
+    assert robot.joint_names == ["j1", "j2", "j3", "j4", "j5"]
+    # a NUL inside the document is still refused, with the position
+    (tmp_path / "bad.urdf").write_text(jaw_arm_urdf("moving_jaw").replace("<link", "\x00<link", 1))
+    with pytest.raises(URDFError, match="not valid XML"):
+        load_robot(tmp_path / "bad.urdf")
