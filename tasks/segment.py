@@ -17,7 +17,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "8"  # 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
+VERSION = "9"  # 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 

@@ -391,7 +391,8 @@ class GrabCutMask:
                     not_actor[t] = hull_mask(other_uv[t], H, W, hand_size(other_uv[t])) > 0
             other_valid = np.asarray(other_valid, dtype=bool) & ~not_wearer
         if other_uv is None or other_valid is None or not np.any(other_valid):
-            return self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor) if self.detector else (dominant, dominant.copy())
+            return (self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
+                    if self.detector else (dominant, dominant.copy()))
         other_dirs = self.forearm_directions(clip, other_uv, other_valid, other_hand) if self.forearm else None
         other = self.hand_masks(clip, other_uv, other_valid, other_hand, other_dirs)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
@@ -401,7 +402,7 @@ class GrabCutMask:
             dominant[t] &= ~(other[t] & self.nearer(clip.rgb[t], other_uv[t], other_hand, hands.keypoints_2d[t], hands.hand, dirs))
         whole = dominant | other
         if self.detector is not None:
-            whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor)
+            whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
         return whole, dominant
 
     def other_not_wearer(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray | None:
@@ -437,14 +438,16 @@ class GrabCutMask:
     def nearer(self, rgb: np.ndarray, uv_a: np.ndarray, hand_a: str | None, uv_b: np.ndarray, hand_b: str | None,
                directions: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """(H, W) bool: pixels nearer hand a's sure-foreground seeds (skeleton, forearm axis) than
-        hand b's; `directions` the two forearms' (default: each one's `forearm_direction`)."""
+        hand b's; `directions` the two forearms' (default, or where one is None: that one's
+        `forearm_direction` in this frame)."""
         H, W = rgb.shape[:2]
         dist = []
         for i, (uv, hand) in enumerate(((uv_a, hand_a), (uv_b, hand_b))):
             uv = np.asarray(uv, dtype=np.float64)
             d = None
             if self.forearm:
-                d = directions[i] if directions is not None else self.forearm_direction(uv, H, W, hand, rgb)
+                d = directions[i] if directions is not None else None
+                d = self.forearm_direction(uv, H, W, hand, rgb) if d is None else d
             sure = (self.seeds(uv, H, W, d) == cv2.GC_FGD).astype(np.uint8)
             dist.append(cv2.distanceTransform(1 - sure, cv2.DIST_L2, 3))
         return dist[0] < dist[1]
@@ -463,11 +466,14 @@ class GrabCutMask:
         return [[d for d in ds if d.score >= self.detect_score] for ds in found]
 
     def detected_hands(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, dominant: np.ndarray,
-                       not_actor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                       not_actor: np.ndarray | None = None, dom_dirs: np.ndarray | None = None,
+                       ) -> tuple[np.ndarray, np.ndarray]:
         """Grow the masks by the hands a detector finds that the tracks missed (module docstring).
 
         `not_actor` (T, H, W) bool: where a track found not to be the wearer's lies (what the
-        detector finds there is that object again, and stays)."""
+        detector finds there is that object again, and stays). `dom_dirs` (T, 2): the dominant
+        track's forearm directions (`forearm_directions`, as its mask was made with), so that a
+        found hand is parted from the dominant arm along the same forearm (default: the frame's own)."""
         from embodiswap.models.hands.mediapipe import MissingModelError
 
         rgb = np.asarray(clip.rgb)
@@ -494,7 +500,8 @@ class GrabCutMask:
             if np.linalg.norm(uv[WRIST] - dom_uv[t, WRIST]) < 0.75 * hand_size(dom_uv[t]):
                 dominant[t] |= m  # the dominant hand re-found: its mask is what the robot replaces
             else:  # another hand: what of it is nearer its own seeds is not the robot's
-                dominant[t] &= ~(m & self.nearer(rgb[t], uv, hand, dom_uv[t], hands.hand))
+                dirs = None if dom_dirs is None else (None, dom_dirs[t])
+                dominant[t] &= ~(m & self.nearer(rgb[t], uv, hand, dom_uv[t], hands.hand, dirs))
 
         def first(t: int) -> None:  # frame t's rows only: the frames run on threads
             for d in found[t]:

@@ -118,3 +118,30 @@ def test_a_hand_hanging_down_the_tracks_missed_is_not_masked(monkeypatch):
     masked = GrabCutMask(temporal=False, max_finger_angle_deg=180).split_masks(clip, track)[0]
     assert cover(masked[0], place) > 0.8
     assert cover(kept[0], place) < 0.2
+
+
+def test_a_found_hand_is_parted_from_the_dominant_arm_along_the_tracks_forearm(monkeypatch):
+    """The dominant arm's mask is drawn along its track's forearm directions; a hand the detector
+    finds is parted from it along the same ones, not along the frame's own choice."""
+    clip, track, right_uv, left_uv, right_mask, left_mask = _scene()
+
+    def detect(self, clip_, rgb, tiles=False):
+        return [[_det(t, left_uv)] if len(rgb) and t == 0 else [] for t in range(len(rgb))]
+
+    monkeypatch.setattr(GrabCutMask, "_detect", detect)
+    g = GrabCutMask(temporal=False)
+    want = g.forearm_directions(clip, track.keypoints_2d, track.valid, track.hand)
+    # the track's direction in frame 0 differs from what frame 0 alone would choose
+    want[0] = -want[0] if np.allclose(want[0], g.forearm_direction(track.keypoints_2d[0], H, W, "right", clip.rgb[0])) else want[0]
+    monkeypatch.setattr(g, "forearm_directions", lambda *a, **k: want.copy())
+    seen = []
+    real = g.nearer
+
+    def nearer(rgb, uv_a, hand_a, uv_b, hand_b, directions=None):
+        seen.append(directions)
+        return real(rgb, uv_a, hand_a, uv_b, hand_b, directions)
+
+    monkeypatch.setattr(g, "nearer", nearer)
+    g.split_masks(clip, track)
+    assert seen and seen[0][0] is None  # the found hand: its own frame's direction
+    np.testing.assert_allclose(seen[0][1], want[0])  # the dominant arm: its track's
