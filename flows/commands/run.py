@@ -402,6 +402,12 @@ def yield_note(clip: dict) -> str:
                 "with its depth in the depth map by more than retarget.max_depth_ratio (a misfit; "
                 "--set retarget.max_depth_ratio=1 keeps them)")
     if ik < 0.5 * hands:
+        margin = clip.get("reach_margin_m")
+        if margin is not None and margin > 0:  # every target inside the modelled reach: not the arm's length
+            return (f"the robot reaches {ik / hands:.0%} of the frames with a hand: the others lie within its reach "
+                    "(the shell around its shoulder the placement models) but IK does not reach their poses: an arm "
+                    "with fewer than 6 joints, or tight joint limits, cannot take every position and orientation "
+                    "there (ik/error has each frame's error; `embodiswap robots check` lists the arm's joints)")
         return (f"the robot reaches {ik / hands:.0%} of the frames with a hand: the rest are out of its reach "
                 "(ik/reason says why per frame; an arm with a longer reach gets more)")
     k, n = clip.get("labels_lookahead_frames"), clip.get("num_frames")

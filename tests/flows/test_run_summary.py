@@ -56,3 +56,13 @@ def test_an_other_hand_track_taken_for_an_object_is_said_after_the_table(capsys)
     assert "segment.options.wearer_at_border=false" in out
     print_summary(_summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, not_wearer_frames=0))
     assert "image border" not in capsys.readouterr().out
+
+
+def test_a_clip_whose_targets_are_all_within_reach_says_the_orientation_is_what_is_missed():
+    # e.g. pybullet_data's r2d2.urdf on the spray clip: the placement's margin is positive, IK fails every frame
+    c = _summary(hand_detection_rate=1.0, ik_valid_fraction=0.0, labels_valid_fraction=0.0, reach_margin_m=0.07)["clips"]["c"]
+    note = yield_note(c)
+    assert "lie within its reach" in note and "IK does not reach their poses" in note and "fewer than 6 joints" in note
+    assert "out of its reach" not in note
+    c["reach_margin_m"] = -0.04  # some target outside the reach shell
+    assert "out of its reach" in yield_note(c)
