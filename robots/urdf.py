@@ -28,6 +28,10 @@ from pathlib import Path
 from urllib.parse import unquote, urlparse
 
 MESH_SUFFIXES = (".stl", ".obj", ".dae")
+MESH_SEARCH_LEVELS = 4
+"""A `package://NAME/SUB` mesh without a package.xml for NAME is looked for in the URDF's folder and
+this many folders up in all: as NAME/SUB there, then as SUB in one of them named NAME, then as SUB in
+any of them (a package folder under another name), nearest first in each."""
 _XACRO_PATTERNS = (re.compile(r"\$\(\s*find\s+[^)]*\)"), re.compile(r"\$\([^)]*\)"), re.compile(r"\$\{[^}]*\}"))
 
 
@@ -165,17 +169,20 @@ def _mesh_path(filename: str, urdf_path: Path, packages: dict[str, Path]) -> Pat
         if name in packages:
             return (packages[name] / sub).resolve()
         # PyBullet's convention (pybullet_data's panda uses it): the package is a folder next to
-        # the URDF; or the URDF sits in <NAME>/urdf/ of a package that has no package.xml.
-        candidates = [urdf_path.parent / rest]
-        if urdf_path.parent.parent.name == name:
-            candidates.append(urdf_path.parent.parent / sub)
+        # the URDF, or next to a folder above it (a repository's urdf/ beside its <NAME>/); or the
+        # URDF sits inside <NAME>/ (<NAME>/urdf/, <NAME>/urdf/robots/) of a package that has no package.xml.
+        above = list(urdf_path.parents)[:MESH_SEARCH_LEVELS]
+        candidates = [c for folder in above for c in ([folder / rest] + ([folder / sub] if folder.name == name else []))]
+        # a package folder renamed (a GitHub download unpacks NAME as NAME-main): its meshes/... is there
+        candidates += [folder / sub for folder in above if folder.name != name]
         for candidate in candidates:
             if candidate.exists():
                 return candidate.resolve()
         raise URDFError(
             urdf_path,
             f"mesh {filename!r} names ROS package {name!r}, which was not found "
-            f"(no package.xml named {name!r} above the URDF or in the search paths)",
+            f"(no package.xml named {name!r} above the URDF or in the search paths, and no {sub!r} in or beside "
+            f"the {MESH_SEARCH_LEVELS} folders above it)",
             f"pass the folder that contains {name!r} as a package search path "
             f"(`embodiswap robots check --package-path DIR`; for `embodiswap run`, a robot.json beside the URDF "
             f"with \"urdf\" and \"package_paths\": [DIR]; in Python load_robot(..., package_paths=[DIR]))",

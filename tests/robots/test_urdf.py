@@ -1,5 +1,7 @@
 """Loading any URDF: mesh paths of every kind, and a clear error for each broken kind."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -16,7 +18,6 @@ from urdf_samples import jaw_arm_urdf
         ("xacro_expr.urdf", "leftover xacro '${palm_height}'", "xacro"),
         ("two_parents.urdf", "not a tree: link 'b' has two parent joints", "remove one of the joints"),
         ("cycle.urdf", "not a tree", "remove the joint that closes the loop"),
-        ("elsewhere/needs_search_path.urdf", "ROS package 'pkg_demo', which was not found", "--package-path"),
     ],
 )
 def test_broken_urdf_names_file_problem_and_fix(fixtures, name, problem, fix):
@@ -42,6 +43,42 @@ def test_unknown_tool_link_lists_links(fixtures):
         load_robot(fixtures / "mini_arm.urdf", tool_link="nope")
 
 
+def far_urdf(fixtures, tmp_path):
+    """elsewhere/needs_search_path.urdf copied more than `MESH_SEARCH_LEVELS` folders below anything
+    named pkg_demo: only a package search path finds its meshes."""
+    import shutil
+
+    from embodiswap.robots.urdf import MESH_SEARCH_LEVELS
+
+    far = tmp_path.joinpath(*[f"d{i}" for i in range(MESH_SEARCH_LEVELS)])
+    far.mkdir(parents=True)
+    return Path(shutil.copy(fixtures / "elsewhere" / "needs_search_path.urdf", far))
+
+
+def test_an_unknown_package_names_the_file_problem_and_fix(fixtures, tmp_path):
+    path = far_urdf(fixtures, tmp_path)
+    with pytest.raises(URDFError) as e:
+        load_robot(path)
+    msg = str(e.value)
+    assert str(path) in msg and "ROS package 'pkg_demo', which was not found" in msg and "fix:" in msg and "--package-path" in msg
+
+
+def test_a_package_without_package_xml_is_found_near_the_urdf(fixtures, tmp_path):
+    import shutil
+
+    # beside a folder above the URDF (fixtures/pkg_demo next to fixtures/elsewhere/)
+    r = resolve_urdf(fixtures / "elsewhere" / "needs_search_path.urdf")
+    assert r.meshes == ((fixtures / "pkg_demo" / "meshes" / "link.stl").resolve(),)
+    # a package downloaded under another name (GitHub's NAME-main), no package.xml: SUB under it
+    repo = tmp_path / "robot_description-main"
+    (repo / "urdf").mkdir(parents=True)
+    (repo / "meshes").mkdir()
+    shutil.copy(fixtures / "pkg_demo" / "meshes" / "link.stl", repo / "meshes" / "link.stl")
+    text = (fixtures / "elsewhere" / "needs_search_path.urdf").read_text().replace("package://pkg_demo/", "package://robot_description/")
+    (repo / "urdf" / "r.urdf").write_text(text)
+    assert load_robot(repo / "urdf" / "r.urdf").urdf.meshes == ((repo / "meshes" / "link.stl").resolve(),)
+
+
 def test_unknown_name(tmp_path):
     with pytest.raises(URDFError, match="neither a built-in robot nor a file"):
         load_robot("no_such_robot")
@@ -53,9 +90,9 @@ def test_package_found_by_package_xml_above_urdf(fixtures):
 
 
 @pytest.mark.parametrize("search", ["pkg_demo", "."])
-def test_package_found_by_search_path(fixtures, search):
+def test_package_found_by_search_path(fixtures, tmp_path, search):
     """A search path may be the package folder itself or a folder of packages."""
-    robot = load_robot(fixtures / "elsewhere" / "needs_search_path.urdf", package_paths=[fixtures / search])
+    robot = load_robot(far_urdf(fixtures, tmp_path), package_paths=[fixtures / search])
     assert robot.dof == 2
     assert all(p.is_file() for p in robot.urdf.meshes)
 
@@ -317,7 +354,8 @@ def test_a_spec_file_finds_packages_relative_to_itself(fixtures, tmp_path, monke
     import shutil
 
     shutil.copytree(fixtures, tmp_path / "fx")
-    (tmp_path / "fx" / "robot.json").write_text(json.dumps({"urdf": "elsewhere/needs_search_path.urdf", "package_paths": ["."]}))
+    urdf = far_urdf(fixtures, tmp_path / "fx").relative_to(tmp_path / "fx")  # no pkg_demo near it
+    (tmp_path / "fx" / "robot.json").write_text(json.dumps({"urdf": str(urdf), "package_paths": ["."]}))
     monkeypatch.chdir(tmp_path)  # not the spec's folder
     robot = load_robot(tmp_path / "fx" / "robot.json")
     assert robot.dof == 2 and all(p.is_file() for p in robot.urdf.meshes)
