@@ -18,6 +18,7 @@ read the same file, wherever it was written.
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import os
 import re
@@ -26,6 +27,10 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote, urlparse
+
+log = logging.getLogger(__name__)
+_STAND_INS: set = set()
+"""(URDF, package, folder) of the `package://` meshes taken from a folder not named after their package."""
 
 MESH_SUFFIXES = (".stl", ".obj", ".dae")
 MESH_SEARCH_LEVELS = 4
@@ -172,11 +177,14 @@ def _mesh_path(filename: str, urdf_path: Path, packages: dict[str, Path]) -> Pat
         # the URDF, or next to a folder above it (a repository's urdf/ beside its <NAME>/); or the
         # URDF sits inside <NAME>/ (<NAME>/urdf/, <NAME>/urdf/robots/) of a package that has no package.xml.
         above = list(urdf_path.parents)[:MESH_SEARCH_LEVELS]
-        candidates = [c for folder in above for c in ([folder / rest] + ([folder / sub] if folder.name == name else []))]
+        candidates = [(c, None) for folder in above for c in ([folder / rest] + ([folder / sub] if folder.name == name else []))]
         # a package folder renamed (a GitHub download unpacks NAME as NAME-main): its meshes/... is there
-        candidates += [folder / sub for folder in above if folder.name != name]
-        for candidate in candidates:
+        candidates += [(folder / sub, folder) for folder in above if folder.name != name]
+        for candidate, stand_in in candidates:
             if candidate.exists():
+                if stand_in is not None and (urdf_path, name, stand_in) not in _STAND_INS:
+                    _STAND_INS.add((urdf_path, name, stand_in))  # said once per URDF and package
+                    log.warning("%s: ROS package %r not found; its meshes taken from %s", urdf_path, name, stand_in)
                 return candidate.resolve()
         raise URDFError(
             urdf_path,

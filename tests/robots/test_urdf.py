@@ -63,7 +63,7 @@ def test_an_unknown_package_names_the_file_problem_and_fix(fixtures, tmp_path):
     assert str(path) in msg and "ROS package 'pkg_demo', which was not found" in msg and "fix:" in msg and "--package-path" in msg
 
 
-def test_a_package_without_package_xml_is_found_near_the_urdf(fixtures, tmp_path):
+def test_a_package_without_package_xml_is_found_near_the_urdf(fixtures, tmp_path, caplog):
     import shutil
 
     # beside a folder above the URDF (fixtures/pkg_demo next to fixtures/elsewhere/)
@@ -76,7 +76,10 @@ def test_a_package_without_package_xml_is_found_near_the_urdf(fixtures, tmp_path
     shutil.copy(fixtures / "pkg_demo" / "meshes" / "link.stl", repo / "meshes" / "link.stl")
     text = (fixtures / "elsewhere" / "needs_search_path.urdf").read_text().replace("package://pkg_demo/", "package://robot_description/")
     (repo / "urdf" / "r.urdf").write_text(text)
-    assert load_robot(repo / "urdf" / "r.urdf").urdf.meshes == ((repo / "meshes" / "link.stl").resolve(),)
+    with caplog.at_level("WARNING", logger="embodiswap.robots.urdf"):
+        assert load_robot(repo / "urdf" / "r.urdf").urdf.meshes == ((repo / "meshes" / "link.stl").resolve(),)
+    said = [r.getMessage() for r in caplog.records if "robot_description" in r.getMessage()]
+    assert len(said) == 1 and str(repo) in said[0]  # once, naming the folder that stood in
 
 
 def test_unknown_name(tmp_path):
