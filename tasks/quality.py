@@ -9,7 +9,9 @@ Measured per clip and stored in its `quality` attribute:
 With the `annotations` backends these are (near) exact; with real backends they measure them.
 Every clip, with ground truth or not, gets how well the robot takes the human arm's place:
 `robot_actor_coverage` (share of the dominant arm's mask the robot covers) and
-`robot_actor_area_ratio` (robot area over that mask's), medians over the IK-valid frames.
+`robot_actor_area_ratio` (robot area over that mask's), medians over the IK-valid frames, and
+the frames where the robot is more than `OVERSIZE_RATIO` times the arm's area
+(`robot_actor_oversize_frames`: a link passing in front of the camera, which the medians hide).
 With `quality.hands_left` (auto: real-video runs, whose hands backend is `mediapipe`), also
 whether the actor is gone: the hand detector (the `mediapipe` backend as the hands step runs it:
 the whole frame, crops where it finds none) on every valid composite frame, and a hand counted as
@@ -26,11 +28,15 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "quality"
-VERSION = "4"  # 4: hands_left_boxes, where each hand left was found (the contact sheet draws them)
+VERSION = "5"  # 5: robot_actor_oversize_frames; 4: hands_left_boxes, where each hand left was found (the contact sheet draws them)
 UPSTREAM = ("blend", "labels", "camera", "segment")
 OUTPUTS = ""
 IOU_FRAMES = 6  # render-at-true-pose costs an IK solve and a render per frame: a sample is enough
 
+
+OVERSIZE_RATIO = 3.0
+"""A valid frame whose robot covers more than this times the dominant arm's area is listed in
+`robot_actor_oversize_frames` (the placement's goal is at most 1.5 times, as a median)."""
 
 HANDS_LEFT_GROW = 0.025
 """The actor's place, for hands left: its mask grown by this share of the frame width (16 px at
@@ -137,17 +143,10 @@ def coverage_stats(robot_mask: np.ndarray, actor_mask: np.ndarray, frames: np.nd
 
     Returns:
         robot_actor_coverage: median |robot & actor| / |actor| (1: the robot hides the whole arm);
-        robot_actor_area_ratio: median |robot| / |actor|; coverage_frames: frames counted.
+        robot_actor_area_ratio: median |robot| / |actor|; coverage_frames: frames counted;
+        robot_actor_oversize_frames: those of them where |robot| > OVERSIZE_RATIO |actor|.
     """
-    act = actor_mask.reshape(len(actor_mask), -1).sum(axis=1)
-    use = np.asarray(frames, bool) & (act > 0)
-    if not use.any():
-        return {"robot_actor_coverage": None, "robot_actor_area_ratio": None, "coverage_frames": 0}
-    idx = np.flatnonzero(use)
-    inter = np.array([np.logical_and(robot_mask[t], actor_mask[t]).sum() for t in idx], dtype=np.float64)
-    area = np.array([robot_mask[t].sum() for t in idx], dtype=np.float64)
-    return {"robot_actor_coverage": round(float(np.median(inter / act[idx])), 4),
-            "robot_actor_area_ratio": round(float(np.median(area / act[idx])), 4), "coverage_frames": int(use.sum())}
+    return coverage_from_counts(*frame_overlaps(robot_mask, actor_mask), frames)
 
 
 def frame_overlaps(robot_mask: np.ndarray, actor_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,11 +162,14 @@ def coverage_from_counts(act: np.ndarray, inter: np.ndarray, area: np.ndarray, f
     """`coverage_stats` from the per-frame counts of `frame_overlaps` (the clip read chunk by chunk)."""
     use = np.asarray(frames, bool) & (act > 0)
     if not use.any():
-        return {"robot_actor_coverage": None, "robot_actor_area_ratio": None, "coverage_frames": 0}
+        return {"robot_actor_coverage": None, "robot_actor_area_ratio": None, "coverage_frames": 0,
+                "robot_actor_oversize_frames": []}
     idx = np.flatnonzero(use)
     a = act[idx].astype(np.float64)
+    ratio = area[idx].astype(np.float64) / a
     return {"robot_actor_coverage": round(float(np.median(inter[idx].astype(np.float64) / a)), 4),
-            "robot_actor_area_ratio": round(float(np.median(area[idx].astype(np.float64) / a)), 4), "coverage_frames": int(use.sum())}
+            "robot_actor_area_ratio": round(float(np.median(ratio)), 4), "coverage_frames": int(use.sum()),
+            "robot_actor_oversize_frames": idx[ratio > OVERSIZE_RATIO].tolist()}
 
 
 def camera_errors(T_world_camera_est: np.ndarray, T_world_camera_true: np.ndarray) -> dict:

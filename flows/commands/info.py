@@ -109,7 +109,9 @@ def _coverage(attrs: dict[str, Any]) -> dict[str, Any] | None:
         return None
     return {"coverage": q["robot_actor_coverage"], "area_ratio": q.get("robot_actor_area_ratio"),
             "frames": q.get("coverage_frames", 0), "hands_left": q.get("hands_left_share"),
-            "hands_left_frames": list(q.get("hands_left_frames") or [])}
+            "hands_left_frames": list(q.get("hands_left_frames") or []),
+            # None: measured before the quality step counted them (its version 5)
+            "oversize_frames": None if "robot_actor_oversize_frames" not in q else list(q["robot_actor_oversize_frames"])}
 
 
 def _yield(attrs: dict[str, Any]) -> dict[str, Any] | None:
@@ -189,13 +191,17 @@ def _print_tables(report: dict[str, Any]) -> None:
         console.print(table)
     covered = [(c["id"], c["robot_over_actor"]) for c in report["clips"] if c.get("robot_over_actor")]
     if covered:
+        from embodiswap.tasks.quality import OVERSIZE_RATIO
         cover = Table(title="robot over the human arm (quality step; median over IK-valid frames), and valid "
                             "composite frames where a hand detector still finds a hand where the actor was")
-        for column in ("clip", "coverage of the arm", "area ratio robot/arm", "frames", "hands left"):
+        for column in ("clip", "coverage of the arm", "area ratio robot/arm", "frames", f"robot over {OVERSIZE_RATIO:g}x the arm",
+                       "hands left"):
             cover.add_column(column, justify="left" if column == "clip" else "right")
         for cid, q in covered:
+            over = q.get("oversize_frames")
             cover.add_row(cid, "-" if q["coverage"] is None else f"{q['coverage']:.0%}",
                           "-" if q["area_ratio"] is None else f"{q['area_ratio']:.2f}", str(q["frames"]),
+                          "-" if over is None else str(len(over)) + _frames_list(over),
                           "-" if q.get("hands_left") is None else f"{q['hands_left']:.0%}" + _frames_list(q.get("hands_left_frames")))
         console.print(cover)
     if problems:

@@ -161,6 +161,8 @@ def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
         steps.append({"step": s, "status": m.status if m else "pending", "seconds": round(m.seconds, 3) if m else None,
                       "finished_at": m.finished_at if m else "", "reason": m.reason if m else "",
                       "error": m.error if m else None})
+    from embodiswap.tasks.quality import OVERSIZE_RATIO
+
     attrs = clip.attrs
     frames = {kind: clip.has_array(arr) for kind, arr in FRAME_ARRAYS.items()}
     quality = attrs.get("quality") if isinstance(attrs.get("quality"), dict) else None
@@ -170,6 +172,7 @@ def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
         "size": attrs.get("size"), "num_frames": attrs.get("num_frames"), "source": attrs.get("source"),
         "quality": quality, "hands_left": hands_left_tiles(quality, attrs.get("size"), attrs.get("num_frames")),
         "not_wearer_frames": attrs.get("segment_not_wearer_frames") or 0,
+        "oversize_ratio": OVERSIZE_RATIO,  # what quality's robot_actor_oversize_frames are over
         "steps": steps, "frames": frames,
         "recording": recording_path(clip.dataset.path, clip_id).is_file(),
     }

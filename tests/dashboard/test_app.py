@@ -245,6 +245,9 @@ def test_clip_page_shows_quality_and_the_hands_left_boxed(client, data_root):
     assert "/frames/composite/1.jpg?w=200" in strip and "/frames/composite/3.jpg?w=200" in strip and "/composite/9.jpg" not in strip
     assert strip.count('class="box"') == 3 and "left:25.0%;top:25.0%;width:25.0%;height:50.0%" in strip  # 32x24 frame
     assert "other hand taken for an object" not in html  # the segment step judged no run so
+    assert "robot much larger than the arm" not in html  # no frame listed (or measured before quality v5)
+    Dataset.open(data_root / "kitchen.zarr").clip("c000").update_attrs(quality={**quality, "robot_actor_oversize_frames": [2, 3]})
+    assert "robot much larger than the arm</th><td class=\"num\">2 frames" in client.get("/datasets/kitchen/clips/c000").text
     api = client.get("/api/datasets/kitchen/clips/c000").json()
     assert [f["t"] for f in api["hands_left"]] == [1, 3] and api["quality"]["hands_left_share"] == 0.5
     Dataset.open(data_root / "kitchen.zarr").clip("c000").update_attrs(segment_not_wearer_frames=14)

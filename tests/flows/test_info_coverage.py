@@ -13,8 +13,23 @@ def test_info_reports_robot_over_actor(tmp_path):
                                        "hands_left_share": 0.5, "hands_left_frames": [1]})
     clips = {c["id"]: c for c in describe(Dataset.open(ds.path, mode="r"))["clips"]}
     assert clips["a"]["robot_over_actor"] == {"coverage": 0.71, "area_ratio": 1.3, "frames": 2, "hands_left": 0.5,
-                                              "hands_left_frames": [1]}
+                                              "hands_left_frames": [1], "oversize_frames": None}
     assert clips["b"]["robot_over_actor"] is None
+
+
+def test_info_lists_the_frames_where_the_robot_is_much_larger_than_the_arm(tmp_path, capsys):
+    from embodiswap.flows.commands.info import _print_tables
+
+    ds = Dataset.create(tmp_path / "d.zarr")
+    ds.create_clip("a", ClipAttrs(source="test", action="place", hand="right", fps=30.0, K=[[100.0, 0, 16], [0, 100.0, 12], [0, 0, 1]],
+                                  size=(32, 24), num_frames=40))
+    ds.clip("a").update_attrs(quality={"robot_actor_coverage": 0.68, "robot_actor_area_ratio": 1.33, "coverage_frames": 21,
+                                       "robot_actor_oversize_frames": [33, 34, 35, 36]})
+    report = describe(Dataset.open(ds.path, mode="r"))
+    assert report["clips"][0]["robot_over_actor"]["oversize_frames"] == [33, 34, 35, 36]
+    _print_tables(report)
+    out = capsys.readouterr().out
+    assert "robot over 3x the arm" in out and "4 (frames 33, 34, 35, 36)" in out
 
 
 def test_info_lists_the_hands_left_frames():

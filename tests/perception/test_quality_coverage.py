@@ -14,9 +14,24 @@ def test_coverage_and_area_ratio_are_medians_over_counted_frames():
     robot[1, :, :8] = True  # covers all, twice the area
     robot[2] = True  # not counted
     out = coverage_stats(robot, actor, np.array([True, True, False]))
-    assert out == {"robot_actor_coverage": 0.75, "robot_actor_area_ratio": 1.25, "coverage_frames": 2}
+    assert out == {"robot_actor_coverage": 0.75, "robot_actor_area_ratio": 1.25, "coverage_frames": 2,
+                   "robot_actor_oversize_frames": []}
     none = coverage_stats(robot, np.zeros_like(actor), np.ones(3, bool))
     assert none["robot_actor_coverage"] is None and none["coverage_frames"] == 0
+    # frame 2 counted, its arm only 20 pixels: the robot is 5 times its area, over the oversize
+    # ratio, which the medians hide
+    actor[2, :, 2:4] = False
+    out = coverage_stats(robot, actor, np.ones(3, bool))
+    assert out["robot_actor_area_ratio"] == 2.0 and out["robot_actor_oversize_frames"] == [2]
+
+
+def test_oversize_frames_are_those_over_the_ratio():
+    from embodiswap.tasks.quality import OVERSIZE_RATIO, coverage_from_counts
+
+    act = np.array([100, 100, 100, 0])
+    area = np.array([100, OVERSIZE_RATIO * 100, OVERSIZE_RATIO * 100 + 1, 900])  # the last frame has no arm
+    out = coverage_from_counts(act, np.minimum(act, area), area, np.ones(4, bool))
+    assert out["robot_actor_oversize_frames"] == [2] and out["coverage_frames"] == 3
 
 
 def test_camera_error_is_relative_to_the_first_frame():
