@@ -31,6 +31,16 @@ def hands_left_by_frame(quality: dict | None, num_frames: int, most: int) -> lis
     return [(t, by_frame[t]) for t in ts]
 
 
+def oversize_frames(quality: dict | None, num_frames: int, most: int) -> list[int]:
+    """Of the frames where the robot is much larger than the arm (`quality.robot_actor_oversize_frames`),
+    at most `most` spread evenly over them, in order; entries outside the clip are skipped."""
+    ts = sorted({int(t) for t in (quality or {}).get("robot_actor_oversize_frames") or []
+                 if isinstance(t, (int, np.integer)) and 0 <= int(t) < num_frames})
+    if len(ts) > most:
+        ts = [ts[i] for i in np.unique(np.linspace(0, len(ts) - 1, most).round().astype(int))]
+    return ts
+
+
 def _tile(clip, t: int, tile_width: int, source_text: str, composite_text: str,
           boxes: list | None = None) -> np.ndarray:
     """Frame t's source above its composite (black before there is one), `tile_width` wide; `boxes`
@@ -52,7 +62,9 @@ def contact_sheet(dataset: str | Path, out_png: str | Path, *, frames_per_clip: 
 
     Clips without a composite yet show their source only. A clip whose quality step found hands
     left in its composites (`quality.hands_left_boxes`) gets a second row of up to `frames_per_clip`
-    of those frames, a red box round each hand the detector found. Returns the PNG path.
+    of those frames, a red box round each hand the detector found; one with frames where the robot
+    is much larger than the arm (`quality.robot_actor_oversize_frames`) a row of up to
+    `frames_per_clip` of those. Returns the PNG path.
     """
     ds = Dataset.open(dataset, mode="r")
     rows = []
@@ -65,10 +77,17 @@ def contact_sheet(dataset: str | Path, out_png: str | Path, *, frames_per_clip: 
         idx = np.linspace(0, T - 1, min(frames_per_clip, T)).round().astype(int)
         rows.append(np.concatenate([_tile(clip, int(t), tile_width, f"{cid} t={t}",
                                           "composite" + ("" if valid_frames[t] else " (invalid)")) for t in idx], axis=1))
-        left = hands_left_by_frame(clip.attrs.get("quality"), T, frames_per_clip)
+        quality = clip.attrs.get("quality")
+        left = hands_left_by_frame(quality, T, frames_per_clip)
         if left and clip.has_array("composite/rgb"):
             rows.append(np.concatenate([_tile(clip, t, tile_width, f"{cid} t={t}", "hand left (quality)", boxes)
                                         for t, boxes in left], axis=1))
+        over = oversize_frames(quality, T, frames_per_clip)
+        if over and clip.has_array("composite/rgb"):
+            from embodiswap.tasks.quality import OVERSIZE_RATIO
+
+            rows.append(np.concatenate([_tile(clip, t, tile_width, f"{cid} t={t}", f"robot over {OVERSIZE_RATIO:g}x the arm (quality)")
+                                        for t in over], axis=1))
     if not rows:
         raise ValueError(f"{dataset} has no clips with frames to show")
     width = max(r.shape[1] for r in rows)

@@ -45,3 +45,20 @@ def test_hands_left_frames_get_a_row_with_their_boxes(tmp_path):
     k = tile / W
     assert cols.min() >= 10 * k - 3 and cols.max() <= tile + 60 * k + 3  # frame 2's box in the first tile, frame 4's in the second
     assert _red(left[:, :tile]).any() and _red(left[:, tile:2 * tile]).any() and not _red(left[:, 2 * tile:]).any()
+
+
+def test_oversize_frames_get_a_row(tmp_path):
+    from embodiswap.flows.report import oversize_frames
+
+    ds = Dataset.create(tmp_path / "d.zarr")
+    _clip(ds, "a-over", {"robot_actor_oversize_frames": [1, 3, 9]})  # frame 9: not in the clip
+    _clip(ds, "b-none", {"robot_actor_oversize_frames": []})
+    tile = 120
+    png = contact_sheet(tmp_path / "d.zarr", tmp_path / "sheet.png", frames_per_clip=3, tile_width=tile)
+    sheet = cv2.imread(str(png))
+    row = 2 * int(round(H * tile / W)) + 4
+    assert sheet.shape[0] == 3 * row  # a-over, its oversize frames, b-none
+    over = sheet[row:2 * row]
+    assert over[:, :2 * tile].any() and not over[:, 2 * tile:].any()  # two tiles (frames 1 and 3), then padding
+    assert oversize_frames({"robot_actor_oversize_frames": list(range(20))}, 20, 4) == [0, 6, 13, 19]
+    assert oversize_frames(None, 5, 4) == [] and oversize_frames({"robot_actor_oversize_frames": ["x", 2]}, 5, 4) == [2]
