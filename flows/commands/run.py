@@ -413,8 +413,9 @@ def yield_note(clip: dict) -> str:
     k, n = clip.get("labels_lookahead_frames"), clip.get("num_frames")
     if labels == 0 and k and n and n <= k:
         action = clip.get("action") or "ACTION"
-        return (f"no label: the clip's {n} frames are not more than its look-ahead ({k} frames); a longer clip, or "
-                f"--set labels.lookahead_s.{action}=SECONDS")
+        frames = f"{n} frame is" if n == 1 else f"{n} frames are"
+        return (f"no label: the clip's {frames} not more than its look-ahead ({k} frame{'' if k == 1 else 's'}); a longer "
+                f"clip, or --set labels.lookahead_s.{action}=SECONDS")
     return ""
 
 

@@ -34,6 +34,8 @@ def test_a_clip_shorter_than_its_look_ahead_says_why_it_has_no_label():
     c = _summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, labels_valid_fraction=0.0, labels_lookahead_frames=15,
                  num_frames=12)["clips"]["c"]
     assert "12 frames are not more than its look-ahead (15 frames); a longer clip, or --set labels.lookahead_s.place=" in yield_note(c)
+    c["num_frames"] = 1  # a one-frame clip (--frame-range 5:6)
+    assert "the clip's 1 frame is not more than its look-ahead (15 frames)" in yield_note(c)
     c["num_frames"] = 40
     assert yield_note(c) == ""  # long enough: the labels are missing for another reason (frame by frame in labels/reason)
 
