@@ -25,20 +25,21 @@ def hands_left_by_frame(quality: dict | None, num_frames: int, most: int) -> lis
     for b in (quality or {}).get("hands_left_boxes") or []:
         if isinstance(b, (list, tuple)) and len(b) == 5 and 0 <= int(b[0]) < num_frames:
             by_frame.setdefault(int(b[0]), []).append([float(v) for v in b[1:]])
-    ts = sorted(by_frame)
-    if len(ts) > most:
-        ts = [ts[i] for i in np.unique(np.linspace(0, len(ts) - 1, most).round().astype(int))]
-    return [(t, by_frame[t]) for t in ts]
+    return [(t, by_frame[t]) for t in _spread(sorted(by_frame), most)]
 
 
 def oversize_frames(quality: dict | None, num_frames: int, most: int) -> list[int]:
     """Of the frames where the robot is much larger than the arm (`quality.robot_actor_oversize_frames`),
     at most `most` spread evenly over them, in order; entries outside the clip are skipped."""
-    ts = sorted({int(t) for t in (quality or {}).get("robot_actor_oversize_frames") or []
-                 if isinstance(t, (int, np.integer)) and 0 <= int(t) < num_frames})
-    if len(ts) > most:
-        ts = [ts[i] for i in np.unique(np.linspace(0, len(ts) - 1, most).round().astype(int))]
-    return ts
+    return _spread(sorted({int(t) for t in (quality or {}).get("robot_actor_oversize_frames") or []
+                           if isinstance(t, (int, np.integer)) and 0 <= int(t) < num_frames}), most)
+
+
+def _spread(ts: list[int], most: int) -> list[int]:
+    """At most `most` of the sorted frames `ts`, spread evenly over them (the first and last kept)."""
+    if len(ts) <= most:
+        return ts
+    return [ts[i] for i in np.unique(np.linspace(0, len(ts) - 1, most).round().astype(int))]
 
 
 def _tile(clip, t: int, tile_width: int, source_text: str, composite_text: str,
