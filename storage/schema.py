@@ -83,6 +83,7 @@ FAMILIES: dict[str, ArrayFamily] = {
         _f("retarget/gripper_pose", "float64", _POSE, "T_camera_gripper: gripper pose in the camera frame"),
         _f("retarget/aperture", "float32", ("T",), "gripper opening, metres"),
         _f("retarget/hand_scale", "float32", ("T",), "the factor the hand's 3D keypoints were moved by along their rays to the measured depth (1: not moved)"),
+        _f("retarget/keypoints_3d", "float32", ("T", 21, 3), "the hand's 3D keypoints the gripper pose was made from, metres, camera frame (at the measured depth and tilt; NaN: no pose)"),
         _f("ik/joints", "float64", ("T", "J"), "robot joint positions, radians or metres per joint type"),
         _f("ik/error", "float64|float32", ("T", 2), "IK residual: position (metres), rotation (radians)"),
         _f("ik/valid", "bool", ("T",), "IK reached the gripper pose within bounds"),

@@ -76,7 +76,9 @@ def compute(ctx: StepContext) -> dict:
     has_mask, has_depth = clip.has_array("segment/mask"), clip.has_array("depth/metric")
     kp2 = ctx.read("hands/keypoints_2d")
     kp3 = ctx.read("hands/keypoints_3d")
-    if clip.has_array("retarget/hand_scale"):  # the hand where retarget put it (at the measured depth)
+    if clip.has_array("retarget/keypoints_3d"):  # the hand where retarget put it (at the measured depth and tilt)
+        kp3 = np.where(np.isfinite(moved := ctx.read("retarget/keypoints_3d")), moved, kp3)
+    elif clip.has_array("retarget/hand_scale"):  # datasets from before retarget v3: the measured distance only
         kp3 = kp3 * ctx.read("retarget/hand_scale")[:, None, None]
     valid = ctx.read("hands/valid")
     T_world_camera = ctx.read("camera/pose")  # the camera step's poses (labels, upstream, needs them)

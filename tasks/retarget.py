@@ -1,19 +1,21 @@
 """retarget: the hand keypoints to the paper's gripper pose and an aperture (PAPER.md section 3).
 
 Where the depth step measured the hand (`depth/hand`), the hand is first put at that distance
-(`retarget.hand_depth`), and a frame whose detected hand is far too small or large for it (a
-misfit, `retarget.max_depth_ratio`) gets no pose."""
+(`retarget.hand_depth`) and turned so its palm lies at the depths measured there
+(`retarget.palm_tilt`), and a frame whose detected hand is far too small or large for it (a
+misfit, `retarget.max_depth_ratio`) gets no pose. `retarget/keypoints_3d` keeps the keypoints the
+gripper pose was made from."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_ratio, frames_at, scale_to_measured_depth
+from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_ratio, frames_at, scale_to_measured_depth, tilt_to_measured_depth
 from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "retarget"
-VERSION = "2"  # 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped
+VERSION = "3"  # 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped; 3: and its palm's tilt (retarget.palm_tilt), retarget/keypoints_3d
 UPSTREAM = ("hands", "depth")
 OUTPUTS = "retarget"
 
@@ -51,12 +53,17 @@ def compute(ctx: StepContext) -> dict:
             valid = valid & ~misfit
         kp3, scale = scale_to_measured_depth(kp3, valid, measured, surface_offset_m=s.surface_offset_m,
                                              sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
-        if np.any(scale != 1.0) or misfit.any():
+        tilted = np.zeros(len(valid), bool)
+        if s.palm_tilt:
+            kp3, tilted = tilt_to_measured_depth(kp3, valid, measured, np.asarray(ctx.clip.info.K, np.float64),
+                                                 surface_offset_m=s.surface_offset_m)
+        if np.any(scale != 1.0) or misfit.any() or tilted.any():
             moved = scale[valid] if valid.any() else np.ones(1)
             info = {"retarget_hand_depth": "measured", "retarget_depth_scale_median": round(float(np.median(moved)), 4),
                     "retarget_depth_scale_range": [round(float(moved.min()), 4), round(float(moved.max()), 4)],
                     "retarget_depth_misfit_frames": int(misfit.sum()),
-                    "retarget_depth_ratio_median": round(float(np.nanmedian(ratio)), 4) if np.isfinite(ratio).any() else None}
+                    "retarget_depth_ratio_median": round(float(np.nanmedian(ratio)), 4) if np.isfinite(ratio).any() else None,
+                    "retarget_palm_tilted_frames": int(tilted.sum())}
     robot = robot_for(ctx.settings.robot)
     res = rt.retarget_hand(kp3, hand, valid, aperture_range_m=robot.gripper.aperture_range_m,
                            smoothing=ctx.settings.retarget, fps=ctx.clip.info.fps)
@@ -66,6 +73,7 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("retarget/valid", np.asarray(res.valid, dtype=bool))
     # how far the hand was moved along its rays, so a viewer draws the keypoints where the gripper is
     ctx.write("retarget/hand_scale", np.asarray(scale, dtype=np.float32))
+    ctx.write("retarget/keypoints_3d", np.where(np.asarray(valid)[:, None, None], kp3, np.nan).astype(np.float32))
     return info
 
 

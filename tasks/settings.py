@@ -38,6 +38,10 @@ class RetargetSettings(SmoothingSettings):
     """measured: a frame whose hand the detector fitted more than this many times nearer or farther
     than the depth map measures gets no pose (`lifting.depth_ratio`: its 2D keypoints do not span a
     hand at that distance, a misfit); 1 keeps every frame."""
+    palm_tilt: bool = True
+    """measured: the hand is also turned so its palm (wrist and knuckles) lies at the depths the map
+    measures there, each keypoint kept on its ray (`lifting.tilt_to_measured_depth`); a monocular
+    detector's depths within the hand are its weakest part. False keeps the detector's tilt."""
 
 
 class BackendChoice(_Settings):

@@ -610,3 +610,98 @@ def smooth_linear_valid(x: np.ndarray, valid: np.ndarray, sigma: float) -> np.nd
         swx, swdx = (w * x[s]).sum(), (w * d * x[s]).sum()
         out[t] = (swdd * swx - swd * swdx) / den
     return out
+
+
+# ----------------------------------------------------------------------------- the palm's tilt
+
+
+PALM_TILT_POINTS = (WRIST, *PALM_KNUCKLES)
+"""The keypoints whose measured depths tilt the hand (`tilt_to_measured_depth`): the wrist and the
+four knuckles. The thumb's base is left out: it lies inside the thenar eminence, deeper beneath
+the skin than the others (15 mm on the synthetic hand against 6-8), by an amount that depends on
+which side of the hand is seen."""
+
+PALM_WIDTH_RATIO = (0.5, 0.8)
+"""The range of a hand's palm width (index to little-finger knuckle) over its length (wrist to the
+knuckles, their mean), between the joint centres: about 0.6-0.7 on adult hands (0.62 on the
+synthetic one). A tilt is taken only if it leaves the palm no farther outside this range than it
+was: measured depths of points that are not on the palm (a detection's keypoints on a held
+object or the background) squash it."""
+
+
+def palm_width_ratio(keypoints_3d: np.ndarray) -> np.ndarray:
+    """(...,) palm width over palm length of (..., 21, 3) keypoints (`PALM_WIDTH_RATIO`)."""
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    length = np.linalg.norm(kp[..., PALM_KNUCKLES, :] - kp[..., WRIST:WRIST + 1, :], axis=-1).mean(axis=-1)
+    width = np.linalg.norm(kp[..., INDEX_MCP, :] - kp[..., PINKY_MCP, :], axis=-1)
+    return width / np.maximum(length, 1e-9)
+
+
+def _outside_palm_range(ratio: float) -> float:
+    lo, hi = PALM_WIDTH_RATIO
+    return max(0.0, float(np.log(lo / ratio)) if ratio > 0 else np.inf, float(np.log(ratio / hi)) if ratio > 0 else 0.0)
+
+
+def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, K: np.ndarray, *,
+                           surface_offset_m: float = 0.008, min_points: int = 4, near_m: float = 0.08,
+                           max_residual_m: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+    """The hand turned so its palm lies as the depth map measures it, each keypoint on its ray.
+
+    A monocular detector's depths within the hand are its weakest part: on the seed-5 synthetic
+    clips MediaPipe's palm was tilted 17-49 degrees off the truth, frame after frame, while a
+    depth map of the frames as seen had each palm point within a few millimetres. Per frame, the
+    differences between the measured depths of the palm points `PALM_TILT_POINTS` (plus
+    `surface_offset_m`) and the fitted ones are fitted by a plane over the points' lateral
+    position, centred on them (so the palm's distance, which `scale_to_measured_depth` set and
+    smoothed, stays), and every keypoint's depth is corrected by that plane, its 2D position
+    kept. Points whose measured depth is more than `near_m` from the palm's median are off the
+    hand; the worst-fitting point is dropped while one is more than `max_residual_m` off the
+    plane (a knuckle hidden behind a finger), down to `min_points`. The wrist is the one point
+    along the palm's length away from the knuckles' row, so its depth sets that tilt and cannot
+    be told wrong by the others: a wrist hidden behind a sleeve nearer the camera tilts the palm.
+    A frame with fewer points, or whose tilted palm has proportions further from a hand's
+    (`PALM_WIDTH_RATIO`) than before, is left as it was.
+
+    Args:
+        keypoints_3d: (T, 21, 3) metres, camera frame (in front of the camera).
+        valid: (T,) bool.
+        measured: (T, 21) the depth map at each keypoint, metres, NaN where unknown.
+        K: (3, 3) intrinsics.
+
+    Returns:
+        The keypoints (T, 21, 3) and which frames were tilted (T,) bool.
+    """
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    out = kp.copy()
+    K = np.asarray(K, dtype=np.float64)
+    tilted = np.zeros(len(kp), dtype=bool)
+    pts = np.asarray(PALM_TILT_POINTS)
+    meas = np.asarray(measured, dtype=np.float64)
+    for t in np.flatnonzero(np.asarray(valid, dtype=bool)):
+        z = kp[t, :, 2]
+        if (z <= 1e-3).any():
+            continue
+        m = meas[t, pts] + surface_offset_m
+        ok = np.isfinite(m)
+        if ok.sum() < min_points:
+            continue
+        ok &= np.abs(np.where(ok, m, np.inf) - np.median(m[ok])) <= near_m
+        if ok.sum() < min_points:
+            continue
+        r = np.where(ok, m, 0.0) - z[pts]
+        while True:
+            xy = kp[t, pts[ok], :2]
+            A = np.c_[np.ones(ok.sum()), xy - xy.mean(axis=0)]
+            coef = np.linalg.lstsq(A, r[ok], rcond=None)[0]
+            err = np.abs(r[ok] - A @ coef)
+            if err.max() <= max_residual_m or ok.sum() <= min_points:
+                break
+            ok[np.flatnonzero(ok)[int(np.argmax(err))]] = False
+        dz = (kp[t, :, :2] - xy.mean(axis=0)) @ coef[1:]
+        new = backproject(project(kp[t], K), z + dz, K)
+        if (new[:, 2] <= 1e-3).any():
+            continue
+        if _outside_palm_range(float(palm_width_ratio(new))) > _outside_palm_range(float(palm_width_ratio(kp[t]))):
+            continue
+        out[t], tilted[t] = new, True
+    return out, tilted

@@ -94,9 +94,42 @@ def test_retarget_puts_a_misplaced_hand_at_the_measured_distance(finished, tmp_p
     # the factor is kept, so the recording draws the keypoints where the gripper is
     hand_scale = measured.clip(cid).read_array("retarget/hand_scale")
     assert np.all(np.abs(hand_scale[valid] * 1.4 - 1) < 0.1) and (fitted.clip(cid).read_array("retarget/hand_scale") == 1).all()
-    # the orientation does not change: the hand only moves along its rays
-    R_m = measured.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3]
-    np.testing.assert_allclose(R_m, T_true[valid, :3, :3], atol=1e-5)
+    # without the palm's tilt the orientation does not change: the hand only moves along its rays
+    untilted = retarget_again(out, cid, tmp_path, "untilted", 1.4, hand_depth="measured", palm_tilt=False)
+    R_u = untilted.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3]
+    np.testing.assert_allclose(R_u, T_true[valid, :3, :3], atol=1e-5)
+    assert untilted.clip(cid).attrs["retarget_palm_tilted_frames"] == 0
+    # the keypoints the pose was made from are kept, for the recording
+    kp = measured.clip(cid).read_array("retarget/keypoints_3d")
+    assert kp.shape == (12, 21, 3) and np.isfinite(kp[valid]).all() and np.isnan(kp[~valid]).all()
+
+
+def test_retarget_turns_a_wrongly_tilted_palm_to_the_depths_measured_on_it(finished, tmp_path):
+    """The detector's usual error: the 2D keypoints right, the depths within the hand wrong (a plane
+    of slope 0.7 over the image's x here: the gripper 23 degrees off). retarget tilts the palm back (median error of the
+    gripper's orientation under 10 degrees at 160x120, where a pixel is 4 mm on the palm)."""
+    out, cid = finished
+    exact = Dataset.open(out).clip(cid)
+    T_true, valid = exact.read_array("retarget/gripper_pose"), exact.read_array("retarget/valid")
+    copy = tmp_path / "spoiled.zarr"
+    shutil.copytree(out, copy)
+    clip = Dataset.open(copy).clip(cid)
+    kp = clip.read_array("hands/keypoints_3d").astype(np.float64)
+    palm = kp[:, [0, 5, 9, 13, 17], 0].mean(axis=1, keepdims=True)
+    z = kp[..., 2] + 0.7 * (kp[..., 0] - palm)
+    clip.write_array("hands/keypoints_3d", (kp * (z / kp[..., 2])[..., None]).astype(np.float32))
+    tilted = retarget_again(copy, cid, tmp_path, "tilted", None, hand_depth="measured")
+    kept = retarget_again(copy, cid, tmp_path, "kept", None, hand_depth="measured", palm_tilt=False)
+    def error(ds):
+        return np.median(rotation_deg(ds.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3], T_true[valid, :3, :3]))
+    assert error(kept) > 20 and error(tilted) < 10, (error(kept), error(tilted))
+    assert tilted.clip(cid).attrs["retarget_palm_tilted_frames"] == int(valid.sum())
+    assert kept.clip(cid).attrs["retarget_palm_tilted_frames"] == 0
+
+
+def rotation_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    c = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
+    return np.degrees(np.arccos(np.clip(c, -1, 1)))
 
 
 def test_a_detection_far_off_its_measured_distance_is_a_misfit_and_gets_no_pose(finished, tmp_path):
