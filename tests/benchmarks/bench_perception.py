@@ -11,7 +11,9 @@ is measured on its own inputs where the chain would mix errors, and on the real 
   filling); for the motion also the tracking without the depth smoothing (keypoint sigma 1).
   With "measured depth": the tracked hand moved to its palm's depth in the source's true depth
   map (with the actor), as retarget does where a depth backend measures the frames as seen
-  (`retarget.hand_depth`); baseline: the detector's own distance.
+  (`retarget.hand_depth`); baseline: the detector's own distance. With "+ palm tilt" that hand
+  also tilted to the depths measured on its wrist and knuckles (`retarget.palm_tilt`): the error
+  of the hand frame's orientation (`retarget.hand_frame`); baseline: measured depth alone.
 - segment "grabcut": mask IoU seeded by the true keypoints and by MediaPipe's. Baseline: the
   seed region alone (hull, bones and forearm band, without GrabCut).
 - inpaint "temporal" against "opencv" (the baseline): PSNR inside the true mask against the
@@ -32,11 +34,13 @@ import numpy as np
 
 from cv2 import GC_FGD, GC_PR_FGD
 
-from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_at_keypoints, frames_at, scale_to_measured_depth
+from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_at_keypoints, frames_at, scale_to_measured_depth, tilt_to_measured_depth
 from embodiswap.models.hands.mediapipe import DEFAULT_MODEL_PATH, MediaPipeHands, track_hands
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.models.registry import load_backend
 from embodiswap.models.segmentation.grabcut import GrabCutMask
+from embodiswap.robots.geometry import geodesic_deg
+from embodiswap.robots.retarget import hand_frame
 from embodiswap.storage.sources.synthetic import SynthSettings, generate_clip
 
 ACTIONS = os.environ.get("EMBODISWAP_BENCH_PERCEPTION_ACTIONS", "open,close,pour,cut,place").split(",")
@@ -133,6 +137,14 @@ def test_bench_perception_on_synthetic_ground_truth():
                                                   depth_at_keypoints(c.depth_m, track.keypoints_2d, track.valid),
                                                   sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
         tot.add("motion_mm_measured", motion_errors_mm(measured_xyz, track.valid, c.keypoints_3d, gv))
+        # and the palm tilted to the depths measured on it (retarget.palm_tilt)
+        tilted_xyz, _ = tilt_to_measured_depth(measured_xyz, track.valid,
+                                               depth_at_keypoints(c.depth_m, track.keypoints_2d, track.valid), c.K)
+        ok = track.valid & gv
+        if ok.any():
+            R_true = hand_frame(c.keypoints_3d[ok], hand)[0][:, :3, :3]
+            for key, xyz in (("deg_measured", measured_xyz), ("deg_tilted", tilted_xyz)):
+                tot.add(key, geodesic_deg(hand_frame(xyz[ok], hand)[0][:, :3, :3], R_true))
 
         both = track.valid & gv
         e2 = np.linalg.norm(track.keypoints_2d[both] - c.keypoints_2d[both], axis=-1)
@@ -204,6 +216,8 @@ def test_bench_perception_on_synthetic_ground_truth():
           f"{tot.median('mm_measured'):.0f} | the detector's own distance {tot.median('mm'):.0f} | {tot.median('mm_measured') / tot.median('mm'):.2f}x |")
     print(f"| hands | mediapipe + measured depth | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm_measured'):.0f} | "
           f"the detector's own distance {tot.median('motion_mm'):.0f} | {tot.median('motion_mm_measured') / tot.median('motion_mm'):.2f}x |")
+    print(f"| hands | mediapipe + measured depth + palm tilt | hand frame orientation error, median, the palm tilted to the true depth map (deg) | "
+          f"{tot.median('deg_tilted'):.1f} | measured depth alone {tot.median('deg_measured'):.1f} | {tot.median('deg_tilted') / tot.median('deg_measured'):.2f}x |")
     print(f"| hands | mediapipe | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm'):.0f} | "
           f"raw detector {tot.median('motion_mm_raw'):.0f}, without depth smoothing {tot.median('motion_mm_plain'):.0f} | "
           f"{tot.median('motion_mm') / tot.median('motion_mm_plain'):.2f}x |")

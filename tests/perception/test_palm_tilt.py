@@ -15,7 +15,7 @@ from embodiswap.models.hands.lifting import (
     project,
     tilt_to_measured_depth,
 )
-from embodiswap.robots.geometry import MIDDLE_MCP, WRIST, rot_x, rot_y
+from embodiswap.robots.geometry import MIDDLE_MCP, WRIST, geodesic_deg, rot_x, rot_y
 from embodiswap.robots.hand import POSES, HandShape, keypoints_world
 from embodiswap.robots.retarget import hand_frame
 
@@ -47,9 +47,7 @@ def _tilted_wrongly(true: np.ndarray, slope: tuple[float, float]) -> np.ndarray:
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    Ra, Rb = hand_frame(a, "right")[0][..., :3, :3], hand_frame(b, "right")[0][..., :3, :3]
-    c = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
-    return np.degrees(np.arccos(np.clip(c, -1, 1)))
+    return geodesic_deg(hand_frame(a, "right")[0][..., :3, :3], hand_frame(b, "right")[0][..., :3, :3])
 
 
 def test_a_wrongly_tilted_palm_is_turned_to_the_measured_depths_on_its_rays():

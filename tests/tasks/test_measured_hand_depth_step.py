@@ -18,6 +18,7 @@ import pytest
 from embodiswap.flows.pipeline import prepare_clip
 from embodiswap.flows.requests import RunRequest, synthetic_clips
 from embodiswap.models.hands.lifting import HAND_DEPTH_POINTS
+from embodiswap.robots.geometry import geodesic_deg
 from embodiswap.storage.dataset import ClipAttrs, Dataset
 from embodiswap.tasks.base import StepJob, run_step
 from embodiswap.tasks.dag import STEP_NAMES, clip_keys, step_module
@@ -121,15 +122,10 @@ def test_retarget_turns_a_wrongly_tilted_palm_to_the_depths_measured_on_it(finis
     tilted = retarget_again(copy, cid, tmp_path, "tilted", None, hand_depth="measured")
     kept = retarget_again(copy, cid, tmp_path, "kept", None, hand_depth="measured", palm_tilt=False)
     def error(ds):
-        return np.median(rotation_deg(ds.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3], T_true[valid, :3, :3]))
+        return np.median(geodesic_deg(ds.clip(cid).read_array("retarget/gripper_pose")[valid, :3, :3], T_true[valid, :3, :3]))
     assert error(kept) > 20 and error(tilted) < 10, (error(kept), error(tilted))
     assert tilted.clip(cid).attrs["retarget_palm_tilted_frames"] == int(valid.sum())
     assert kept.clip(cid).attrs["retarget_palm_tilted_frames"] == 0
-
-
-def rotation_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    c = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
-    return np.degrees(np.arccos(np.clip(c, -1, 1)))
 
 
 def test_a_detection_far_off_its_measured_distance_is_a_misfit_and_gets_no_pose(finished, tmp_path):
