@@ -17,7 +17,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "9"  # 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
+VERSION = "10"  # 10: bare arms at the border found by the clip's skin colour (grabcut skin_arms); 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 
@@ -35,9 +35,12 @@ def compute(ctx: StepContext) -> dict:
     flags = backend.other_not_wearer(ctx.lazy_frames, track) if hasattr(backend, "other_not_wearer") else None
     if flags is not None:
         track = dataclasses.replace(track, other_not_wearer=flags)
+    # the clip's skin colour, learnt once over the whole clip (a window may hold no tracked hand)
+    if getattr(backend, "skin_arms", False) and hasattr(backend, "learn_skin"):
+        backend.skin_model = backend.learn_skin(ctx.lazy_frames, track)
     plan = plan_for("segment", name, backend)
     W, H = ctx.clip.info.size
-    other_frames = 0
+    other_frames = skin_frames = 0
     with ctx.writer("segment/mask", (H, W), bool) as w_mask, ctx.writer("segment/dominant_mask", (H, W), bool) as w_dom:
         # chunk by chunk (with a window's context frames); a whole-clip backend gets lazy frames once
         calls = [(slice(0, ctx.num_frames), slice(0, ctx.num_frames))] if plan.mode == "clip" else windows(ctx.num_frames, ctx.chunk_frames, plan)
@@ -57,7 +60,13 @@ def compute(ctx: StepContext) -> dict:
                 w_mask.append(m)
                 w_dom.append(d & m)
                 other_frames += int(np.any(m & ~d, axis=(1, 2)).sum())
-    return {"segment_other_hand_frames": other_frames, "segment_not_wearer_frames": 0 if flags is None else int(flags.sum())}
+                grown = getattr(backend, "skin_grown", None)
+                if grown is not None and len(grown) == n:
+                    skin_frames += int(np.asarray(grown)[at].sum())
+    out = {"segment_other_hand_frames": other_frames, "segment_not_wearer_frames": 0 if flags is None else int(flags.sum())}
+    if getattr(backend, "skin_arms", False):
+        out["segment_skin_arm_frames"] = skin_frames
+    return out
 
 
 task = make_task(STEP, compute, OUTPUTS)

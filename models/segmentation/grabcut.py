@@ -30,6 +30,10 @@ tracks missed, since the criterion is that no hand a detector finds survives the
   detection's mask and its keypoint hull with a margin (`recheck_grow`). The hull may take a
   little of a held object with it.
 
+Last, bare arms entering the image at its border that neither the tracks nor the detector found
+are masked by the clip's own skin colour, learnt on the tracked hands (`skin_arms`,
+`segmentation.skin`).
+
 The wearer's arms enter a first-person image at its border (`wearer_at_border`): an other-hand
 track whose mask reaches the border in fewer than `WEARER_BORDER_SHARE` of its frames (each run
 of frames judged on `WEARER_SAMPLES` of them) is not the wearer's hand but the detector's on an
@@ -50,6 +54,7 @@ import numpy as np
 
 from embodiswap.models.hands.lifting import finger_angle_deg
 from embodiswap.models.protocols import ClipFrames, HandTrack
+from embodiswap.models.segmentation import skin as skin_colour
 from embodiswap.models.threads import resolve_workers, thread_map
 from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
@@ -114,6 +119,10 @@ class GrabCutMask:
             runs that backend on the composites). With that row, valid composite frames where
             the backend finds a hand where the actor was (keypoints on the actor mask grown 15 px):
             kitchen 13 -> 5 %, Ego4D spray 32 -> 28 %, GIF 38 -> 25 %. () turns it off.
+        skin_arms: first-person video: bare arms entering the image at its border that no hand
+            detector found are masked by the clip's own skin colour, learnt on the tracked hands
+            (`segmentation.skin`; the Ego4D GIF clip's sponge hand, never found by MediaPipe in
+            most frames). False: only what the tracks and the detector found.
         workers: threads the frames' GrabCut and the detector's landmarkers run on (default
             `models.threads.default_workers()`: EMBODISWAP_CPU_WORKERS, else 2; 1: the calling
             thread). The masks do not depend on it: GrabCut's random start is seeded on each
@@ -155,6 +164,7 @@ class GrabCutMask:
         detect_tiles: tuple[tuple[float, float, int], ...] = ((0.6, 0.35, 2), (0.4, 0.5, 3), (0.5, 0.4, 3)),
         max_finger_angle_deg: float = 120.0,
         wearer_at_border: bool = True,
+        skin_arms: bool = True,
         workers: int | None = None,
     ) -> None:
         self.workers = resolve_workers(workers)
@@ -171,6 +181,11 @@ class GrabCutMask:
         self.detect_tiles = tuple(tuple(x) for x in (detect_tiles or ()))
         self.max_finger_angle_deg = float(max_finger_angle_deg)
         self.wearer_at_border = bool(wearer_at_border)
+        self.skin_arms = bool(skin_arms)
+        self.skin_model: skin_colour.SkinModel | None = None
+        """The clip's skin colour (`learn_skin`), learnt once by the caller over the whole clip; else per call."""
+        self.skin_grown = np.zeros(0, bool)
+        """Per frame of the last `split_masks` call: whether `wearer_arms` grew its mask."""
         self._warned = False
         self.iterations = iterations
         self.work_px = work_px
@@ -391,8 +406,9 @@ class GrabCutMask:
                     not_actor[t] = hull_mask(other_uv[t], H, W, hand_size(other_uv[t])) > 0
             other_valid = np.asarray(other_valid, dtype=bool) & ~not_wearer
         if other_uv is None or other_valid is None or not np.any(other_valid):
-            return (self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
-                    if self.detector else (dominant, dominant.copy()))
+            whole, dominant = (self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
+                               if self.detector else (dominant, dominant.copy()))
+            return (self._skin_arms(clip, hands, whole, not_actor) if self.skin_arms else whole), dominant
         other_dirs = self.forearm_directions(clip, other_uv, other_valid, other_hand) if self.forearm else None
         other = self.hand_masks(clip, other_uv, other_valid, other_hand, other_dirs)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
@@ -403,7 +419,61 @@ class GrabCutMask:
         whole = dominant | other
         if self.detector is not None:
             whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
+        if self.skin_arms:
+            whole = self._skin_arms(clip, hands, whole, not_actor)
         return whole, dominant
+
+    def learn_skin(self, clip: ClipFrames, hands: HandTrack) -> skin_colour.SkinModel | None:
+        """The clip's skin colour (`segmentation.skin.learn_skin`) from its tracked hands: the
+        dominant one and the other where it is the wearer's (`hands.other_not_wearer`), on up to
+        `SKIN_SAMPLE_FRAMES` frames spread over the clip; the background is what lies outside
+        their seed regions (hand, forearm band, ring: `seeds`, the forearm along its prior). `clip`
+        may be lazy: only the sampled frames are read."""
+        W, H = clip.size
+        tracks = [(np.asarray(hands.keypoints_2d, np.float64), np.asarray(hands.valid, bool), hands.hand)]
+        other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
+        if other_uv is not None and other_valid is not None:
+            ok = np.asarray(other_valid, bool)
+            not_wearer = getattr(hands, "other_not_wearer", None)
+            if not_wearer is not None:
+                ok = ok & ~np.asarray(not_wearer, bool)
+            tracks.append((np.asarray(other_uv, np.float64), ok, OTHER_SIDE.get(hands.hand)))
+        seen = np.zeros(len(tracks[0][1]), bool)
+        for _, v, _ in tracks:
+            seen |= v
+        idx = np.flatnonzero(seen)
+        if idx.size == 0:
+            return None
+        idx = idx[np.unique(np.linspace(0, idx.size - 1, min(skin_colour.SKIN_SAMPLE_FRAMES, idx.size)).round().astype(int))]
+
+        def sample(t: int):
+            rgb = np.asarray(clip.rgb[t])
+            on_skin, near = np.zeros((H, W), bool), np.zeros((H, W), bool)
+            for uv, v, hand in tracks:
+                if v[t]:
+                    d = self.forearm_direction(uv[t], H, W, hand) if self.forearm else None
+                    on_skin |= skin_colour.bone_mask(uv[t], H, W, round(self.bone_width * hand_size(uv[t])))
+                    near |= self.seeds(uv[t], H, W, d) != cv2.GC_BGD
+            return rgb, on_skin, ~near
+
+        areas = [skin_colour.hull_area(uv[t]) for uv, v, _ in tracks for t in np.flatnonzero(v)]
+        return skin_colour.learn_skin(thread_map(sample, idx.tolist(), self.workers), float(np.median(areas)))
+
+    def _skin_arms(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, not_actor: np.ndarray | None) -> np.ndarray:
+        """`whole` grown by the arms of `segmentation.skin.wearer_arms` in every frame."""
+        model = self.skin_model if self.skin_model is not None else self.learn_skin(clip, hands)
+        self.skin_grown = np.zeros(len(whole), bool)
+        if model is None:
+            return whole
+        rgb = clip.rgb
+        grown = thread_map(lambda t: skin_colour.wearer_arms(model, np.asarray(rgb[t]), whole[t],
+                                                             None if not_actor is None else not_actor[t]), range(len(whole)), self.workers)
+        out = whole.copy()
+        for t, g in enumerate(grown):
+            if g.any():
+                out[t] |= g
+                self.skin_grown[t] = True
+        return out
 
     def other_not_wearer(self, clip: ClipFrames, hands: HandTrack) -> np.ndarray | None:
         """(T,) bool: the frames of `hands`' other-hand track (`ActorHandTrack`) judged not the
