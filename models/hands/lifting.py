@@ -642,9 +642,24 @@ def _outside_palm_range(ratio: float) -> float:
     return max(0.0, float(np.log(lo / ratio)) if ratio > 0 else np.inf, float(np.log(ratio / hi)) if ratio > 0 else 0.0)
 
 
+MAX_TILT_TURN_DEG = 40.0
+"""The most a tilt may turn the palm's normal. Over 20 synthetic clips (MediaPipe's tracks, the true
+depth map), tilts that turned the hand by up to 40 degrees brought it nearer the truth (frames
+within 20 degrees of their turn: median error 13 -> 7.5 degrees; 20-40: 34 -> 14); larger ones
+mostly turned detections that were already flipped palm for back further away (40-60: 9 better,
+22 worse; over 90: 1 better, 28 worse)."""
+
+
+def palm_normal(keypoints_3d: np.ndarray) -> np.ndarray:
+    """(..., 3) unit normal of the palm, (index knuckle - wrist) x (little-finger knuckle - wrist)."""
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    n = np.cross(kp[..., INDEX_MCP, :] - kp[..., WRIST, :], kp[..., PINKY_MCP, :] - kp[..., WRIST, :])
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+
 def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, K: np.ndarray, *,
                            surface_offset_m: float = 0.008, min_points: int = 4, near_m: float = 0.08,
-                           max_residual_m: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+                           max_residual_m: float = 0.008, max_turn_deg: float = MAX_TILT_TURN_DEG) -> tuple[np.ndarray, np.ndarray]:
     """The hand turned so its palm lies as the depth map measures it, each keypoint on its ray.
 
     A monocular detector's depths within the hand are its weakest part: on the seed-5 synthetic
@@ -659,7 +674,9 @@ def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured
     plane (a knuckle hidden behind a finger), down to `min_points`. The wrist is the one point
     along the palm's length away from the knuckles' row, so its depth sets that tilt and cannot
     be told wrong by the others: a wrist hidden behind a sleeve nearer the camera tilts the palm.
-    A frame with fewer points, or whose tilted palm has proportions further from a hand's
+    A frame with fewer points, whose tilt would turn the palm's normal by more than
+    `max_turn_deg` (`MAX_TILT_TURN_DEG`: a detection with palm and back flipped is not mended
+    by a tilt, only turned further), or whose tilted palm has proportions further from a hand's
     (`PALM_WIDTH_RATIO`) than before, is left as it was.
 
     Args:
@@ -700,6 +717,8 @@ def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured
         dz = (kp[t, :, :2] - xy.mean(axis=0)) @ coef[1:]
         new = backproject(project(kp[t], K), z + dz, K)
         if (new[:, 2] <= 1e-3).any():
+            continue
+        if np.degrees(np.arccos(np.clip(palm_normal(new) @ palm_normal(kp[t]), -1.0, 1.0))) > max_turn_deg:
             continue
         if _outside_palm_range(float(palm_width_ratio(new))) > _outside_palm_range(float(palm_width_ratio(kp[t]))):
             continue

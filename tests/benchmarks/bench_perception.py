@@ -216,7 +216,10 @@ def test_bench_perception_on_synthetic_ground_truth():
           f"{tot.median('mm_measured'):.0f} | the detector's own distance {tot.median('mm'):.0f} | {tot.median('mm_measured') / tot.median('mm'):.2f}x |")
     print(f"| hands | mediapipe + measured depth | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm_measured'):.0f} | "
           f"the detector's own distance {tot.median('motion_mm'):.0f} | {tot.median('motion_mm_measured') / tot.median('motion_mm'):.2f}x |")
-    print(f"| hands | mediapipe + measured depth + palm tilt | hand frame orientation error, median, the palm tilted to the true depth map (deg) | "
+    within = {k: float(np.mean(np.asarray(tot.v.get(k, [np.nan])) < 30.0)) for k in ("deg_tilted", "deg_measured")}
+    print(f"| hands | mediapipe + measured depth + palm tilt | hand frames within 30 deg of the true orientation, the palm tilted to the true depth map | "
+          f"{within['deg_tilted']:.2f} | measured depth alone {within['deg_measured']:.2f} | {within['deg_tilted'] / max(within['deg_measured'], 1e-9):.2f}x |")
+    print(f"| hands | mediapipe + measured depth + palm tilt | hand frame orientation error, median (deg; palm/back flips of the detector, near 180, weigh in) | "
           f"{tot.median('deg_tilted'):.1f} | measured depth alone {tot.median('deg_measured'):.1f} | {tot.median('deg_tilted') / tot.median('deg_measured'):.2f}x |")
     print(f"| hands | mediapipe | palm motion error over {MOTION_FRAMES} frames, median (mm) | {tot.median('motion_mm'):.0f} | "
           f"raw detector {tot.median('motion_mm_raw'):.0f}, without depth smoothing {tot.median('motion_mm_plain'):.0f} | "

@@ -9,8 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from embodiswap.models.hands.lifting import (
+    MAX_TILT_TURN_DEG,
     PALM_TILT_POINTS,
     PALM_WIDTH_RATIO,
+    palm_normal,
     palm_width_ratio,
     project,
     tilt_to_measured_depth,
@@ -103,3 +105,18 @@ def test_the_synthetic_hands_palm_has_a_hands_proportions():
     for name, angles in POSES.items():
         r = palm_width_ratio(keypoints_world(HandShape(), angles, np.eye(4)))
         assert PALM_WIDTH_RATIO[0] <= r <= PALM_WIDTH_RATIO[1], (name, r)
+
+
+def test_a_tilt_that_would_turn_the_palm_far_is_refused():
+    """A detection that far off is most often palm for back (a flip), which a tilt does not mend:
+    beyond `MAX_TILT_TURN_DEG` the frame is left as it was (taken when the limit is lifted)."""
+    true = _true_hands()
+    fitted = _tilted_wrongly(true, (0.0, -3.0))  # the palm turned 64-100 degrees
+    measured = (true[..., 2] - OFFSET).astype(np.float32)
+    turn = np.degrees(np.arccos(np.clip(np.sum(palm_normal(fitted) * palm_normal(true), axis=-1), -1, 1)))
+    assert (turn > MAX_TILT_TURN_DEG).all()
+    out, tilted = tilt_to_measured_depth(fitted, np.ones(T, bool), measured, K, surface_offset_m=OFFSET)
+    assert not tilted.any()
+    np.testing.assert_array_equal(out, fitted)
+    _, tilted = tilt_to_measured_depth(fitted, np.ones(T, bool), measured, K, surface_offset_m=OFFSET, max_turn_deg=180.0)
+    assert tilted.all()
