@@ -122,7 +122,7 @@ def _yield(attrs: dict[str, Any]) -> dict[str, Any] | None:
     return {"hands": attrs.get("hands_detection_rate"), "robot": attrs.get("ik_valid_fraction"),
             "labels": attrs.get("labels_valid_fraction"), "robot_of_hand": attrs.get("ik_valid_of_hand_frames"),
             "labels_of_possible": attrs.get("labels_valid_of_possible"), "misfits": attrs.get("retarget_depth_misfit_frames"),
-            "not_wearer": attrs.get("segment_not_wearer_frames")}
+            "not_wearer": attrs.get("segment_not_wearer_frames"), "skin_arms": attrs.get("segment_skin_arm_frames")}
 
 
 def _pipeline_order(names: set[str]) -> list[str]:
@@ -178,15 +178,17 @@ def _print_tables(report: dict[str, Any]) -> None:
     if yields:
         table = Table(title="frames with a hand found, the robot drawn (IK valid) and a label (share of the clip's frames; "
                             "then of the frames with a hand, and of those that can have a label: a hand now and at the look-ahead; "
-                            "misfits: hands whose size disagrees with the depth map, given no pose; other hand an object: frames "
+                            "misfits: hands whose size disagrees with the depth map, given no pose; arms by skin: frames where "
+                            "an arm no detector found was masked by the clip's skin colour; other hand an object: frames "
                             "where the other hand's track is not joined to the image border, left in the scene)")
         for column in ("clip", "hand found", "robot drawn", "labelled", "drawn / with a hand", "labelled / can be", "misfits",
-                       "other hand an object"):
+                       "arms by skin", "other hand an object"):
             table.add_column(column, justify="left" if column == "clip" else "right")
         keys = ("hands", "robot", "labels", "robot_of_hand", "labels_of_possible")
         for cid, y in yields:
             table.add_row(cid, *("-" if y.get(k) is None else f"{y[k]:.0%}" for k in keys),
                           "-" if y.get("misfits") is None else str(y["misfits"]),
+                          "-" if y.get("skin_arms") is None else str(y["skin_arms"]),
                           "-" if y.get("not_wearer") is None else str(y["not_wearer"]))
         console.print(table)
     covered = [(c["id"], c["robot_over_actor"]) for c in report["clips"] if c.get("robot_over_actor")]

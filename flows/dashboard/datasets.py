@@ -172,6 +172,7 @@ def clip_detail(root: DataRoot, name: str, clip_id: str) -> dict[str, Any]:
         "size": attrs.get("size"), "num_frames": attrs.get("num_frames"), "source": attrs.get("source"),
         "quality": quality, "hands_left": hands_left_tiles(quality, attrs.get("size"), attrs.get("num_frames")),
         "not_wearer_frames": attrs.get("segment_not_wearer_frames") or 0,
+        "skin_arm_frames": attrs.get("segment_skin_arm_frames") or 0,
         "oversize_ratio": OVERSIZE_RATIO,  # what quality's robot_actor_oversize_frames are over
         "steps": steps, "frames": frames,
         "recording": recording_path(clip.dataset.path, clip_id).is_file(),

@@ -254,6 +254,10 @@ def test_clip_page_shows_quality_and_the_hands_left_boxed(client, data_root):
     html = client.get("/datasets/kitchen/clips/c000").text
     assert "other hand taken for an object</th><td class=\"num\">14 frames" in html
     assert client.get("/api/datasets/kitchen/clips/c000").json()["not_wearer_frames"] == 14
+    assert "arms masked by skin colour" not in html
+    Dataset.open(data_root / "kitchen.zarr").clip("c000").update_attrs(segment_skin_arm_frames=9)
+    assert "arms masked by skin colour</th><td class=\"num\">9 frames" in client.get("/datasets/kitchen/clips/c000").text
+    assert client.get("/api/datasets/kitchen/clips/c000").json()["skin_arm_frames"] == 9
     many = hands_left_tiles({"hands_left_boxes": [[t, 0, 0, 1, 1] for t in range(30)]}, (32, 24), 30)
     assert len(many) == HANDS_LEFT_TILES and many[0]["t"] == 0 and many[-1]["t"] == 29
     assert hands_left_tiles({"hands_left_boxes": [["x"]]}, (32, 24), 4) == [] and hands_left_tiles(None, None, None) == []

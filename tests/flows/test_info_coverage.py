@@ -47,12 +47,16 @@ def test_info_counts_the_frames_where_the_other_hand_was_an_object(tmp_path, cap
     ds = Dataset.create(tmp_path / "d.zarr")
     ds.create_clip("a", ClipAttrs(source="test", action="place", hand="right", fps=30.0, K=[[100.0, 0, 16], [0, 100.0, 12], [0, 0, 1]],
                                   size=(32, 24), num_frames=2))
-    ds.clip("a").update_attrs(hands_detection_rate=1.0, ik_valid_fraction=1.0, segment_not_wearer_frames=14)
+    ds.clip("a").update_attrs(hands_detection_rate=1.0, ik_valid_fraction=1.0, segment_not_wearer_frames=14,
+                              segment_skin_arm_frames=9)
     report = describe(Dataset.open(ds.path, mode="r"))
     assert report["clips"][0]["yield"]["not_wearer"] == 14
+    assert report["clips"][0]["yield"]["skin_arms"] == 9
     _print_tables(report)
     out = capsys.readouterr().out
     table = out[out.index("frames with a hand found"):]
     assert "other hand" in table and "an object" in table
     row = next(line for line in table.splitlines() if line.startswith("│ a "))
     assert row.rstrip(" │").endswith("14")  # the last column
+    assert [c.strip() for c in row.strip("│ ").split("│")][-2] == "9"  # arms by skin, before it
+    assert "arms by skin" in table
