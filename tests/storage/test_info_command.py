@@ -74,7 +74,8 @@ def test_info_shows_how_much_of_each_clip_has_a_hand_a_robot_and_a_label(tmp_pat
     assert main(["info", str(ds.path), "--json"]) == 0
     by_id = {c["id"]: c for c in json.loads(capsys.readouterr().out)["clips"]}
     assert by_id["open-0"]["yield"] == {"hands": 0.5, "robot": 0.25, "labels": 0.125, "robot_of_hand": 0.5,
-                                        "labels_of_possible": 0.875, "misfits": None, "not_wearer": None}
+                                        "labels_of_possible": 0.875, "misfits": None, "not_wearer": None,
+                                        "skin_arms": None}
     assert by_id["pour-0"]["yield"] is None  # its hands step has not run
     assert main(["info", str(ds.path)]) == 0
     out = capsys.readouterr().out
