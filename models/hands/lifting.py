@@ -638,8 +638,11 @@ def palm_width_ratio(keypoints_3d: np.ndarray) -> np.ndarray:
 
 
 def _outside_palm_range(ratio: float) -> float:
+    """How far (in log) a palm's width ratio lies outside `PALM_WIDTH_RATIO`: 0 inside."""
+    if ratio <= 0:
+        return np.inf
     lo, hi = PALM_WIDTH_RATIO
-    return max(0.0, float(np.log(lo / ratio)) if ratio > 0 else np.inf, float(np.log(ratio / hi)) if ratio > 0 else 0.0)
+    return max(0.0, float(np.log(lo / ratio)), float(np.log(ratio / hi)))
 
 
 MAX_TILT_TURN_DEG = 40.0

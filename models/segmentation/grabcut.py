@@ -56,7 +56,7 @@ from embodiswap.models.hands.lifting import finger_angle_deg
 from embodiswap.models.protocols import ClipFrames, HandTrack
 from embodiswap.models.segmentation import skin as skin_colour
 from embodiswap.models.threads import resolve_workers, thread_map
-from embodiswap.robots.geometry import HAND_BONES, INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
+from embodiswap.robots.geometry import INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
 
 log = logging.getLogger(__name__)
 
@@ -298,13 +298,11 @@ class GrabCutMask:
         hand_px = hand_size(uv)
         palm_px = max(float(np.linalg.norm(uv[INDEX_MCP] - uv[PINKY_MCP])), 0.5 * hand_px)
         sure = np.zeros((height, width), np.uint8)
-        pts = np.round(uv).astype(np.int32)
         probable = hull_mask(uv, height, width, max(1, int(round(self.hull_dilate * hand_px))))
         bone = max(1, int(round(self.bone_width * hand_px)))
         if self.hull_sure > 0:
             sure = hull_mask(uv, height, width, self.hull_sure * hand_px)
-        for a, b in HAND_BONES:
-            cv2.line(sure, tuple(map(int, pts[a])), tuple(map(int, pts[b])), 1, bone)
+        sure[skin_colour.bone_mask(uv, height, width, bone)] = 1
         if self.forearm:
             d = uv[WRIST] - uv[MIDDLE_MCP] if forearm_dir is None else np.asarray(forearm_dir, dtype=np.float64)
             d = d / (np.linalg.norm(d) + 1e-9)

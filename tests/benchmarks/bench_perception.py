@@ -133,13 +133,12 @@ def test_bench_perception_on_synthetic_ground_truth():
         # what retarget does where a depth backend measures the frames as seen (retarget.hand_depth):
         # the hand moved along its rays to its palm's depth in the map, here the source's true depth
         rate = c.fps / REFERENCE_FPS
-        measured_xyz, _ = scale_to_measured_depth(track.keypoints_3d, track.valid,
-                                                  depth_at_keypoints(c.depth_m, track.keypoints_2d, track.valid),
+        at_hand = depth_at_keypoints(c.depth_m, track.keypoints_2d, track.valid)
+        measured_xyz, _ = scale_to_measured_depth(track.keypoints_3d, track.valid, at_hand,
                                                   sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
         tot.add("motion_mm_measured", motion_errors_mm(measured_xyz, track.valid, c.keypoints_3d, gv))
         # and the palm tilted to the depths measured on it (retarget.palm_tilt)
-        tilted_xyz, _ = tilt_to_measured_depth(measured_xyz, track.valid,
-                                               depth_at_keypoints(c.depth_m, track.keypoints_2d, track.valid), c.K)
+        tilted_xyz, _ = tilt_to_measured_depth(measured_xyz, track.valid, at_hand, c.K)
         ok = track.valid & gv
         if ok.any():
             R_true = hand_frame(c.keypoints_3d[ok], hand)[0][:, :3, :3]
