@@ -191,11 +191,15 @@ class MediaPipeHands:
             cut 0% -> 8% (misfits); "always" the same but cut 0%, and on the real kitchen clip its
             upper crops added false hands that moved the dominant hand from the right to the
             left and put a false detection into its track ("missing": still right).
-        crop_one_per_hand: drop a crop's hands that reach one of its inner edges (`cut_by_crop`:
-            a hand the crop cut, fitted smaller inside it; the crops overlap by half a tile, so a
-            small hand lies whole in another) and merge duplicates (`merge_duplicates`). False
-            keeps every crop detection as found (the segment backend's pass, which masks every
-            part of a hand it finds).
+        crop_one_per_hand: one detection per hand: drop a crop's hands that reach one of its
+            inner edges (`cut_by_crop`: a hand the crop cut, fitted smaller inside it; the crops
+            overlap by half a tile, so a small hand lies whole in another) and merge duplicates
+            (`merge_duplicates`), the whole frame's among themselves too: the landmarker looking
+            for two hands can fit one hand twice (the seed-5 synthetic `cut` clip: the copy, in 4
+            frames, became a track of its own, was labelled the right hand by `label_tracks` as
+            the other of two "left" hands seen together, and the real hand, found in all 36
+            frames, went to the other hand; labels in no frame). False keeps every detection as
+            found (the segment backend's pass, which masks every part of a hand it finds).
         max_finger_angle_deg: the wearer's arms enter a first-person image from below or the
             sides, so their fingers point up or sideways; a "hand" hanging down is another
             person's or the detector's on an object. Tracks whose median finger direction
@@ -325,6 +329,10 @@ class MediaPipeHands:
                 idle.put(landmarker)
 
             def crops(t: int, dets: list[Detection]) -> list[Detection]:
+                if self.crop_one_per_hand:
+                    # with num_hands > 1 the landmarker can return one hand twice (two fits, boxes
+                    # overlapping): kept, the copy became a second track of the "other" hand
+                    dets = merge_duplicates([], dets)
                 upright = [d for d in dets if finger_angle_deg(d.uv) <= self.max_finger_angle_deg]
                 if not boxes or not (self.crop_when == "always" or not upright):
                     return dets

@@ -109,3 +109,18 @@ def test_crop_boxes_and_hands_cut_by_a_crop():
 def test_crop_when_is_checked():
     with pytest.raises(ValueError, match="crop_when"):
         MediaPipeHands(crop_when="sometimes")
+
+
+def test_one_hand_fitted_twice_by_the_whole_frame_is_one_detection(monkeypatch):
+    """The landmarker looking for two hands can return one hand twice (the seed-5 synthetic cut
+    clip, 4 frames): with one detection per hand the better scored stays, two hands apart both do;
+    the segment backend's pass (`crop_one_per_hand=False`) keeps every fit."""
+    twice = [_det(300, 300, 40, 0.6), _det(306, 292, 36, 0.8), _det(100, 300, 40, 0.5)]
+    monkeypatch.setattr(MediaPipeHands, "_landmarker", lambda self, video_mode=None: type("L", (), {"close": lambda s: None})())
+    monkeypatch.setattr(MediaPipeHands, "_detect_in", lambda self, lm, frame, box, t, stamp, K: [
+        Detection(t, d.uv, d.xyz, d.score, d.chirality, d.side) for d in twice])
+    clip = ClipFrames("c", np.zeros((2, H, W, 3), np.uint8), pinhole_from_fov(W, H, 80.0), 30.0)
+    for dets in MediaPipeHands(crop_tiles=(), workers=1).detect(clip):
+        assert sorted(d.score for d in dets) == [0.5, 0.8]
+    for dets in MediaPipeHands(crop_tiles=(), crop_one_per_hand=False, workers=1).detect(clip):
+        assert len(dets) == 3
