@@ -51,6 +51,14 @@ FINGER_BONES: tuple[tuple[int, int], ...] = tuple((b + i, b + i + 1) for b in FI
 HAND_BONES: tuple[tuple[int, int], ...] = tuple((WRIST if j in FINGER_BASE else j - 1, j) for j in range(1, NUM_KEYPOINTS))
 
 
+def palm_cross(keypoints_3d: np.ndarray) -> np.ndarray:
+    """(..., 3) the palm's normal, not normalised: (index knuckle - wrist) x (little-finger knuckle
+    - wrist), the paper's G_z. It points out of the palm of a right hand and out of the back of a
+    left one (a reflection swaps them); its length is twice the triangle's area (0: degenerate)."""
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    return np.cross(kp[..., INDEX_MCP, :] - kp[..., WRIST, :], kp[..., PINKY_MCP, :] - kp[..., WRIST, :])
+
+
 # --------------------------------------------------------------------------- numpy or torch
 
 

@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from embodiswap.robots.geometry import slerp_rotation
+from embodiswap.robots.geometry import palm_cross, slerp_rotation
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ def hand_frame(keypoints_3d: np.ndarray, hand: Literal["left", "right"]) -> tupl
     if kp.shape[-2:] != (21, 3):
         raise ValueError(f"keypoints must have shape (..., 21, 3), got {kp.shape}")
     c = kp[..., [1, 5, 9, 13, 17], :].mean(axis=-2)
-    n = np.cross(kp[..., 5, :] - kp[..., 0, :], kp[..., 17, :] - kp[..., 0, :])
+    n = palm_cross(kp)
     a = kp[..., [5, 9, 13, 17], :].mean(axis=-2) - kp[..., 1, :]
     z, nn = _unit(n)
     if hand == "left":

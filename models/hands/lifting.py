@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from embodiswap.models.protocols import HandTrack
-from embodiswap.robots.geometry import INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST
+from embodiswap.robots.geometry import INDEX_MCP, MIDDLE_MCP, PINKY_MCP, WRIST, palm_cross
 
 # joints beyond the knuckles of the four fingers: they curl towards the palm side
 FINGER_JOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)
@@ -134,8 +134,7 @@ def chirality(points_3d: np.ndarray) -> float:
     near 0). It needs a true 3D shape (the detector's metric landmarks), not a flat one.
     """
     p = np.asarray(points_3d, dtype=np.float64)
-    a, b = p[INDEX_MCP] - p[WRIST], p[PINKY_MCP] - p[WRIST]
-    n = np.cross(a, b)
+    n = palm_cross(p)
     norm = np.linalg.norm(n)
     if norm < 1e-12:
         return 0.0
@@ -655,8 +654,7 @@ mostly turned detections that were already flipped palm for back further away (4
 
 def palm_normal(keypoints_3d: np.ndarray) -> np.ndarray:
     """(..., 3) unit normal of the palm, (index knuckle - wrist) x (little-finger knuckle - wrist)."""
-    kp = np.asarray(keypoints_3d, dtype=np.float64)
-    n = np.cross(kp[..., INDEX_MCP, :] - kp[..., WRIST, :], kp[..., PINKY_MCP, :] - kp[..., WRIST, :])
+    n = palm_cross(keypoints_3d)
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
 

@@ -442,7 +442,7 @@ class GrabCutMask:
         idx = np.flatnonzero(seen)
         if idx.size == 0:
             return None
-        idx = idx[np.unique(np.linspace(0, idx.size - 1, min(skin_colour.SKIN_SAMPLE_FRAMES, idx.size)).round().astype(int))]
+        idx = idx[spread(0, idx.size, skin_colour.SKIN_SAMPLE_FRAMES)]
 
         def sample(t: int):
             rgb = np.asarray(clip.rgb[t])
@@ -494,7 +494,7 @@ class GrabCutMask:
         uv = np.asarray(uv, dtype=np.float64)
         edges = np.diff(np.r_[0, valid.astype(np.int8), 0])
         for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-            frames = np.unique(np.linspace(a, b - 1, min(WEARER_SAMPLES, b - a)).round().astype(int)).tolist()
+            frames = spread(a, b, WEARER_SAMPLES).tolist()
             reach = thread_map(lambda t: reaches_border(self.frame_mask(np.asarray(clip.rgb[t]), uv[t], hand), uv[t]), frames, self.workers)
             if np.mean(reach) < WEARER_BORDER_SHARE:
                 log.info("grabcut: clip %s: the other hand's track in frames %d-%d reaches the image border in %d of %d "
@@ -636,6 +636,11 @@ def _fan_path(fans: list) -> list[int]:
         k = int(b[k])
         path.append(k)
     return [int(ties[i][j]) for i, j in enumerate(reversed(path))]
+
+
+def spread(start: int, stop: int, k: int) -> np.ndarray:
+    """At most k integers of range(start, stop), evenly spread over it, both ends included."""
+    return np.unique(np.linspace(start, stop - 1, min(k, stop - start)).round().astype(int))
 
 
 def hand_size(uv: np.ndarray) -> float:
