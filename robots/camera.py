@@ -120,6 +120,25 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     return T
 
 
+LENS_BLUR_PX = 0.8
+"""The default `SynthSettings.lens_blur_px`. TinyRenderer's frames are pixel-sharp with stair-cased
+edges, as no camera's are (a lens and a sensor's pixels spread a point over a pixel or two), and
+MediaPipe's hand landmarker, trained on camera images, fitted them worse: on 20 clips (seeds 0-3,
+the five actions, 36 frames, 640x480, each frame through the dataset's JPEG codec as the pipeline
+reads it) the hand was tracked in 65% of the frames with it, the mean keypoint error 0.30 hand
+sizes; with this blur 74% and 0.24 (1.2 px: 82% and 0.27, the palm normal further off). The palm
+normal's median error stayed 24 degrees; supersampling (rendered at twice the size, area-averaged)
+did worse (69%, 0.30)."""
+
+
+def lens_blur(rgb: np.ndarray, sigma_px: float) -> np.ndarray:
+    """A colour frame (H, W, 3) uint8 blurred by a Gaussian point spread of `sigma_px` pixels
+    (edges mirrored), rounded back to uint8."""
+    import cv2
+
+    return cv2.GaussianBlur(rgb, (0, 0), sigma_px, borderType=cv2.BORDER_REFLECT_101)
+
+
 def render(
     client: int,
     camera: PinholeCamera,

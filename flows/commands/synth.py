@@ -12,7 +12,7 @@ import typing
 
 from embodiswap.storage.sources.synthetic import SynthSettings
 
-# Flags that read better than the field names; every other field is --<field>.
+# Flags that read better than the field names; every other field is --<field> (underscores as dashes).
 _FLAG_HELP_SUFFIX = {"actions": " Comma-separated."}
 _SKIP = {"exact_background"}  # a testing knob, not a user option
 
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         elif info.annotation in (int, float):
             kw["type"] = info.annotation
         shown = ",".join(default) if isinstance(default, list) else default
-        parser.add_argument(f"--{name}", help=f"{help_} (default: {shown})", **kw)
+        parser.add_argument(f"--{name.replace('_', '-')}", help=f"{help_} (default: {shown})", **kw)
     parser.add_argument("--force", action="store_true", help="regenerate clips that are already in the dataset")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 

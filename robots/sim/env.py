@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from embodiswap.robots._pybullet import pybullet, quiet_fds
-from embodiswap.robots.camera import PinholeCamera, render
+from embodiswap.robots.camera import LENS_BLUR_PX, PinholeCamera, lens_blur, render
 from embodiswap.robots.composite import composite
 from embodiswap.robots.geometry import invert_pose, make_T, rot_axis
 from embodiswap.robots.hand import keypoints_world, sample_hand_shape
@@ -236,6 +236,9 @@ class SimEpisode:
         T_wc = self.T_world_camera()
         self.task.sync_visuals()
         scene_rgb, scene_depth, _ = render(self.client, self.camera, T_wc, **self.lighting)
+        # the scene through the synthetic source's camera (its lens blur), the robot drawn sharp
+        # over it, as the pipeline composites it onto the demonstrations it was trained on
+        scene_rgb = lens_blur(scene_rgb, LENS_BLUR_PX)
         rgb, depth, mask = self.renderer.render(self.q, self.aperture_m, self.T_world_base, T_wc)
         return composite(scene_rgb, scene_depth, rgb, depth, mask), T_wc
 

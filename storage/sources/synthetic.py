@@ -4,7 +4,8 @@ A procedural forearm and hand (`embodiswap.robots.hand`) performs one of five sc
 actions (`embodiswap.robots.sim.actions`) on a tabletop (`embodiswap.robots.sim.scene`), seen by an egocentric camera
 with EPIC-KITCHENS-like intrinsics and a little head motion. PyBullet's TinyRenderer draws each
 frame twice: with the hand (RGB, metric depth, segmentation) and without it (the hand-free
-background). No shadows are cast, so the two renders differ only where the hand is.
+background). No shadows are cast, so the two renders differ only where the hand is (the colour
+frames, blurred like a camera's by `lens_blur_px`, within a few pixels of it).
 
     settings = SynthSettings(actions=["open", "pour"], clips=1, frames=12, size="320x240")
     clip = generate_clip("open", 0, settings)          # arrays in memory
@@ -25,7 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator
 
 from embodiswap.robots._pybullet import pybullet, quiet_fds
-from embodiswap.robots.camera import PinholeCamera, render
+from embodiswap.robots.camera import LENS_BLUR_PX, PinholeCamera, lens_blur, render
 from embodiswap.robots.geometry import rot_axis
 from embodiswap.robots.hand import NUM_KEYPOINTS, sample_hand_shape
 from embodiswap.robots.hand_body import HandBody
@@ -42,8 +43,8 @@ from embodiswap.robots.sim.scene import (
     sample_lighting,
 )
 
-GENERATOR_VERSION = "synthetic-1"
-"""Changes whenever the generator would draw a different clip from the same settings."""
+GENERATOR_VERSION = "synthetic-2"
+"""Changes whenever the generator would draw a different clip from the same settings (2: the lens blur)."""
 
 
 # A keypoint is visible when the rendered surface at its pixel is the hand, at most
@@ -102,6 +103,10 @@ class SynthSettings(BaseModel):
     fps: float = 30.0
     """Frame rate written into the clip, frames per second."""
 
+    lens_blur_px: float = LENS_BLUR_PX
+    """Blur of the camera's optics on the colour frames (with and without the hand), a Gaussian
+    of this standard deviation in pixels; 0 keeps the renderer's pixel-sharp, aliased edges."""
+
     exact_background: bool = False
     """Render the whole hand-free frame instead of only the bands the hand covers (slower;
     the same pixels, which the tests check)."""
@@ -137,6 +142,13 @@ class SynthSettings(BaseModel):
     @classmethod
     def _size(cls, v: str) -> str:
         return synthetic_size(v)
+
+    @field_validator("lens_blur_px")
+    @classmethod
+    def _blur(cls, v: float) -> float:
+        if not 0.0 <= v <= 5.0:
+            raise ValueError(f"lens_blur_px must be between 0 and 5 pixels, got {v}")
+        return v
 
     @field_validator("fps")
     @classmethod
@@ -451,6 +463,8 @@ def iter_clip(action: str, index: int, settings: SynthSettings, chunk_frames: in
                 bg_rgb[i], bg_depth[i] = render_background(
                     client, camera, T_cam, rgb[i], depth[i], mask[i], render_kw, exact=settings.exact_background
                 )
+                if settings.lens_blur_px > 0:  # after the background is put together from the frame
+                    rgb[i], bg_rgb[i] = lens_blur(rgb[i], settings.lens_blur_px), lens_blur(bg_rgb[i], settings.lens_blur_px)
             # the annotations of each frame depend on that frame alone
             T_cw = np.linalg.inv(T_wc)
             kp_cam = np.einsum("tij,tkj->tki", T_cw[:, :3, :3], kp_world) + T_cw[:, None, :3, 3]

@@ -1,8 +1,10 @@
 """The synthetic ground truth is right, not just present: it agrees with what was rendered."""
 
+import cv2
 import numpy as np
 import pytest
 
+from embodiswap.robots.camera import lens_blur
 from embodiswap.storage.sources.synthetic import (
     EPIC_K,
     VISIBLE_DEPTH_M,
@@ -125,10 +127,14 @@ def test_visible_keypoints_lie_inside_the_body_mask(clips, action):
 
 
 @pytest.mark.parametrize("action", ACTIONS)
-def test_background_differs_from_the_frame_only_inside_the_mask(clips, action):
+def test_background_differs_from_the_frame_only_inside_the_mask(clips, settings, action):
     clip = clips[action]
+    # depth exactly under the hand; colour within the lens blur's reach of it (3 sigma)
+    assert not ((clip.background_depth_m != clip.depth_m) & ~clip.mask).any()
+    r = int(np.ceil(3 * settings.lens_blur_px)) + 1
+    near = np.stack([cv2.dilate(m.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0 for m in clip.mask])
     changed = np.any(clip.background_rgb != clip.rgb, axis=-1) | (clip.background_depth_m != clip.depth_m)
-    assert not (changed & ~clip.mask).any()
+    assert not (changed & ~near).any()
     # under the hand the background is what the hand was hiding: farther away
     m = clip.mask
     assert (clip.background_depth_m[m] >= clip.depth_m[m] - 1e-5).all()
@@ -137,15 +143,33 @@ def test_background_differs_from_the_frame_only_inside_the_mask(clips, action):
 
 
 def test_banded_background_equals_the_full_hand_free_render(settings):
-    """The fast path (re-render only bands under the mask) gives the full render's pixels."""
-    fast = generate_clip("place", 0, settings.model_copy(update={"exact_background": False}))
-    exact = generate_clip("place", 0, settings)
+    """The fast path (re-render only bands under the mask) gives the full render's pixels
+    (compared as rendered, before the lens blur)."""
+    sharp = settings.model_copy(update={"lens_blur_px": 0.0})
+    fast = generate_clip("place", 0, sharp.model_copy(update={"exact_background": False}))
+    exact = generate_clip("place", 0, sharp)
     np.testing.assert_array_equal(fast.rgb, exact.rgb)
     m = exact.mask
     same = np.all(fast.background_rgb == exact.background_rgb, axis=-1)
     assert same[m].mean() > 0.999
     assert same[~m].all()
     assert np.abs(fast.background_depth_m - exact.background_depth_m).max() < 1e-4
+
+
+def test_lens_blur_is_a_gaussian_of_the_rendered_frames(clips, settings):
+    """The colour frames are the renders blurred by `lens_blur_px` (a camera's point spread);
+    depth, masks and keypoints are the sharp render's."""
+    blurred = clips["place"]
+    sharp = generate_clip("place", 0, settings.model_copy(update={"lens_blur_px": 0.0}))
+    assert settings.lens_blur_px > 0
+    np.testing.assert_array_equal(blurred.rgb, np.stack([lens_blur(f, settings.lens_blur_px) for f in sharp.rgb]))
+    np.testing.assert_array_equal(blurred.background_rgb, np.stack([lens_blur(f, settings.lens_blur_px) for f in sharp.background_rgb]))
+    np.testing.assert_array_equal(blurred.depth_m, sharp.depth_m)
+    np.testing.assert_array_equal(blurred.mask, sharp.mask)
+    np.testing.assert_array_equal(blurred.keypoints_2d, sharp.keypoints_2d)
+    # the blur softens edges: far fewer steps of over 40 levels between neighbouring pixels
+    steps = lambda f: (np.abs(np.diff(f.astype(np.int16), axis=2)) > 40).sum()
+    assert steps(blurred.rgb) < 0.5 * steps(sharp.rgb)
 
 
 def test_left_hand_is_the_mirror_of_the_right(clips, left_pour):
