@@ -17,7 +17,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "10"  # 10: bare arms at the border found by the clip's skin colour (grabcut skin_arms); 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
+VERSION = "11"  # 11: forearm directions chosen once over the whole clip, not per window (GrabCutMask.clip_forearms); 10: bare arms at the border found by the clip's skin colour (grabcut skin_arms); 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 
@@ -35,6 +35,11 @@ def compute(ctx: StepContext) -> dict:
     flags = backend.other_not_wearer(ctx.lazy_frames, track) if hasattr(backend, "other_not_wearer") else None
     if flags is not None:
         track = dataclasses.replace(track, other_not_wearer=flags)
+    # the forearm directions, one path through each run of a track's frames (a run spans windows)
+    if hasattr(track, "forearm") and hasattr(backend, "clip_forearms"):
+        dirs = backend.clip_forearms(ctx.lazy_frames, track)
+        if dirs is not None:
+            track = dataclasses.replace(track, forearm=dirs[0], other_forearm=dirs[1])
     # the clip's skin colour, learnt once over the whole clip (a window may hold no tracked hand)
     if getattr(backend, "skin_arms", False) and hasattr(backend, "learn_skin"):
         backend.skin_model = backend.learn_skin(ctx.lazy_frames, track)

@@ -198,11 +198,17 @@ class ActorHandTrack(HandTrack):
         other_not_wearer: (T,) bool, frames where that hand was judged not to be the wearer's
             (an object the detector took for a hand; the segment step's `not_wearer_frames`),
             or None: not judged.
+        forearm, other_forearm: (T, 2) unit image directions from each hand's wrist along its
+            forearm (NaN where that hand is not masked), judged over the whole clip by the
+            segment step (`GrabCutMask.clip_forearms`), so that a clip cut into windows gets the
+            directions the whole clip would; or None: judged by the mask backend itself.
     """
 
     other_keypoints_2d: np.ndarray | None = None
     other_valid: np.ndarray | None = None
     other_not_wearer: np.ndarray | None = None
+    forearm: np.ndarray | None = None
+    other_forearm: np.ndarray | None = None
 
 
 @dataclass

@@ -387,7 +387,9 @@ class GrabCutMask:
         (`ActorHandTrack`); it is masked the same way, with the opposite side's forearm prior,
         unless `wearer_at_border` finds it is not the wearer's (module docstring).
         """
-        dom_dirs = self.forearm_directions(clip, hands.keypoints_2d, hands.valid, hands.hand) if self.forearm else None
+        given = getattr(hands, "forearm", None) is not None
+        dom_dirs = (None if not self.forearm else hands.forearm if given
+                    else self.forearm_directions(clip, hands.keypoints_2d, hands.valid, hands.hand))
         dominant = self.hand_masks(clip, hands.keypoints_2d, hands.valid, hands.hand, dom_dirs)
         other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
         other_hand = OTHER_SIDE.get(hands.hand)
@@ -407,7 +409,8 @@ class GrabCutMask:
             whole, dominant = (self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
                                if self.detector else (dominant, dominant.copy()))
             return (self._skin_arms(clip, hands, whole, not_actor) if self.skin_arms else whole), dominant
-        other_dirs = self.forearm_directions(clip, other_uv, other_valid, other_hand) if self.forearm else None
+        other_dirs = (None if not self.forearm else hands.other_forearm if given and hands.other_forearm is not None
+                      else self.forearm_directions(clip, other_uv, other_valid, other_hand))
         other = self.hand_masks(clip, other_uv, other_valid, other_hand, other_dirs)
         # where the two arms' masks overlap (GrabCut grows over the same skin), a pixel belongs
         # to the arm whose sure-foreground seeds (skeleton and forearm axis) are nearer
@@ -420,6 +423,27 @@ class GrabCutMask:
         if self.skin_arms:
             whole = self._skin_arms(clip, hands, whole, not_actor)
         return whole, dominant
+
+    def clip_forearms(self, clip: ClipFrames, hands: HandTrack) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The forearm directions `split_masks` takes for the dominant hand and the other (the
+        wearer's frames of it, `hands.other_not_wearer` judged already), over the whole clip; None
+        without `forearm`. Each run of a track's frames is one path through its fans
+        (`forearm_directions`), so a caller that masks the clip window by window passes these
+        (`ActorHandTrack.forearm`) instead of letting each window choose within its own frames:
+        cut at a window's edge, a run's path chose other directions there (the seed-5-like
+        synthetic clip of tests/tasks/test_stream_chunks.py: a frame's mask IoU 0.974 with the
+        whole clip's)."""
+        if not self.forearm:
+            return None
+        dom = self.forearm_directions(clip, hands.keypoints_2d, hands.valid, hands.hand)
+        other_uv, other_valid = getattr(hands, "other_keypoints_2d", None), getattr(hands, "other_valid", None)
+        if other_uv is None or other_valid is None:
+            return dom, None
+        other_valid = np.asarray(other_valid, dtype=bool)
+        not_wearer = getattr(hands, "other_not_wearer", None)
+        if not_wearer is not None:
+            other_valid = other_valid & ~np.asarray(not_wearer, dtype=bool)
+        return dom, self.forearm_directions(clip, other_uv, other_valid, OTHER_SIDE.get(hands.hand))
 
     def learn_skin(self, clip: ClipFrames, hands: HandTrack) -> skin_colour.SkinModel | None:
         """The clip's skin colour (`segmentation.skin.learn_skin`) from its tracked hands: the

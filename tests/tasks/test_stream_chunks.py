@@ -126,20 +126,19 @@ def rerun_step(ds: Dataset, cid: str, step: str, tmp: Path, chunk_frames: int, *
     return Dataset.open(copy).clip(cid)
 
 
-def test_grabcut_windows_match_within_its_own_run_to_run_spread(runs, tmp_path):
+def test_grabcut_windows_give_the_whole_clips_masks(runs, tmp_path):
     """GrabCut votes over a frame's two neighbours: chunks get one frame of context on each
-    side. GrabCut itself is not repeatable to the pixel (its k-means starts from OpenCV's global
-    RNG, so two whole-clip calls in one process differ in a few pixels), so the stated tolerance
-    is that of two whole-clip calls: IoU of every frame's mask at least 0.98."""
+    side. Its k-means start is seeded per frame, and the forearm directions (one path through
+    each run of a track's frames, which a window's edge would cut) are chosen once over the
+    whole clip (`GrabCutMask.clip_forearms`), so every window size gives the whole clip's masks
+    exactly (before the directions were, a frame's IoU fell to 0.974 on this clip)."""
     ds4, cid, _ = runs[4]
     whole = rerun_step(ds4, cid, "segment", tmp_path, FRAMES, name="grabcut")
     for n in (4, 7):
         part = rerun_step(ds4, cid, "segment", tmp_path, n, name="grabcut")
         for name in ("segment/mask", "segment/dominant_mask"):
             a, b = part.read_array(name), whole.read_array(name)
-            inter, union = (a & b).sum(axis=(1, 2)), (a | b).sum(axis=(1, 2))
-            iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
-            assert iou.min() >= 0.98, (name, n, iou.round(3).tolist())
+            assert (a != b).sum() == 0, (name, n, int((a != b).sum()))
 
 
 def test_temporal_inpainting_windows_match_within_a_grey_level(runs, tmp_path):
