@@ -44,6 +44,9 @@ Procedure (all in the world frame of the camera poses, `up` = settings.world_up)
    there with a few damped least-squares steps on SCREEN_FRAMES frames and scoring them as in
    step 5; the FINALISTS best (position, branch) pairs are tracked through the clip and the
    lowest full cost, the human-like start base's included, wins (`_screen_bases`).
+8. Then off the grid: a pattern search moves the winner by the grid's step and its halves along
+   forward, sideways and up while that lowers its full cost (`_refine_base`, REFINE_EVALS
+   positions at most).
 
 A user-given `settings.T_world_base` skips the search (its margin is still reported).
 """
@@ -324,6 +327,17 @@ def place_base(
                 report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
                 margins[ok] = margins_for(T_best)
                 margin = float(np.nanmin(margins))
+        if ranked is not None and view is not None and report.get("source", "").startswith("search") and REFINE_EVALS:
+            # then moved off the grid: a pattern search on the full cost around the chosen base
+            moved, refine_info = _refine_base(robot, (T_best, origin, yaw, dist), ranked, p0, (f, side, up), cam_pos,
+                                              not near_hand, settings.search_radius_m / GRID_STEPS, T_tool, ok,
+                                              T_cam, settings, hand, view)
+            report.update(refine=refine_info)
+            if moved is not None:
+                (T_best, origin, yaw, dist), ranked = moved
+                report.update(offset_m=round(dist, 4))
+                margins[ok] = margins_for(T_best)
+                margin = float(np.nanmin(margins))
         if ranked is None:
             report.update(start_configuration={"solutions": 0})
         else:
@@ -341,6 +355,71 @@ def place_base(
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
                      report=report, q_start=q_start, trajectory=trajectory)
+
+
+REFINE_EVALS = 20
+"""Base positions the pattern search after the screen (`_refine_base`) scores at most (0: no search)."""
+REFINE_LEVELS = 3
+"""Step sizes of that search: the grid's step, then halved while no move helps, this many in all."""
+
+
+def _refine_base(robot: Robot, start: tuple, ranked: _Ranked, p0: np.ndarray, axes: tuple, cam_pos: np.ndarray,
+                 behind_camera: bool, step_m: float, T_world_tool: np.ndarray, valid: np.ndarray,
+                 T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None, view: ImageView):
+    """Move the chosen base off the search grid where that lowers its full cost.
+
+    A pattern search: from `start` = (T_world_base, origin, yaw, offset), moves of +-h along the
+    forward, sideways and up axes (`axes`), h = `step_m` (the grid's step) first, halved when no
+    move helps (REFINE_LEVELS sizes); a move that lowers the cost is taken and the same direction
+    tried first next. A moved base is scored as the screen's finalists are: the current arm branch
+    carried there by damped least-squares steps on the first valid frame, tracked through the clip
+    and costed by `_trajectory_cost`, plus BASE_OFFSET_WEIGHT per metre from the start position
+    `p0`. Positions stay below the camera and (with `behind_camera`) behind its plane, like the
+    grid's. At most REFINE_EVALS positions are scored.
+
+    The grid's cells are a reach-model step apart, while the arm's cover of the human arm changes
+    within one (on the saved inputs of the three shared clips, cover / area kitchen 0.500 / 1.83 ->
+    0.551 / 1.56, spray 0.584 / 1.21 -> 0.599 / 1.23, GIF 0.682 / 1.34 -> 0.713 / 1.33, rendered).
+
+    Returns:
+        ((T_world_base, origin, yaw, offset), _Ranked) of a better base, or None; and a report.
+    """
+    from embodiswap.robots.ik import refine
+
+    first = int(np.flatnonzero(valid)[0])
+    start_cost = ranked.total + BASE_OFFSET_WEIGHT * start[3]
+    best, best_cost, best_rank = start, start_cost, ranked
+    dirs = [a * s for a in axes for s in (1.0, -1.0)]
+    h, level, evals, moves = step_m, 1, 0, 0
+    while level <= REFINE_LEVELS and evals < REFINE_EVALS:
+        improved = False
+        for k in range(len(dirs)):
+            if evals >= REFINE_EVALS:
+                break
+            origin = best[1] + h * dirs[k]
+            rel = origin - cam_pos
+            if (behind_camera and rel @ axes[0] > 1e-9) or rel @ axes[2] > -0.1 + 1e-9:
+                continue  # in front of the camera or not below it: not where a shoulder is
+            T_wb = best[0].copy()
+            T_wb[:3, 3] = origin
+            evals += 1
+            q0 = refine(robot, best_rank.q[None], (np.linalg.inv(T_wb) @ T_world_tool[first])[None],
+                        SCREEN_ITERATIONS, robot.spec.ik)
+            r = _rank_starts(robot, T_wb, T_world_tool, valid, T_world_camera, settings, 1, hand, view, q_first=q0)
+            if r is None:
+                continue
+            dist = float(np.linalg.norm(origin - p0))
+            cost = r.total + BASE_OFFSET_WEIGHT * dist
+            if cost < best_cost - 1e-6:
+                best, best_cost, best_rank, improved = (T_wb, origin, best[2], dist), cost, r, True
+                moves += 1
+                dirs.insert(0, dirs.pop(k))  # the direction that helped is tried first next
+                break
+        if not improved:
+            h, level = h / 2, level + 1
+    info = {"evaluated": evals, "moves": moves, "start_cost": round(start_cost, 4), "cost": round(best_cost, 4),
+            "moved_m": round(float(np.linalg.norm(best[1] - start[1])), 4)}
+    return (None if best is start else (best, best_rank)), info
 
 
 FALLBACK_FRAMES = 6
