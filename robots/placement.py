@@ -745,6 +745,8 @@ def robot_masks(robot: Robot, q: np.ndarray, T_world_base: np.ndarray, T_world_c
     if silhouette_model(robot) is None:
         return None
     q = np.atleast_2d(q)
+    if not len(q):  # no frame to draw (a trajectory with no valid frame among those asked for)
+        return np.zeros((0, view.size[1], view.size[0]), bool)
     ap = np.broadcast_to(np.asarray(np.nan if aperture_m is None else aperture_m, dtype=np.float64), (len(q),))
     keys = np.where(np.isfinite(ap), np.round(np.nan_to_num(ap) / APERTURE_STEP_M), -1).astype(int)
     chain = numpy_chain(robot)

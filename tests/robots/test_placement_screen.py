@@ -125,3 +125,42 @@ def test_screen_skips_only_pairs_that_cannot_be_finalists(robots, monkeypatch):
     assert s1 == s_all and np.array_equal(T1, T_all)
     assert len(s1["finalists"]) == pl.FINALISTS
     assert d1 < d_all  # some pairs were not drawn
+
+
+def test_refine_lowers_the_full_cost_off_the_grid(robots, monkeypatch):
+    """An actor mask drawn by the robot from a base between grid positions (a step and a third aside
+    and a third of a step down from the start): the pattern search after the screen moves the base
+    off the grid within its budget, lowers the full cost it reports, keeps the base below the
+    camera, and the arm still covers the mask and reaches every frame."""
+    robot = robots("ur10_2f85")
+    n = 6
+    T_wc, T_wh = _clip(n)
+    T_wt = robot.tool_from_hand(T_wh)
+    plain = pl.place_base(robot, T_wt, None, T_wc, hand="right")
+    settings = robot.spec.placement
+    up, f = np.array(settings.world_up), np.array(plain.report["forward"])
+    side = np.cross(up, f)
+    step = settings.search_radius_m / pl.GRID_STEPS
+    alt = plain.T_world_base.copy()
+    alt[:3, 3] -= step * (1.0 + 1.0 / 3.0) * side + step / 3.0 * up
+    _, _, res_alt = pl.start_configuration(robot, alt, T_wt, np.ones(n, bool), T_wc, settings, return_trajectory=True,
+                                           hand="right")
+    view = pl.image_view(K, (640, 480))
+    actor = pl.robot_masks(robot, res_alt.joints, alt, T_wc, view)
+
+    def coverage(p):
+        cov, ratio = pl.coverage_terms(pl.robot_masks(robot, p.trajectory.joints, p.T_world_base, T_wc, view), actor)
+        return float(np.median(cov)), float(np.median(ratio))
+
+    refined = pl.place_base(robot, T_wt, None, T_wc, hand="right", K=K, image_size=(640, 480), actor_mask=actor)
+    info = refined.report["refine"]
+    assert 0 < info["evaluated"] <= pl.REFINE_EVALS and info["moves"] >= 1 and info["moved_m"] > 0
+    assert info["cost"] < info["start_cost"]
+    assert (refined.T_world_base[:3, 3] - T_wc[0, :3, 3]) @ up <= -0.1 + 1e-9  # below the camera
+    assert refined.trajectory.valid.all()
+    monkeypatch.setattr(pl, "REFINE_EVALS", 0)
+    grid_only = pl.place_base(robot, T_wt, None, T_wc, hand="right", K=K, image_size=(640, 480), actor_mask=actor)
+    assert "refine" not in grid_only.report
+    assert not np.allclose(grid_only.T_world_base, refined.T_world_base)
+    (cov_r, ratio_r), (cov_g, _) = coverage(refined), coverage(grid_only)
+    assert cov_r > 0.9 and cov_r > cov_g - 0.02 and ratio_r < 1.3, (cov_r, cov_g, ratio_r)
