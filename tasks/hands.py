@@ -11,7 +11,7 @@ from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "hands"
-VERSION = "6"  # 6: the whole frame's duplicate fits of one hand merged (mediapipe); 3: the mediapipe backend's crop pass (small hands); 4: hands hanging down dropped; 5: a known acting hand takes a weakly labelled track
+VERSION = "7"  # 7: a mirrored pass (mediapipe mirror_pass), the mirrored frame's fit taken where the detector fitted the other hand; 6: the whole frame's duplicate fits of one hand merged (mediapipe); 3: the mediapipe backend's crop pass (small hands); 4: hands hanging down dropped; 5: a known acting hand takes a weakly labelled track
 UPSTREAM = ("ingest",)
 OUTPUTS = "hands"
 

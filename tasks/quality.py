@@ -89,7 +89,7 @@ def hands_left(ctx: StepContext) -> dict:
     if info.K is None or not valid.any() or not clip.has_array("segment/mask"):
         return {"hands_left_share": None, "hands_left_note": "no valid composite frame, intrinsics or actor mask"}
     # any hand left counts, one hanging down too: its crop pass runs where the whole frame finds no hand at all
-    detector = MediaPipeHands(max_finger_angle_deg=180.0)
+    detector = MediaPipeHands(max_finger_angle_deg=180.0, mirror_pass=False)  # finding hands, not which they are
     r = max(1, round(HANDS_LEFT_GROW * info.size[0]))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     left: list[int] = []

@@ -223,6 +223,19 @@ class Detection:
     side: float
     dorsal: float = 0.0
     world: np.ndarray | None = None  # (21, 3) the detector's metric hand shape, metres (for re-lifting)
+    mirror: Detection | None = None  # the same hand found in the left-right mirrored frame, mirrored back
+
+
+def mirrored_back(det: Detection, width: int) -> Detection:
+    """A detection made in a frame mirrored left to right (`width` pixels wide, its K's cx
+    mirrored too: W - 1 - cx), in the original frame: u -> W - 1 - u, the camera-frame x and the
+    metric shape's x negated. A mirror turns a right hand into a left one, so the shape's
+    `chirality` changes sign and the image cues are taken again."""
+    uv = np.array(det.uv, dtype=np.float64, copy=True)
+    uv[:, 0] = width - 1 - uv[:, 0]
+    flip = np.array([-1.0, 1.0, 1.0])
+    world = None if det.world is None else det.world * flip
+    return Detection(det.frame, uv, det.xyz * flip, det.score, -det.chirality, side_cue(uv, width), dorsal_cue(uv), world)
 
 
 @dataclass
@@ -313,17 +326,34 @@ def agree_chirality(det: Detection, hand: str, K: np.ndarray, *, refine_rotation
     A detector that takes a right hand for a left one (MediaPipe does, on synthetic hands and
     some real ones) returns the mirror image of the hand in depth: the same 2D keypoints with
     the depth order reversed, so the palm normal points the wrong way (the 150-175 degree
-    orientation flips). When the shape's `chirality` disagrees with `hand`, its depth axis is
-    mirrored (MediaPipe's metric landmarks are roughly camera-aligned) and the hand is lifted
-    again; the 2D keypoints stay.
+    orientation flips). When the shape's `chirality` disagrees with `hand`, the detector may also
+    have fitted the other hand's keypoints to the image: the thumb's where the little finger is,
+    seen from the other side (MediaPipe on the seed-5 synthetic `cut` clip, every frame: its
+    thumb lay nearer the true little finger than the true thumb in all 36). Then the detection of
+    the same hand in the mirrored frame (`det.mirror`, see `MediaPipeHands`' `mirror_pass`) is
+    taken where its shape is `hand`'s: the mirror turns the other hand's fit into this hand's,
+    with the thumb where it is. Without such a mirror detection the depth axis is mirrored
+    (MediaPipe's metric landmarks are roughly camera-aligned) and the hand is lifted again; the 2D
+    keypoints stay.
     """
     want = 1.0 if hand == "right" else -1.0
-    if det.world is None or det.chirality * want >= -min_abs:
+    if det.chirality * want >= -min_abs:
         return det
+    if det.mirror is not None and det.mirror.chirality * want > 0.0:
+        return det.mirror
+    mirrored = depth_mirrored(det, K, refine_rotation=refine_rotation)
+    return det if mirrored is None else mirrored
+
+
+def depth_mirrored(det: Detection, K: np.ndarray, *, refine_rotation: bool = True) -> Detection | None:
+    """The detection lifted again with its metric shape mirrored in depth (the other hand's
+    shape, same 2D keypoints), or None without a shape or where the lift fails."""
+    if det.world is None:
+        return None
     world = det.world * np.array([1.0, 1.0, -1.0])
     lift = lift_to_camera(det.uv, world, K, refine_rotation=refine_rotation)
     if not np.isfinite(lift.reprojection_px):
-        return det
+        return None
     return Detection(det.frame, det.uv, lift.keypoints_3d, det.score, -det.chirality, det.side, det.dorsal, world)
 
 

@@ -45,6 +45,7 @@ from embodiswap.models.hands.lifting import (
     finger_angle_deg,
     frames_at,
     lift_to_camera,
+    mirrored_back,
     side_cue,
     smooth_hand_depth,
     smooth_valid,
@@ -173,8 +174,9 @@ class MediaPipeHands:
             (marked valid, with half the neighbours' confidence); longer gaps stay invalid.
         min_track_frames: tracks shorter than this are dropped as false detections (clips
             shorter than this keep every track).
-        fix_chirality: re-lift detections whose metric shape is of the other hand than the
-            track's label with the mirrored shape (fixes palm-normal flips).
+        fix_chirality: replace detections whose metric shape is of the other hand than the
+            track's label by the mirrored frame's fit, else re-lift them with the mirrored shape
+            (fixes palm-normal flips).
         orientation_flip_deg: frames whose hand orientation jumps more than this away from the
             clip's main run are marked invalid (temporal consistency; 0 = off).
         depth_smooth_sigma_frames: Gaussian smoothing of the hand's distance along the track,
@@ -213,6 +215,21 @@ class MediaPipeHands:
             video mode), each in its own thread (default `models.threads.default_workers()`:
             EMBODISWAP_CPU_WORKERS, else 2); 1 runs all in the calling thread. The detections
             do not depend on it.
+        mirror_pass: the frames with a hand are looked at once more, mirrored left to right, and
+            each hand found there is kept (mirrored back, `lifting.mirrored_back`) with the same
+            hand's detection, for `fix_chirality`: where a detection's 3D shape is of the other
+            hand than its track's, the landmarker fitted the other hand's keypoints to it (thumb
+            and little finger swapped, palm and back: orientation errors near 180 degrees), and
+            the mirrored frame's fit, being of the track's hand, is taken instead
+            (`lifting.agree_chirality`). It runs the landmarker twice on those frames. On the
+            seed-5 synthetic clips through the real-video backends (camera vo), label error
+            mm / deg without -> with it: close 52.7 / 18.5 -> 29.6 / 5.8, pour 17.9 / 30.4 ->
+            12.7 / 26.6, open 12.4 / 2.0 -> 14.7 / 1.8, place 31.4 / 2.0 -> 31.2 / 2.0, cut
+            47.2 / 15.2 -> 45.5 / 47.6 (there the mirrored fit is right, 13-38 degrees off, in 12
+            of 36 frames and both fits 120-180 degrees off in the rest: the labels mix the two).
+            Choosing the fits over the whole track instead (Viterbi: chirality against steady
+            orientation) gave close 44.8 / 21.7, pour 19.0 / 27.9, open 11.5 / 1.6, cut 47.2 /
+            15.2, and was left out.
     """
 
     CHEAP_TO_BUILD = True
@@ -241,8 +258,10 @@ class MediaPipeHands:
         crop_one_per_hand: bool = True,
         max_finger_angle_deg: float = 120.0,
         workers: int | None = None,
+        mirror_pass: bool = True,
     ) -> None:
         self.workers = resolve_workers(workers)
+        self.mirror_pass = bool(mirror_pass)
         if crop_when not in ("always", "missing"):
             raise ValueError(f"crop_when must be 'always' or 'missing', not {crop_when!r}")
         if not 0.0 < float(max_finger_angle_deg) <= 180.0:
@@ -302,13 +321,33 @@ class MediaPipeHands:
         video mode) is shared by `workers` landmarkers in threads, each frame's in the frame's
         order; the detections are the same as one landmarker's (image mode keeps no state).
         """
+        W, H = clip.size
+        K = np.asarray(clip.K, dtype=np.float64)
+        frames = [np.asarray(f) for f in clip.rgb]
+        found = self._detect_frames(frames, list(range(len(frames))), W, H, K, clip.fps)
+        if not self.mirror_pass:
+            return found
+        # the frames with a hand once more, mirrored left to right (K's cx mirrored with them):
+        # each hand found there, mirrored back, is kept with the same hand's detection
+        todo = [t for t, dets in enumerate(found) if dets]
+        K_mirror = K.copy()
+        K_mirror[0, 2] = W - 1 - K[0, 2]
+        mirrored = self._detect_frames([np.ascontiguousarray(frames[t][:, ::-1]) for t in todo], todo, W, H, K_mirror, clip.fps)
+        for t, more in zip(todo, mirrored):
+            more = [mirrored_back(m, W) for m in more]
+            for d in found[t]:
+                same = [m for m in more if same_hand(d, m)]
+                d.mirror = max(same, key=lambda m: m.score) if same else None
+        return found
+
+    def _detect_frames(self, frames: list[np.ndarray], ids: list[int], W: int, H: int, K: np.ndarray,
+                       fps: float) -> list[list[Detection]]:
+        """`detect` on `frames` (numbered `ids`, increasing, for the detections and video mode's
+        time stamps) with intrinsics K."""
         import queue
         from concurrent.futures import ThreadPoolExecutor
 
-        W, H = clip.size
-        K = np.asarray(clip.K, dtype=np.float64)
         boxes = crop_boxes(W, H, self.crop_tiles)
-        frames = [np.asarray(f) for f in clip.rgb]
         # video mode's whole-frame pass stays in this thread, in order, and the crops go to the
         # pool's threads (several crops a frame against one whole frame); without video mode all
         # of it goes to the pool
@@ -338,7 +377,7 @@ class MediaPipeHands:
                     return dets
                 cropper = idle.get()
                 try:
-                    more = [d for box in boxes for d in self._detect_in(cropper, frames[t], box, t, None, K)
+                    more = [d for box in boxes for d in self._detect_in(cropper, frames[t], box, ids[t], None, K)
                             if not (self.crop_one_per_hand and cut_by_crop(d.uv, box, W, H))]
                 finally:
                     idle.put(cropper)
@@ -347,7 +386,7 @@ class MediaPipeHands:
             def image_frame(t: int) -> list[Detection]:
                 landmarker = idle.get()
                 try:
-                    dets = self._detect_in(landmarker, frames[t], (0, 0, W, H), t, None, K)
+                    dets = self._detect_in(landmarker, frames[t], (0, 0, W, H), ids[t], None, K)
                 finally:
                     idle.put(landmarker)
                 return crops(t, dets)
@@ -357,8 +396,8 @@ class MediaPipeHands:
             with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="embodiswap-hands") if threads else nullcontext() as pool:
                 pending = []
                 for t, frame in enumerate(frames):
-                    stamp_ms = int(round(t * 1000.0 / max(clip.fps, 1e-3)))
-                    dets = self._detect_in(main, frame, (0, 0, W, H), t, stamp_ms, K)
+                    stamp_ms = int(round(ids[t] * 1000.0 / max(fps, 1e-3)))
+                    dets = self._detect_in(main, frame, (0, 0, W, H), ids[t], stamp_ms, K)
                     pending.append(pool.submit(crops, t, dets) if pool else crops(t, dets))
                 return [p.result() if pool else p for p in pending]
         finally:
@@ -475,8 +514,9 @@ def track_hands(
     """Turn per-frame detections into the dominant hand's track (see `MediaPipeHands`).
 
     With `fix_chirality`, a detection whose metric shape is of the other hand than its track's
-    label is lifted again with the mirrored shape (`lifting.agree_chirality`): the detector's
-    own left/right is often wrong, and with it the depth order of the keypoints. With
+    label is replaced by the mirrored frame's fit or lifted again with the mirrored shape
+    (`lifting.agree_chirality`): the detector's own left/right is often wrong, and with it the
+    depth order of the keypoints. With
     `orientation_flip_deg`, the dominant hand's frames whose hand orientation jumps away from
     the clip's main run by more than that are marked invalid (`lifting.consistent_orientation`).
     The dominant hand's distance is smoothed along the track (`lifting.smooth_hand_depth`).

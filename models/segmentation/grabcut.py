@@ -553,7 +553,8 @@ class GrabCutMask:
 
         det = MediaPipeHands(video_mode=False, num_hands=4, min_detection_confidence=self.detect_score,
                              min_presence_confidence=self.detect_score, crop_tiles=self.detect_tiles if tiles else (),
-                             crop_when="always", crop_one_per_hand=False, workers=self.workers)
+                             crop_when="always", crop_one_per_hand=False, workers=self.workers,
+                             mirror_pass=False)  # masks: which hand a fit is does not matter
         found = det.detect(ClipFrames(clip.clip_id, rgb, clip.K, clip.fps))
         return [[d for d in ds if d.score >= self.detect_score] for ds in found]
 

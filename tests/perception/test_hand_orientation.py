@@ -73,3 +73,52 @@ def test_track_hands_keeps_the_other_hand_for_the_actor_mask():
     track = track_hands(per_frame, num_frames=6, width=320, K=K, hand="right", smooth_sigma_frames=0)
     assert track.hand == "right" and track.valid.all() and track.other_valid.all()
     assert track.other_keypoints_2d[:, 0, 0].mean() < track.keypoints_2d[:, 0, 0].mean()  # the left hand is left
+
+
+def _mirrored_detection(world: np.ndarray, W: int) -> Detection:
+    """The detection a detector would make of hand `world` in the frame mirrored left to right
+    (W pixels wide): the mirror image of the hand, seen by the mirrored camera."""
+    from embodiswap.models.hands.lifting import dorsal_cue, side_cue
+
+    Km = K.copy()
+    Km[0, 2] = W - 1 - K[0, 2]
+    world_m = world * [-1.0, 1.0, 1.0]
+    xyz_m = (world + [0.0, 0.0, 0.45]) * [-1.0, 1.0, 1.0]
+    uv = project(xyz_m, Km)
+    return Detection(0, uv, xyz_m, 0.8, chirality(world_m), side_cue(uv, W), dorsal_cue(uv), world_m)
+
+
+def test_a_detection_from_the_mirrored_frame_comes_back_as_the_hand_in_the_frame():
+    from embodiswap.models.hands.lifting import mirrored_back
+
+    W = 320
+    right = right_hand_shape() @ rot_axis([0, 1, 0], np.deg2rad(30)).T
+    back = mirrored_back(_mirrored_detection(right, W), W)
+    direct = _detection(right)
+    np.testing.assert_allclose(back.uv, direct.uv, atol=1e-9)
+    np.testing.assert_allclose(back.xyz, direct.xyz, atol=1e-12)
+    assert back.chirality > 0 and np.isclose(back.chirality, chirality(right))
+    np.testing.assert_allclose(back.world, right, atol=1e-12)
+
+
+def test_the_other_hands_fit_gives_way_to_the_mirrored_frames_fit_of_the_hand():
+    """A right hand fitted as a left one with thumb and little finger swapped (its shape left-
+    handed) is replaced by the mirrored frame's fit when that one is right-handed; with no such
+    fit (or a left-handed one) the depth is mirrored as before, and a right-handed fit is kept."""
+    from embodiswap.models.hands.lifting import mirrored_back
+
+    right = right_hand_shape() @ rot_axis([0, 1, 0], np.deg2rad(30)).T
+    swap = [0, 17, 18, 19, 20, 13, 14, 15, 16, 9, 10, 11, 12, 5, 6, 7, 8, 1, 2, 3, 4]
+    wrong = right[swap]  # the other hand's keypoints on this hand: a left-handed shape
+    assert chirality(wrong) < 0
+    det = _detection(wrong)
+    det.mirror = mirrored_back(_mirrored_detection(right, 320), 320)
+    assert agree_chirality(det, "right", K) is det.mirror
+    det.mirror = mirrored_back(_mirrored_detection(wrong, 320), 320)  # the mirror fitted wrongly too
+    fallback = agree_chirality(det, "right", K)
+    assert fallback is not det.mirror and fallback.chirality > 0
+    np.testing.assert_allclose(fallback.uv, det.uv)  # the depth-mirrored lift keeps the 2D keypoints
+    good = _detection(right)
+    good.mirror = mirrored_back(_mirrored_detection(wrong, 320), 320)
+    assert agree_chirality(good, "right", K) is good  # a fit of the right hand stays
+
