@@ -243,6 +243,7 @@ def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
             "misfit_frames": attrs.get("retarget_depth_misfit_frames"),
             "reach_margin_m": attrs.get("ik_reach_margin_m"),
             "not_wearer_frames": attrs.get("segment_not_wearer_frames"),
+            "robot_at_camera_frames": attrs.get("blend_robot_at_camera_frames"),
             "quality": attrs.get("quality"),
         }
     return {"dataset": str(ds.path), "clips": clips, "clip_states": states, "per_step": per_step}

@@ -15,12 +15,13 @@ For frame n and look-ahead k (per action, in seconds, from settings), m = n + k:
   "progress" inputs read it in place of the placeholder location of open, close and cut, so the
   probe sees how far the motion has come (`models.policy.probe.InputMode.START`).
 - `labels/valid` (T,) bool and `labels/reason` (T,) uint8 (codes in the `labels_reasons`
-  attribute): a label is valid only if m lies in the clip and both n and m have a hand and a
-  reachable, accurate IK solution.
+  attribute): a label is valid only if m lies in the clip, both n and m have a hand and a
+  reachable, accurate IK solution, and frame n's composite is valid (blend: the robot not nearer
+  the camera than `render.min_camera_distance_m`).
 
 The clip's attributes give the yield as a user reads it: `labels_valid_of_possible`, the share
 of the frames that can have a label (a hand now and at the look-ahead, inside the clip and the
-action's span: only IK can still refuse them) that have one, and `ik_valid_of_hand_frames`, the
+action's span: only IK, or the robot at the camera, can still refuse them) that have one, and `ik_valid_of_hand_frames`, the
 share of the frames with a hand that the robot reaches.
 """
 
@@ -32,13 +33,14 @@ from embodiswap.robots.geometry import relative_pose_label
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "labels"
-VERSION = "3"  # 2: labels/start; 3: the yield of the frames that can have a label (attributes)
-UPSTREAM = ("retarget", "ik", "camera")
+VERSION = "4"  # 2: labels/start; 3: the yield of the frames that can have a label (attributes); 4: no label where the composite shows the robot at the camera
+UPSTREAM = ("retarget", "ik", "camera", "blend")
 OUTPUTS = "labels"
 USES_BOUNDARY = True  # the clip's Therblig span (boundaries.json) is part of this step's key (tasks/dag.py)
 
 REASONS = ("ok", "future beyond the clip", "no hand now", "no hand in the future", "IK invalid now", "IK invalid in the future",
-           "before the action starts", "after the action ends", "future beyond the action's end")
+           "before the action starts", "after the action ends", "future beyond the action's end",
+           "robot at the camera now")
 TARGET_ACTIONS = ("place", "pour")
 
 
@@ -54,7 +56,7 @@ def lookahead_frames(action: str, fps: float, lookahead_s: dict[str, float]) -> 
 
 
 def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid: np.ndarray, k: int,
-                   span: tuple[int, int] | None = None):
+                   span: tuple[int, int] | None = None, at_camera: np.ndarray | None = None):
     """Relative-pose labels with their validity and reason codes (pure).
 
     Args:
@@ -65,6 +67,9 @@ def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid
         span: the action's Therblig boundary (start, end), frames, both included; frames outside
             it, and frames whose future lies after its end, get no label (reasons 6-8, which
             take precedence). None: the whole clip.
+        at_camera: (T,) frames whose composite is not valid though the robot is posed (it comes
+            nearer the camera than `render.min_camera_distance_m`): their image is no input, so
+            they get no label (reason 9, the last to count). None: none.
 
     Returns:
         relative_pose (T, 9) float32, valid (T,) bool, reason (T,) uint8 (index into REASONS).
@@ -78,6 +83,8 @@ def compute_labels(T_world_gripper: np.ndarray, hand_valid: np.ndarray, ik_valid
     inside = m < T
     mm = np.minimum(m, T - 1)
     checks = [(~inside, 1), (~hand_valid[n], 2), (~hand_valid[mm], 3), (~ik_valid[n], 4), (~ik_valid[mm], 5)]
+    if at_camera is not None:
+        checks.append((np.asarray(at_camera, bool), 9))
     for bad, code in reversed(checks):  # the first failing reason in REASONS order wins
         reason[bad] = code
     if span is not None:
@@ -123,7 +130,9 @@ def compute(ctx: StepContext) -> dict:
                              f"set its end to at most {info.num_frames - 1} (embodiswap boundaries, or the dashboard's clip page)")
     hand = np.asarray(ctx.read("retarget/valid"), bool)
     ik_valid = np.asarray(ctx.read("ik/valid"), bool)
-    rel, valid, reason = compute_labels(T_world_gripper, hand, ik_valid, k, span)
+    # the composite is the label's input: where blend found the robot at the camera, no label
+    at_camera = hand & ik_valid & ~np.asarray(ctx.read("composite/valid"), bool)
+    rel, valid, reason = compute_labels(T_world_gripper, hand, ik_valid, k, span, at_camera)
     T_camera_world = np.linalg.inv(T_world_camera)
 
     T = rel.shape[0]
@@ -147,8 +156,8 @@ def compute(ctx: StepContext) -> dict:
     ctx.write("labels/valid", valid)
     ctx.write("labels/reason", reason)
     # the frames that can have a label: a hand now and at the look-ahead, inside the clip (and the
-    # action's span); only the robot's reach (IK) stands between them and a label
-    possible = np.isin(reason, (0, 4, 5))
+    # action's span); only the robot's reach (IK, or the arm at the camera) stands between them and a label
+    possible = np.isin(reason, (0, 4, 5, 9))
     return {"labels_possible_frames": int(possible.sum()),
             "labels_valid_of_possible": float(valid[possible].mean()) if possible.any() else None,
             "ik_valid_of_hand_frames": float(ik_valid[hand].mean()) if hand.any() else None,

@@ -77,6 +77,11 @@ class RenderSettings(_Settings):
     """PyBullet renderer: TinyRenderer (always), EGL (where the machine has it), or the best present."""
     feather_px: int = 0
     """Soften the robot's silhouette over this many pixels when compositing (0: hard edge)."""
+    min_camera_distance_m: float = Field(0.05, ge=0.0)
+    """A composite frame whose robot comes nearer the camera than this (its nearest rendered depth)
+    is not valid, nor its label: the arm would be inside the wearer's head, and such frames show a
+    link filling much of the image (the shared kitchen clip at a fixed base, frame 65: 98 % of the
+    image, the camera inside a link). 0: no check."""
 
 
 class LabelSettings(_Settings):

@@ -426,6 +426,14 @@ def not_wearer_note(frames: int) -> str:
             "segment.options.wearer_at_border=false removes it)")
 
 
+def at_camera_note(frames: list[int]) -> str:
+    """What the blend step refused: posed frames whose robot comes too near the camera."""
+    shown = ", ".join(map(str, frames[:6])) + (f" and {len(frames) - 6} more" if len(frames) > 6 else "")
+    return (f"the robot comes nearer the camera than render.min_camera_distance_m in {len(frames)} posed "
+            f"frame{'' if len(frames) == 1 else 's'} ({shown}): inside the wearer's head, a link filling the view; "
+            "no valid composite and no label there (the base is fixed in the world while the head moves)")
+
+
 def print_summary(summary: dict) -> None:
     """Two small tables: steps (how many clips are done, failed, pending, and their time) and clips."""
     from rich.console import Console
@@ -454,6 +462,8 @@ def print_summary(summary: dict) -> None:
     for cid, c in summary["clips"].items():
         if c.get("not_wearer_frames"):
             console.print(f"{cid}: {not_wearer_note(c['not_wearer_frames'])}")
+        if c.get("robot_at_camera_frames"):
+            console.print(f"{cid}: {at_camera_note(c['robot_at_camera_frames'])}")
     st = summary["clip_states"]
     console.print(f"{summary['dataset']}: clips {st['done']} done, {st['failed']} failed, {st['partial']} partial; "
                   f"steps {summary['steps_ran']} ran, {summary['steps_cached']} from the cache; {summary.get('seconds', 0):.1f} s")

@@ -123,9 +123,35 @@ def test_changing_one_setting_recomputes_only_its_dependents(finished, tmp_path)
     copy = tmp_path / "copy.zarr"
     shutil.copytree(out, copy)
     summary = run_cli(copy, "--set", "render.feather_px=2")
-    # blend and what depends on it (quality, inspect), per clip; nothing upstream
-    assert summary["steps_ran"] == 2 * 3
-    assert summary["steps_cached"] == 2 * (len(STEP_NAMES) - 3)
+    # blend and what depends on it (labels, which need a valid composite; quality, inspect), per
+    # clip; nothing upstream
+    assert summary["steps_ran"] == 2 * 4
+    assert summary["steps_cached"] == 2 * (len(STEP_NAMES) - 4)
+
+
+def test_a_robot_at_the_camera_leaves_neither_composite_nor_label(finished, tmp_path):
+    """render.min_camera_distance_m: a posed frame whose robot comes nearer the camera than it is
+    no valid composite and gets no label (reason "robot at the camera now"), and the frames it
+    refuses still count among those that can have a label."""
+    from embodiswap.tasks.labels import REASONS
+
+    out, _ = finished
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(out, copy)
+    before = {c: (Dataset.open(out).clip(c).read_array("labels/valid"), Dataset.open(out).clip(c).read_array("composite/valid"))
+              for c in Dataset.open(out).clip_ids()}
+    run_cli(copy, "--set", "render.min_camera_distance_m=100")  # every robot pixel is nearer than 100 m
+    ds = Dataset.open(copy)
+    code = REASONS.index("robot at the camera now")
+    for c in ds.clip_ids():
+        clip = ds.clip(c)
+        labelled, composed = before[c]
+        assert composed.any() and labelled.any()
+        assert not clip.read_array("composite/valid").any() and not clip.read_array("labels/valid").any()
+        assert clip.attrs["blend_robot_at_camera_frames"] == np.flatnonzero(composed).tolist()
+        reason = clip.read_array("labels/reason")
+        assert (reason[labelled] == code).all()  # the labelled frames lost theirs to the check
+        assert clip.attrs["labels_possible_frames"] >= int(labelled.sum()) and clip.attrs["labels_valid_of_possible"] == 0.0
 
 
 def test_corrupt_source_fails_alone(prefect_server, tmp_path):

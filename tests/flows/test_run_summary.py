@@ -60,6 +60,16 @@ def test_an_other_hand_track_taken_for_an_object_is_said_after_the_table(capsys)
     assert "image border" not in capsys.readouterr().out
 
 
+def test_frames_with_the_robot_at_the_camera_are_said_after_the_table(capsys):
+    # e.g. the shared kitchen clip at its fixed base: the head turns to the sink and a link fills the view
+    print_summary(_summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, robot_at_camera_frames=[56, 57, 58, 65, 70, 71, 72]))
+    out = " ".join(capsys.readouterr().out.split())
+    assert "c: the robot comes nearer the camera than render.min_camera_distance_m in 7 posed frames" in out
+    assert "(56, 57, 58, 65, 70, 71 and 1 more)" in out and "no valid composite and no label" in out
+    print_summary(_summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, robot_at_camera_frames=[]))
+    assert "nearer the camera" not in capsys.readouterr().out
+
+
 def test_a_clip_whose_targets_are_all_within_reach_says_the_orientation_is_what_is_missed():
     # e.g. pybullet_data's r2d2.urdf on the spray clip: the placement's margin is positive, IK fails every frame
     c = _summary(hand_detection_rate=1.0, ik_valid_fraction=0.0, labels_valid_fraction=0.0, reach_margin_m=0.07)["clips"]["c"]

@@ -63,3 +63,31 @@ def test_start_point_is_the_first_labelled_gripper_position_seen_from_each_frame
         np.testing.assert_allclose(start[t], (np.linalg.inv(cameras[t]) @ grippers[2][:, 3])[:3], atol=1e-5)
     none, frame = start_point(grippers, np.zeros(T, bool), np.linalg.inv(cameras))
     assert frame is None and not none.any()
+
+
+def test_a_frame_with_the_robot_at_the_camera_gets_no_label_of_its_own():
+    """`at_camera` refuses the label of that frame (its composite is no input), not of the frames
+    whose future it is; other reasons come first."""
+    T = 6
+    poses = np.repeat(np.eye(4)[None], T, axis=0)
+    ok = np.ones(T, bool)
+    at = np.array([0, 1, 0, 1, 0, 0], bool)
+    hand = np.array([1, 1, 1, 0, 1, 1], bool)
+    rel, valid, reason = compute_labels(poses, hand, ok, k=2, at_camera=at)
+    assert [REASONS[r] for r in reason] == [
+        "ok", "no hand in the future", "ok", "no hand now", "future beyond the clip", "future beyond the clip"]
+    rel, valid, reason = compute_labels(poses, ok, ok, k=2, at_camera=at)
+    assert [REASONS[r] for r in reason[:4]] == ["ok", "robot at the camera now", "ok", "robot at the camera now"]
+    assert valid.tolist() == [True, False, True, False, False, False]
+
+
+def test_nearest_robot_depth():
+    from embodiswap.tasks.blend import nearest_robot_depth
+
+    depth = np.full((3, 4, 5), np.inf, np.float32)
+    mask = np.zeros((3, 4, 5), bool)
+    depth[0, 1, 2], mask[0, 1, 2] = 0.03, True
+    depth[0, 2, 2], mask[0, 2, 2] = 0.5, True
+    depth[1, 0, 0] = 0.01  # a depth with no robot pixel is not the robot's
+    depth[2, 3, 4], mask[2, 3, 4] = 1.25, True
+    np.testing.assert_allclose(nearest_robot_depth(depth, mask), [0.03, np.inf, 1.25], rtol=1e-6)
