@@ -151,9 +151,11 @@ def test_a_failed_step_keeps_its_first_reason(small_ds):
 
 def test_a_step_missing_its_input_names_the_nearest_failed_upstream_step(small_ds):
     from embodiswap.tasks.base import StepFailed, StepJob, run_step
-    from embodiswap.tasks.dag import ancestors
+    from embodiswap.tasks.dag import STEP_NAMES, ancestors, upstream
 
-    assert ancestors("labels")[:2] == ("retarget", "ik") and ancestors("labels")[-1] == "ingest"  # nearest first
+    up = ancestors("labels")
+    assert up[:len(upstream("labels"))] == upstream("labels") and up[:2] == ("retarget", "ik")  # nearest first
+    assert set(up) == set(STEP_NAMES[:STEP_NAMES.index("labels")])  # labels needs every step before it
     cid = Dataset.open(small_ds).clip_ids()[0]
     clip = Dataset.open(small_ds).clip(cid)
     clip.mark_step("hands", key="h", status="failed", reason="no hand model")
