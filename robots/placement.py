@@ -910,7 +910,8 @@ def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np
 
     The `candidates` best-looking solutions of the first valid frame are each tracked through
     the clip (quickly: no batched re-solves where tracking is lost); the winner has the lowest
-    mean look cost over up to 20 frames, with each invalid frame costing 10, and is then
+    mean look cost over every valid frame (up to LOOK_FRAMES), with each invalid frame costing 10,
+    and is then
     solved in full (the trajectory returned with `return_trajectory`). With `view` the look cost
     includes how the robot's silhouette covers the human arm (`view.actor`, or the arm modelled
     from the target hand poses when the view has no mask); the report gives the winner's median
@@ -968,6 +969,10 @@ def _trajectory_cost(robot: Robot, T_world_base: np.ndarray, res, frames: np.nda
     return total, float(clearance.min())
 
 
+LOOK_FRAMES = 240
+"""Frames (spread over the clip) a tracked trajectory's look cost is taken on, at most."""
+
+
 def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
                  T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int, hand: str | None,
                  view: ImageView | None, q_first: np.ndarray | None = None) -> _Ranked | None:
@@ -981,8 +986,11 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
     sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]]) if q_first is None else np.atleast_2d(q_first)
     if not len(sols):
         return None
-    look = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
-    img = look[np.unique(np.linspace(0, len(look) - 1, min(IMAGE_FRAMES, len(look))).round().astype(int))]
+    sample = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
+    img = sample[np.unique(np.linspace(0, len(sample) - 1, min(IMAGE_FRAMES, len(sample))).round().astype(int))]
+    # the look cost on every valid frame (up to LOOK_FRAMES): a link passing the camera between
+    # 20 sampled frames went unseen (the kitchen clip, frames 54-65, as the head turns to the sink)
+    look = frames if len(frames) <= LOOK_FRAMES else frames[np.unique(np.linspace(0, len(frames) - 1, LOOK_FRAMES).round().astype(int))]
     actor = None
     if view is not None:
         if view.actor is not None:

@@ -15,7 +15,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "ik"
-VERSION = "5"
+VERSION = "6"  # 6: the look cost on every valid frame (placement.LOOK_FRAMES), not 20
 UPSTREAM = ("retarget", "camera", "segment")
 OUTPUTS = "ik"
 
