@@ -63,11 +63,9 @@ def test_grid_masks_and_weighted_mean():
     assert pl.ImageView(K, (4, 2)).mean(np.array([1.0, 2.0]), np.array([0, 1])) == 1.5
 
 
-def test_screen_moves_the_base_to_where_the_arm_was(robots, monkeypatch):
-    """An actor mask drawn by the robot from another reaching base (one grid step aside and one down):
-    the base screen finds a base and branch that cover it better than any branch at the human-like
-    start base does (the image term without the screen)."""
-    robot = robots("ur10_2f85")
+def _actor_from(robot, shift):
+    """A clip (`_clip`), its tool poses, and an actor mask drawn by the robot from a base moved by
+    `shift(step, side, up)` (metres) from the plain placement's; with its coverage function."""
     n = 6
     T_wc, T_wh = _clip(n)
     T_wt = robot.tool_from_hand(T_wh)
@@ -76,7 +74,7 @@ def test_screen_moves_the_base_to_where_the_arm_was(robots, monkeypatch):
     up, f = np.array(settings.world_up), np.array(plain.report["forward"])
     side = np.cross(up, f)
     alt = plain.T_world_base.copy()
-    alt[:3, 3] -= settings.search_radius_m / 2 * (side + up)
+    alt[:3, 3] -= shift(settings.search_radius_m / pl.GRID_STEPS, side, up)
     assert pl.workspace(robot).margins(np.linalg.inv(alt) @ T_wt).min() >= settings.margin_m  # it reaches
     _, _, res_alt = pl.start_configuration(robot, alt, T_wt, np.ones(n, bool), T_wc, settings, return_trajectory=True,
                                            hand="right")
@@ -87,6 +85,15 @@ def test_screen_moves_the_base_to_where_the_arm_was(robots, monkeypatch):
         cov, ratio = pl.coverage_terms(pl.robot_masks(robot, p.trajectory.joints, p.T_world_base, T_wc, view), actor)
         return float(np.median(cov)), float(np.median(ratio))
 
+    return T_wc, T_wt, actor, coverage, up
+
+
+def test_screen_moves_the_base_to_where_the_arm_was(robots, monkeypatch):
+    """An actor mask drawn by the robot from another reaching base (one grid step aside and one down):
+    the base screen finds a base and branch that cover it better than any branch at the human-like
+    start base does (the image term without the screen)."""
+    robot = robots("ur10_2f85")
+    T_wc, T_wt, actor, coverage, _ = _actor_from(robot, lambda step, side, up: step * pl.GRID_STEPS / 2 * (side + up))
     screened = pl.place_base(robot, T_wt, None, T_wc, hand="right", K=K, image_size=(640, 480), actor_mask=actor)
     assert screened.report["screen"]["bases"] > 1 and screened.trajectory.valid.all()
     monkeypatch.setattr(pl, "SCREEN_BASES", 1)  # the start base only
@@ -133,25 +140,7 @@ def test_refine_lowers_the_full_cost_off_the_grid(robots, monkeypatch):
     off the grid within its budget, lowers the full cost it reports, keeps the base below the
     camera, and the arm still covers the mask and reaches every frame."""
     robot = robots("ur10_2f85")
-    n = 6
-    T_wc, T_wh = _clip(n)
-    T_wt = robot.tool_from_hand(T_wh)
-    plain = pl.place_base(robot, T_wt, None, T_wc, hand="right")
-    settings = robot.spec.placement
-    up, f = np.array(settings.world_up), np.array(plain.report["forward"])
-    side = np.cross(up, f)
-    step = settings.search_radius_m / pl.GRID_STEPS
-    alt = plain.T_world_base.copy()
-    alt[:3, 3] -= step * (1.0 + 1.0 / 3.0) * side + step / 3.0 * up
-    _, _, res_alt = pl.start_configuration(robot, alt, T_wt, np.ones(n, bool), T_wc, settings, return_trajectory=True,
-                                           hand="right")
-    view = pl.image_view(K, (640, 480))
-    actor = pl.robot_masks(robot, res_alt.joints, alt, T_wc, view)
-
-    def coverage(p):
-        cov, ratio = pl.coverage_terms(pl.robot_masks(robot, p.trajectory.joints, p.T_world_base, T_wc, view), actor)
-        return float(np.median(cov)), float(np.median(ratio))
-
+    T_wc, T_wt, actor, coverage, up = _actor_from(robot, lambda step, side, up: step * (1.0 + 1.0 / 3.0) * side + step / 3.0 * up)
     refined = pl.place_base(robot, T_wt, None, T_wc, hand="right", K=K, image_size=(640, 480), actor_mask=actor)
     info = refined.report["refine"]
     assert 0 < info["evaluated"] <= pl.REFINE_EVALS and info["moves"] >= 1 and info["moved_m"] > 0
