@@ -255,8 +255,7 @@ def place_base(
             origins = centre + da * f + ds * side + du * up
             # Stay below the camera and (as a human shoulder is) behind it or in its plane; the
             # tolerance keeps the grid's positions in that plane whatever the rounding
-            rel = origins - cam_pos
-            origins = origins[~((behind_camera & (rel @ f > 1e-9)) | (rel @ up > -0.1 + 1e-9))]
+            origins = origins[shoulder_places(origins - cam_pos, f, up, behind_camera)]
             poses = np.broadcast_to(turns, (len(origins),) + turns.shape).copy()  # (O, Y, 4, 4)
             poses[:, :, :3, 3] = origins[:, None]
             margin = _search_margins(ws, poses, targets)
@@ -301,6 +300,15 @@ def place_base(
         from embodiswap.robots.ik import solve_poses, solve_trajectory
 
         bound = np.array([robot.spec.ik.max_position_error_m, robot.spec.ik.max_orientation_error_rad])
+
+        def adopt(candidate: tuple) -> None:
+            """Take another base (T_world_base, origin, yaw, offset): its report entries and margins."""
+            nonlocal T_best, origin, yaw, dist, margin
+            T_best, origin, yaw, dist = candidate
+            report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
+            margins[ok] = margins_for(T_best)
+            margin = float(np.nanmin(margins))
+
         # the image term needs the clip's camera: without K the arm's place in the image is a guess
         view = (image_view(K, image_size, actor_mask, aperture_m=aperture_m, weight=frame_weight)
                 if K is not None else None)
@@ -311,10 +319,7 @@ def place_base(
             fallback, fb_info = _base_by_ik(robot, scored, targets, bound)
             report.update(ik_fallback=fb_info)
             if fallback is not None:
-                T_best, origin, yaw, dist = fallback
-                report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
-                margins[ok] = margins_for(T_best)
-                margin = float(np.nanmin(margins))
+                adopt(fallback)
                 shortlist = [fallback]
                 ranked = _rank_starts(robot, T_best, T_tool, ok, T_cam, settings, START_CANDIDATES, hand, view)
         if ranked is not None and view is not None and report.get("source", "").startswith("search") and len(shortlist) > 1:
@@ -323,10 +328,8 @@ def place_base(
             better, screen_info = _screen_bases(robot, shortlist, ranked, T_tool, ok, T_cam, settings, hand, view)
             report.update(screen=screen_info)
             if better is not None:
-                (T_best, origin, yaw, dist), ranked = better
-                report.update(offset_m=round(dist, 4), yaw_deg=round(float(np.rad2deg(yaw)), 1))
-                margins[ok] = margins_for(T_best)
-                margin = float(np.nanmin(margins))
+                adopt(better[0])
+                ranked = better[1]
         if ranked is not None and view is not None and report.get("source", "").startswith("search") and REFINE_EVALS:
             # then moved off the grid: a pattern search on the full cost around the chosen base
             moved, refine_info = _refine_base(robot, (T_best, origin, yaw, dist), ranked, p0, (f, side, up), cam_pos,
@@ -334,10 +337,8 @@ def place_base(
                                               T_cam, settings, hand, view)
             report.update(refine=refine_info)
             if moved is not None:
-                (T_best, origin, yaw, dist), ranked = moved
-                report.update(offset_m=round(dist, 4))
-                margins[ok] = margins_for(T_best)
-                margin = float(np.nanmin(margins))
+                adopt(moved[0])  # (the same yaw)
+                ranked = moved[1]
         if ranked is None:
             report.update(start_configuration={"solutions": 0})
         else:
@@ -346,7 +347,7 @@ def place_base(
                                           init_solves=view is not None,
                                           resume=ranked.result if view is not None else None)
             report.update(start_configuration=ranked.info)
-        pick = np.unique(np.linspace(0, len(targets) - 1, min(40, len(targets))).round().astype(int))
+        pick = spread(len(targets), 40)
         # a frame the trajectory solved within the bounds is solved; only the others get the batch
         todo = pick if trajectory is None else pick[~np.all(trajectory.error[ok][pick] <= bound, axis=1)]
         _, err = solve_poses(robot, np.linalg.inv(T_best) @ targets[todo])
@@ -355,6 +356,19 @@ def place_base(
                   workspace={"r_min_m": round(ws.r_min, 4), "r_max_m": round(ws.r_max, 4)})
     return Placement(T_world_base=T_best, margin_m=margin, margins_m=margins, ik_checked=checked, ik_solved=solved,
                      report=report, q_start=q_start, trajectory=trajectory)
+
+
+def shoulder_places(rel: np.ndarray, forward: np.ndarray, up: np.ndarray, behind_camera: bool) -> np.ndarray:
+    """(N,) bool: which base positions, `rel` (N, 3) from the camera, are where the search puts a
+    base: at least 10 cm below the camera and (with `behind_camera`, as a human shoulder is)
+    behind it or in its plane; the tolerance keeps the grid's positions in that plane whatever the
+    rounding."""
+    return ~((behind_camera & (rel @ forward > 1e-9)) | (rel @ up > -0.1 + 1e-9))
+
+
+def spread(n: int, k: int) -> np.ndarray:
+    """Indices of k (at most n) items spread evenly over n, first and last included."""
+    return np.unique(np.linspace(0, n - 1, min(k, n)).round().astype(int))
 
 
 REFINE_EVALS = 20
@@ -397,8 +411,7 @@ def _refine_base(robot: Robot, start: tuple, ranked: _Ranked, p0: np.ndarray, ax
             if evals >= REFINE_EVALS:
                 break
             origin = best[1] + h * dirs[k]
-            rel = origin - cam_pos
-            if (behind_camera and rel @ axes[0] > 1e-9) or rel @ axes[2] > -0.1 + 1e-9:
+            if not shoulder_places((origin - cam_pos)[None], axes[0], axes[2], behind_camera)[0]:
                 continue  # in front of the camera or not below it: not where a shoulder is
             T_wb = best[0].copy()
             T_wb[:3, 3] = origin
@@ -434,7 +447,7 @@ def _base_by_ik(robot: Robot, scored: list, targets: np.ndarray, bound: np.ndarr
     then its other yaws) and stopping at one that solves all; (None, info) if none solves any."""
     from embodiswap.robots.ik import solve_poses
 
-    pick = np.unique(np.linspace(0, len(targets) - 1, min(FALLBACK_FRAMES, len(targets))).round().astype(int))
+    pick = spread(len(targets), FALLBACK_FRAMES)
     first, rest, seen = [], [], set()
     for _, _, cand in scored:
         key = tuple(cand[1].round(6))
@@ -986,11 +999,11 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
     sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]]) if q_first is None else np.atleast_2d(q_first)
     if not len(sols):
         return None
-    sample = frames[np.unique(np.linspace(0, len(frames) - 1, min(20, len(frames))).round().astype(int))]
-    img = sample[np.unique(np.linspace(0, len(sample) - 1, min(IMAGE_FRAMES, len(sample))).round().astype(int))]
+    sample = frames[spread(len(frames), 20)]
+    img = sample[spread(len(sample), IMAGE_FRAMES)]
     # the look cost on every valid frame (up to LOOK_FRAMES): a link passing the camera between
     # 20 sampled frames went unseen (the kitchen clip, frames 54-65, as the head turns to the sink)
-    look = frames if len(frames) <= LOOK_FRAMES else frames[np.unique(np.linspace(0, len(frames) - 1, LOOK_FRAMES).round().astype(int))]
+    look = frames[spread(len(frames), LOOK_FRAMES)]
     actor = None
     if view is not None:
         if view.actor is not None:
@@ -1060,7 +1073,7 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     ik = robot.spec.ik
     bound = np.array([ik.max_position_error_m, ik.max_orientation_error_rad])
     img = ref.img
-    S = img[np.unique(np.linspace(0, len(img) - 1, min(SCREEN_FRAMES, len(img))).round().astype(int))]
+    S = img[spread(len(img), SCREEN_FRAMES)]
     seeds = np.stack([res.joints[S] for res in ref.tracked])  # (B, s, J)
     B, n, J = seeds.shape
     P = len(bases)
