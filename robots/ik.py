@@ -344,18 +344,19 @@ def refine(robot: Robot, q: np.ndarray, T_target: np.ndarray, iterations: int, s
         if not len(idx):
             break
         T, J = chain.fk_jacobian(q[idx])  # (n, 4, 4), (n, 6, J)
-        err = pose_error(T, T_target[idx])
+        # the error twist; its two norms are the pose error (one rotation log, no pose_error call)
+        e = np.concatenate([T_target[idx, :3, 3] - T[:, :3, 3],
+                            rot_log(T_target[idx, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2))], axis=-1)
+        err = np.stack([np.linalg.norm(e[:, :3], axis=-1), np.linalg.norm(e[:, 3:], axis=-1)], axis=-1)
         done = (err[:, 0] < tol[0]) & (err[:, 1] < tol[1])
         if it % STALL_ITERATIONS == 0:
             score = err[:, 0] / tol[0] + err[:, 1] / tol[1]
             done |= score > (1.0 - STALL_GAIN) * ref_score[idx]
             ref_score[idx] = score
         active[idx[done]] = False
-        idx, J, T = idx[~done], J[~done], T[~done]
+        idx, J, e = idx[~done], J[~done], e[~done]
         if not len(idx):
             break
-        e = np.concatenate([T_target[idx, :3, 3] - T[:, :3, 3],
-                            rot_log(T_target[idx, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2))], axis=-1)
         if w != 1.0:  # an arm of fewer than 6 joints: reach the position, turn as near as it can
             e[:, 3:] *= w
             J = np.concatenate([J[:, :3], w * J[:, 3:]], axis=1)
@@ -517,6 +518,45 @@ def _polish_around(robot: Robot, q_prev: np.ndarray, T_target: np.ndarray, setti
     return q[k], e[k]
 
 
+def _track_frames(robot: Robot, solver: _Solver, T_target: np.ndarray, q_prev: np.ndarray, settings: IKSettings,
+                  bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tracking rows of one frame each from their last good one: PyBullet IK seeded with q_prev
+    (M, J) to targets (M, 4, 4), more of its iterations where over the bounds, then a damped
+    least-squares polish (the rows still over them, batched); joints (M, J) and errors (M, 2)."""
+    q = np.empty_like(q_prev)
+    e = np.empty((len(q_prev), 2))
+    for i in range(len(q_prev)):
+        q[i] = solver.track(T_target[i], q_prev[i], settings.tracking_iterations)
+        e[i] = pose_error(solver.tool_pose(q[i]), T_target[i])
+        if np.any(e[i] > bound):
+            # more PyBullet iterations from where it got to first (a few ms, against tens
+            # of ms for the damped least-squares polish)
+            q3 = solver.track(T_target[i], q[i], 3 * settings.tracking_iterations)
+            e3 = pose_error(solver.tool_pose(q3), T_target[i])
+            if e3[0] / bound[0] + e3[1] / bound[1] < e[i, 0] / bound[0] + e[i, 1] / bound[1]:
+                q[i], e[i] = q3, e3
+    over = np.flatnonzero(np.any(e > bound, axis=1))
+    if len(over):
+        q[over] = refine(robot, q[over], T_target[over], settings.refine_iterations, settings)
+        e[over] = pose_error(numpy_chain(robot).fk(q[over]), T_target[over])
+    return q, e
+
+
+def _invalid_reason(robot: Robot, settings: IKSettings, q: np.ndarray, e: np.ndarray, q_prev: np.ndarray | None,
+                    step: float) -> str:
+    """Why a frame's solution q (error e) is invalid, "" if it is not: over the bounds, or (with
+    the last good frame's q_prev) a joint step over `step`."""
+    bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
+    if np.any(e > bound):
+        return (f"IK error {e[0] * 1000:.2f} mm / {np.rad2deg(e[1]):.2f} deg over the bound "
+                f"{bound[0] * 1000:.2f} mm / {settings.max_orientation_error_deg:.2f} deg (target unreachable?)")
+    if q_prev is not None and np.max(np.abs(q - q_prev)) > step:
+        k = int(np.argmax(np.abs(q - q_prev)))
+        return (f"joint {robot.joint_names[k]!r} jumps {abs(q[k] - q_prev[k]):.3f} from the previous frame "
+                f"(bound {step:.3f}: {settings.max_joint_step_rad} + the target's turn): a flip")
+    return ""
+
+
 def solve_trajectory(
     robot: Robot,
     T_base_tool: np.ndarray,
@@ -586,18 +626,7 @@ def solve_trajectory(
         if q_prev is not None:
             # track from the last good frame, also after frames without a target or a lost frame:
             # the hand has not gone far, and batched restarts cost a hundred times more
-            q = solver.track(T_target[t], q_prev, settings.tracking_iterations)
-            e = pose_error(solver.tool_pose(q), T_target[t])
-            if np.any(e > bound):
-                # more PyBullet iterations from where it got to first (a few ms, against tens
-                # of ms for the damped least-squares polish)
-                q3 = solver.track(T_target[t], q, 3 * settings.tracking_iterations)
-                e3 = pose_error(solver.tool_pose(q3), T_target[t])
-                if e3[0] / bound[0] + e3[1] / bound[1] < e[0] / bound[0] + e[1] / bound[1]:
-                    q, e = q3, e3
-            if np.any(e > bound):
-                q = refine(robot, q[None], T_target[t][None], settings.refine_iterations, settings)[0]
-                e = pose_error(numpy_chain(robot).fk(q)[0], T_target[t])
+            q, e = (v[0] for v in _track_frames(robot, solver, T_target[t][None], q_prev[None], settings, bound))
             if not (np.all(e <= bound) and np.max(np.abs(q - q_prev)) <= step):
                 # a longer polish from the last good frame first: cheap, and it stays on its branch
                 q2 = refine(robot, q_prev[None], T_target[t][None], 2 * settings.refine_iterations, settings,
@@ -627,15 +656,95 @@ def solve_trajectory(
             q, e = qs[0], es[0]
             method[t] = "batch"
         joints[t], error[t] = q, e
-        if np.any(e > bound):
-            reason[t] = (f"IK error {e[0] * 1000:.2f} mm / {np.rad2deg(e[1]):.2f} deg over the bound "
-                         f"{bound[0] * 1000:.2f} mm / {settings.max_orientation_error_deg:.2f} deg (target unreachable?)")
-        elif q_prev is not None and (tracking or method[t] == "track") and np.max(np.abs(q - q_prev)) > step:
-            k = int(np.argmax(np.abs(q - q_prev)))
-            reason[t] = (f"joint {robot.joint_names[k]!r} jumps {abs(q[k] - q_prev[k]):.3f} from the previous frame "
-                         f"(bound {step:.3f}: {settings.max_joint_step_rad} + the target's turn): a flip")
+        reason[t] = _invalid_reason(robot, settings, q, e, q_prev if (tracking or method[t] == "track") else None, step)
         if reason[t]:
             tracking = False
         else:
             ok[t], q_prev, t_prev, tracking = True, q, t, True
     return IKResult(joints=joints, error=error, valid=ok, reason=reason, method=method)
+
+
+def track_trajectories(robot: Robot, T_base_tool: np.ndarray, valid: np.ndarray, q_init: np.ndarray,
+                       settings: IKSettings | None = None) -> list[IKResult]:
+    """Quick trajectories for K starts at once, as `solve_trajectory(robot, T_base_tool[k], valid,
+    q_init=q_init[k], batch_fallback=False, init_solves=True)` tracks them one by one, but cheaper.
+
+    Placement ranks start configurations and base positions by such trajectories (about 30 a
+    clip). Frame by frame, every row takes the longer damped least-squares polish from its last
+    good frame in one batched call (six rows cost about what one does: the kitchen clip's 121
+    frames 0.15 s, against 0.9 s tracked alone); the rows it misses on the first frame of a lost
+    run are tracked as `solve_trajectory` tracks (PyBullet IK, then the polish), and on the
+    run's later frames get only the polish, which takes the branch up again once the hand is back
+    in its reach. (Tracked with PyBullet on every frame of their runs, the lost rows made the
+    kitchen clip's ik step 10.0 s against 6.7 s; the placement chose another base.)
+    Where no frame is lost, each row gets what tracking it alone gives: on a 6-joint arm the one
+    solution of its branch, to the polish's tolerance (5% of the IK bounds). A row whose q_init
+    does not meet the bounds on the first frame with a target is solved by `solve_trajectory`.
+
+    Args:
+        T_base_tool: (K, T, 4, 4) each row's targets in its own base frame (rows may be bases).
+        valid: (T,) frames with a target.
+        q_init: (K, J) each row's first-frame configuration.
+
+    Returns:
+        K IKResults, their `method` "init", "track" or "none" (no target).
+    """
+    settings = settings or robot.spec.ik
+    T_target = np.asarray(T_base_tool, dtype=np.float64)
+    K, n = T_target.shape[:2]
+    J = robot.dof
+    has = np.asarray(valid, dtype=bool).reshape(n) & np.all(np.isfinite(T_target), axis=(0, 2, 3))
+    q_init = np.asarray(q_init, dtype=np.float64).reshape(K, J)
+    bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
+    chain, solver = numpy_chain(robot), _solver(robot)
+    frames = np.flatnonzero(has)
+    alone: dict[int, IKResult] = {}
+    if len(frames):
+        e0 = pose_error(chain.fk(q_init), T_target[:, frames[0]])
+        for k in np.flatnonzero(~np.all(e0 <= bound, axis=1)):
+            alone[int(k)] = solve_trajectory(robot, T_target[k], valid, settings, q_init=q_init[k],
+                                             batch_fallback=False, init_solves=True)
+    rows = np.array([k for k in range(K) if k not in alone], dtype=int)
+    joints = np.zeros((K, n, J))
+    error = np.full((K, n, 2), np.nan)
+    ok = np.zeros((K, n), dtype=bool)
+    reason = [[""] * n for _ in range(K)]
+    method = [[""] * n for _ in range(K)]
+    q_prev = q_init.copy()
+    t_prev = np.full(K, -1)
+    lost_run = np.zeros(K, dtype=int)
+    for t in range(n):
+        if not has[t]:
+            joints[:, t] = q_prev if t_prev.max() >= 0 else np.mean(robot.joint_limits, axis=1)
+            for k in rows:
+                reason[k][t], method[k][t] = "no target (input frame invalid)", "none"
+            continue
+        if t == frames[0]:
+            q, e = q_init.copy(), e0.copy()
+            step = np.full(K, np.inf)
+            for k in rows:
+                method[k][t] = "init"
+        else:
+            # joint_step_bound, every row at once
+            step = settings.max_joint_step_rad + pose_error(T_target[:, t], T_target[np.arange(K), t_prev])[:, 1]
+            q = refine(robot, q_prev, T_target[:, t], 2 * settings.refine_iterations, settings,
+                       leash=step + LEASH_SLACK_RAD)
+            e = pose_error(chain.fk(q), T_target[:, t])
+            for k in rows:
+                method[k][t] = "track"
+            # the rows the batch missed, on the first frame of a lost run: tracked as solve_trajectory
+            # tracks, from their last good frame (later frames of the run only get the polish)
+            missed = rows[~(np.all(e[rows] <= bound, axis=1) & (np.max(np.abs(q[rows] - q_prev[rows]), axis=1) <= step[rows]))
+                          & (lost_run[rows] == 0)]
+            if len(missed):
+                q[missed], e[missed] = _track_frames(robot, solver, T_target[missed, t], q_prev[missed], settings, bound)
+        joints[:, t], error[:, t] = q, e
+        for k in rows:
+            reason[k][t] = _invalid_reason(robot, settings, q[k], e[k], None if t == frames[0] else q_prev[k], step[k])
+            if not reason[k][t]:
+                ok[k, t], q_prev[k], t_prev[k] = True, q[k], t
+                lost_run[k] = 0
+            else:
+                lost_run[k] += 1
+    return [alone[k] if k in alone else IKResult(joints=joints[k], error=error[k], valid=ok[k], reason=reason[k],
+                                                 method=method[k]) for k in range(K)]

@@ -406,28 +406,32 @@ def _refine_base(robot: Robot, start: tuple, ranked: _Ranked, p0: np.ndarray, ax
     dirs = [a * s for a in axes for s in (1.0, -1.0)]
     h, level, evals, moves = step_m, 1, 0, 0
     while level <= REFINE_LEVELS and evals < REFINE_EVALS:
-        improved = False
+        # the moves of this step size in the order they are tried, scored together (tracked in one
+        # batch); the first that lowers the cost is taken, as if they were scored one by one
+        tried = []
         for k in range(len(dirs)):
-            if evals >= REFINE_EVALS:
-                break
             origin = best[1] + h * dirs[k]
-            if not shoulder_places((origin - cam_pos)[None], axes[0], axes[2], behind_camera)[0]:
-                continue  # in front of the camera or not below it: not where a shoulder is
-            T_wb = best[0].copy()
-            T_wb[:3, 3] = origin
-            evals += 1
-            q0 = refine(robot, best_rank.q[None], (np.linalg.inv(T_wb) @ T_world_tool[first])[None],
-                        SCREEN_ITERATIONS, robot.spec.ik)
-            r = _rank_starts(robot, T_wb, T_world_tool, valid, T_world_camera, settings, 1, hand, view, q_first=q0)
-            if r is None:
-                continue
+            if len(tried) < REFINE_EVALS - evals and shoulder_places((origin - cam_pos)[None], axes[0], axes[2],
+                                                                     behind_camera)[0]:
+                tried.append((k, origin))  # (else in front of the camera or not below it: not where a shoulder is)
+        if not tried:  # no move of this size keeps the shoulder below and behind the camera
+            h, level = h / 2, level + 1
+            continue
+        T_wbs = np.repeat(best[0][None], len(tried), axis=0)
+        T_wbs[:, :3, 3] = [o for _, o in tried]
+        q0 = refine(robot, np.repeat(best_rank.q[None], len(tried), axis=0),
+                    np.linalg.inv(T_wbs) @ T_world_tool[first], SCREEN_ITERATIONS, robot.spec.ik)
+        ranked_moves = _rank_bases(robot, T_wbs, q0, T_world_tool, valid, T_world_camera, settings, hand, view)
+        improved = False
+        for i, ((k, origin), r) in enumerate(zip(tried, ranked_moves)):
             dist = float(np.linalg.norm(origin - p0))
             cost = r.total + BASE_OFFSET_WEIGHT * dist
             if cost < best_cost - 1e-6:
-                best, best_cost, best_rank, improved = (T_wb, origin, best[2], dist), cost, r, True
+                best, best_cost, best_rank, improved = (T_wbs[i], origin, best[2], dist), cost, r, True
                 moves += 1
                 dirs.insert(0, dirs.pop(k))  # the direction that helped is tried first next
                 break
+        evals += i + 1
         if not improved:
             h, level = h / 2, level + 1
     info = {"evaluated": evals, "moves": moves, "start_cost": round(start_cost, 4), "cost": round(best_cost, 4),
@@ -968,37 +972,45 @@ class _Ranked:
 
 def _trajectory_cost(robot: Robot, T_world_base: np.ndarray, res, frames: np.ndarray, look: np.ndarray,
                      img: np.ndarray, T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None,
-                     view: ImageView | None, actor: np.ndarray | None) -> tuple[float, float]:
+                     view: ImageView | None, actor: np.ndarray | None) -> tuple[float, float, dict]:
     """The cost a tracked trajectory `res` is ranked by: the mean look cost over frames `look`,
     10 x its invalid share of frames `frames`, and with an actor the (weighted) image term over
-    frames `img`. Returns (cost, the arm's smallest distance to the camera, m)."""
+    frames `img`. Returns (cost, the arm's smallest distance to the camera m, the image report:
+    the median coverage and area ratio on the grid of the valid frames among `img`)."""
     cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look],
                                     settings.camera_clearance_m, hand)
     total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
+    image = {}
     if actor is not None:
         masks = robot_masks(robot, res.joints[img], T_world_base, T_world_camera[img], view, view.apertures(img))
         if masks is not None:
-            total += view.mean(image_cost(*coverage_terms(masks, actor[img])), img)
-    return total, float(clearance.min())
+            cov, ratio = coverage_terms(masks, actor[img])
+            total += view.mean(image_cost(cov, ratio), img)
+            ok = res.valid[img]
+            if ok.any():
+                image = {"image_coverage": round(float(np.median(cov[ok])), 4),
+                         "image_area_ratio": round(float(np.median(ratio[ok])), 4),
+                         "image_actor": "mask" if view.actor is not None else "model"}
+    return total, float(clearance.min()), image
 
 
 LOOK_FRAMES = 240
 """Frames (spread over the clip) a tracked trajectory's look cost is taken on, at most."""
 
 
-def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
-                 T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int, hand: str | None,
-                 view: ImageView | None, q_first: np.ndarray | None = None) -> _Ranked | None:
-    """`start_configuration`'s choice without the final full solve, or None (no solution).
+@dataclass(frozen=True)
+class _Scoring:
+    """The frames a clip's trajectories are costed on, and the arm they are scored against."""
 
-    With `q_first` ((K, J) first-frame configurations) those are the candidates instead of IK's
-    solutions from random starts."""
-    from embodiswap.robots.ik import ik_solutions, solve_trajectory
+    frames: np.ndarray  # the valid frames
+    look: np.ndarray  # the look cost's frames
+    img: np.ndarray  # the image term's frames (a subset)
+    actor: np.ndarray | None  # (T, h, w) the arm scored against (mask or model), or None without a view
 
+
+def _scoring(robot: Robot, T_world_tool: np.ndarray, valid: np.ndarray, T_world_camera: np.ndarray,
+             hand: str | None, view: ImageView | None) -> _Scoring:
     frames = np.flatnonzero(valid)
-    sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[frames[0]]) if q_first is None else np.atleast_2d(q_first)
-    if not len(sols):
-        return None
     sample = frames[spread(len(frames), 20)]
     img = sample[spread(len(sample), IMAGE_FRAMES)]
     # the look cost on every valid frame (up to LOOK_FRAMES): a link passing the camera between
@@ -1013,41 +1025,68 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
             actor = np.zeros((len(T_world_tool), view.size[1], view.size[0]), bool)
             actor[img] = human_arm_masks(T_camera_hand[img], hand, view)
             actor[frames[0]] = human_arm_masks(T_camera_hand[frames[:1]], hand, view)[0]
-    aperture0 = None if view is None else view.apertures(frames[:1])
-    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[frames[0]], settings.camera_clearance_m, hand,
-                             view=view, actor=None if actor is None else actor[frames[0]], aperture_m=aperture0)
+    return _Scoring(frames, look, img, actor)
+
+
+def _tracked_costs(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray, T_world_tool: np.ndarray,
+                   valid: np.ndarray, T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None,
+                   view: ImageView | None, sc: _Scoring) -> list[tuple[float, float, dict, object]]:
+    """Quick trajectories from first-frame configurations q_first (K, J) at bases T_world_bases
+    (K, 4, 4), tracked together (`track_trajectories`), each with its `_trajectory_cost`:
+    [(cost, camera clearance m, IKResult)]."""
+    from embodiswap.robots.ik import track_trajectories
+
+    T_world_bases = np.asarray(T_world_bases, dtype=np.float64).reshape(-1, 4, 4)
+    T_base_tool = np.linalg.inv(T_world_bases)[:, None] @ T_world_tool[None]
+    out = []
+    for T_wb, res in zip(T_world_bases, track_trajectories(robot, T_base_tool, valid, q_first)):
+        total, clearance, image = _trajectory_cost(robot, T_wb, res, sc.frames, sc.look, sc.img, T_world_camera,
+                                                   settings, hand, view, sc.actor)
+        out.append((total, clearance, image, res))
+    return out
+
+
+def _ranked(robot: Robot, T_world_base: np.ndarray, T_world_camera: np.ndarray, q: np.ndarray, solutions: int,
+            tried: tuple, best: int, view: ImageView | None, sc: _Scoring) -> _Ranked:
+    """The `_Ranked` of candidate `best` among `tried` (`_tracked_costs`' list)."""
+    total, clearance, image, res = tried[best]
+    info = {"solutions": int(solutions), "tried": len(tried), "cost": round(total, 4),
+            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(float(res.valid[sc.frames].mean()), 4),
+            **image}
+    return _Ranked(q, info, total, res, tuple(t[-1] for t in tried), sc.look, sc.img, sc.actor)
+
+
+def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
+                 T_world_camera: np.ndarray, settings: PlacementSettings, candidates: int, hand: str | None,
+                 view: ImageView | None) -> _Ranked | None:
+    """`start_configuration`'s choice without the final full solve, or None (no solution): IK's
+    solutions on the first valid frame from random starts, the `candidates` of them with the
+    lowest look cost there tracked through the clip (quick trajectories, no batched re-solves
+    where tracking is lost; the winner is solved in full by the caller) and ranked by their cost."""
+    from embodiswap.robots.ik import ik_solutions
+
+    sc = _scoring(robot, T_world_tool, valid, T_world_camera, hand, view)
+    sols = ik_solutions(robot, np.linalg.inv(T_world_base) @ T_world_tool[sc.frames[0]])
+    if not len(sols):
+        return None
+    aperture0 = None if view is None else view.apertures(sc.frames[:1])
+    cost0, _ = arm_look_cost(robot, sols, T_world_base, T_world_camera[sc.frames[0]], settings.camera_clearance_m, hand,
+                             view=view, actor=None if sc.actor is None else sc.actor[sc.frames[0]], aperture_m=aperture0)
     order = np.argsort(cost0)[:candidates]
-    T_base_tool = np.linalg.inv(T_world_base) @ T_world_tool
-    best, tracked = None, []
-    for k in order:
-        # a quick trajectory per candidate (no batched re-solves where tracking is lost); the
-        # winner is solved in full by the caller
-        res = solve_trajectory(robot, T_base_tool, valid, q_init=sols[k], batch_fallback=False,
-                               init_solves=view is not None)
-        tracked.append(res)
-        total, clearance = _trajectory_cost(robot, T_world_base, res, frames, look, img, T_world_camera, settings,
-                                            hand, view, actor)
-        if best is None or total < best[0]:
-            best = (total, k, clearance, float(res.valid[frames].mean()), res)
-    total, k, clearance, ok, res = best
-    info = {"solutions": int(len(sols)), "tried": int(len(order)), "cost": round(total, 4),
-            "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(ok, 4),
-            **_image_info(robot, res, T_world_base, T_world_camera, img, view, actor)}
-    return _Ranked(sols[k], info, total, res, tuple(tracked), look, img, actor)
+    tried = _tracked_costs(robot, np.repeat(T_world_base[None], len(order), axis=0), sols[order], T_world_tool, valid,
+                           T_world_camera, settings, hand, view, sc)
+    best = int(np.argmin([t[0] for t in tried]))  # the first of equal costs
+    return _ranked(robot, T_world_base, T_world_camera, sols[order[best]], len(sols), tried, best, view, sc)
 
 
-def _image_info(robot: Robot, res, T_world_base: np.ndarray, T_world_camera: np.ndarray, img: np.ndarray,
-                view: ImageView | None, actor: np.ndarray | None) -> dict:
-    """The median coverage and area ratio on the grid of a trajectory's valid frames among `img`."""
-    if actor is None:
-        return {}
-    sel = img[res.valid[img]]
-    m = robot_masks(robot, res.joints[sel], T_world_base, T_world_camera[sel], view, view.apertures(sel))
-    if m is None or not len(m):
-        return {}
-    cov, ratio = coverage_terms(m, actor[sel])
-    return {"image_coverage": round(float(np.median(cov)), 4), "image_area_ratio": round(float(np.median(ratio)), 4),
-            "image_actor": "mask" if view.actor is not None else "model"}
+def _rank_bases(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray, T_world_tool: np.ndarray,
+                valid: np.ndarray, T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None,
+                view: ImageView | None) -> list[_Ranked]:
+    """Other bases (K, 4, 4), each with one first-frame configuration q_first (K, J), tracked
+    together and costed as `_rank_starts` costs its candidates: their `_Ranked`."""
+    sc = _scoring(robot, T_world_tool, valid, T_world_camera, hand, view)
+    tried = _tracked_costs(robot, T_world_bases, q_first, T_world_tool, valid, T_world_camera, settings, hand, view, sc)
+    return [_ranked(robot, T_wb, T_world_camera, q, 1, [t], 0, view, sc) for T_wb, q, t in zip(T_world_bases, q_first, tried)]
 
 
 def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndarray, valid: np.ndarray,
@@ -1138,12 +1177,12 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     order = [(p, b) for p, b in zip(*np.unravel_index(np.argsort(cost, axis=None, kind="stable"), cost.shape))
              if p != 0 and solved[p, b, 0] and np.isfinite(cost[p, b])]
     finals, winner = [], None
-    for p, b in order[:FINALISTS]:
-        T_wb, _, _, dist = bases[p]
-        r = _rank_starts(robot, T_wb, T_world_tool, valid, T_world_camera, settings, 1, hand, view, q_first=q[p, b, 0])
-        if r is None:
-            continue
-        total = r.total + BASE_OFFSET_WEIGHT * dist
+    picks = order[:FINALISTS]
+    ranked = [] if not picks else _rank_bases(robot, np.stack([bases[p][0] for p, _ in picks]),
+                                              np.stack([q[p, b, 0] for p, b in picks]), T_world_tool, valid,
+                                              T_world_camera, settings, hand, view)
+    for (p, b), r in zip(picks, ranked):
+        total = r.total + BASE_OFFSET_WEIGHT * bases[p][3]
         finals.append({"base": int(p), "branch": int(b), "screen_cost": round(float(cost[p, b]), 4), "cost": round(total, 4)})
         if total < ref_total and (winner is None or total < winner[0]):
             winner = (total, p, r)

@@ -15,7 +15,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "ik"
-VERSION = "6"  # 6: the look cost on every valid frame (placement.LOOK_FRAMES), not 20
+VERSION = "7"  # 7: quick trajectories tracked together (ik.track_trajectories); 6: the look cost on every valid frame
 UPSTREAM = ("retarget", "camera", "segment")
 OUTPUTS = "ik"
 

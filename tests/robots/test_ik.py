@@ -231,3 +231,49 @@ def test_an_arm_of_five_joints_reaches_the_position_and_turns_as_near_as_it_can(
     # a 6-joint arm keeps the full weight
     assert load_robot("panda").spec.ik.orientation_weight == 1.0
     assert pose_error(T[:1], T[:1])[0, 0] == 0.0
+
+
+@pytest.mark.parametrize("name", ["ur10_2f85", "panda"])
+def test_tracked_together_as_tracked_alone(robots, name):
+    """`track_trajectories` (rows at other bases, tracked in one batch) gives each row what the
+    quick `solve_trajectory` gives it alone: the same valid frames and, on a 6-joint arm, the same
+    joints to the polish's tolerance; a row whose q_init misses the first frame is solved alone."""
+    from embodiswap.robots.geometry import rot_z
+    from embodiswap.robots.ik import track_trajectories
+
+    robot = robots(name)
+    path = _smooth_joint_path(robot, 30, seed=4)
+    T_world_tool = robot.fk(path)  # in the first base's frame
+    bases = np.tile(np.eye(4), (3, 1, 1))
+    bases[1, :3, 3] = [0.01, -0.02, 0.0]  # the same branch, a little off
+    bases[2, :3, :3] = rot_z(0.02)
+    T_base_tool = np.linalg.inv(bases)[:, None] @ T_world_tool[None]
+    valid = np.ones(30, bool)
+    valid[12] = False  # a frame without a target is held
+    q0 = np.stack([path[0], solve_poses(robot, T_base_tool[1, :1], seeds=path[:1])[0][0], path[0] + 0.4])
+    out = track_trajectories(robot, T_base_tool, valid, q0)
+    for k, res in enumerate(out):
+        alone = solve_trajectory(robot, T_base_tool[k], valid, q_init=q0[k], batch_fallback=False, init_solves=True)
+        assert np.array_equal(res.valid, alone.valid), k
+        assert res.valid[valid].all() and not res.valid[12] and res.method[12] == "none"
+        assert np.all(res.error[valid] <= BOUND)
+        if robot.dof == 6:
+            np.testing.assert_allclose(res.joints[valid], alone.joints[valid], atol=2e-3)
+    assert out[0].method[0] == "init" and out[2].method[0] == "batch"  # row 2's q_init is no solution
+    assert np.array_equal(out[0].joints[0], path[0])
+
+
+def test_tracking_together_loses_and_regains_a_row(robots):
+    """A frame out of one row's reach is lost on that row only (the other rows tracked on); the
+    row tracks on from its last good frame when the hand is back in reach."""
+    from embodiswap.robots.ik import track_trajectories
+
+    robot = robots("ur10_2f85")
+    path = _smooth_joint_path(robot, 20, seed=7)
+    targets = np.repeat(robot.fk(path)[None], 2, axis=0)
+    targets[1, 8:11, :3, 3] += [5.0, 0.0, 0.0]  # out of reach for row 1, three frames
+    out = track_trajectories(robot, targets, np.ones(20, bool), np.stack([path[0], path[0]]))
+    assert out[0].valid.all()
+    assert not out[1].valid[8:11].any() and out[1].valid[:8].all() and out[1].valid[11:].all()
+    assert "over the bound" in out[1].reason[8] and out[1].reason[11] == ""
+    np.testing.assert_allclose(out[1].joints[11:], out[0].joints[11:], atol=2e-3)
