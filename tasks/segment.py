@@ -17,7 +17,7 @@ from embodiswap.tasks.chunking import local, plan_for, slice_track, windows
 from embodiswap.tasks.hands import read_track
 
 STEP = "segment"
-VERSION = "11"  # 11: forearm directions chosen once over the whole clip, not per window (GrabCutMask.clip_forearms); 10: bare arms at the border found by the clip's skin colour (grabcut skin_arms); 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
+VERSION = "12"  # 12: bare arms carried to the neighbouring frames where their end leaves the border (skin.wearer_arms near); 11: forearm directions chosen once over the whole clip, not per window (GrabCutMask.clip_forearms); 10: bare arms at the border found by the clip's skin colour (grabcut skin_arms); 9: a hand the detector finds is parted from the dominant arm along the track's forearm directions; 8: that path keeps near the priors (PRIOR_WEIGHT 0.3); 7: a track's forearm directions chosen together (GrabCutMask.forearm_directions); 6: an other-hand track not joined to the image border is not the wearer's
 UPSTREAM = ("ingest", "hands")
 OUTPUTS = "segment"
 

@@ -408,7 +408,7 @@ class GrabCutMask:
         if other_uv is None or other_valid is None or not np.any(other_valid):
             whole, dominant = (self.detected_hands(clip, hands, dominant, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
                                if self.detector else (dominant, dominant.copy()))
-            return (self._skin_arms(clip, hands, whole, not_actor) if self.skin_arms else whole), dominant
+            return (self._skin_arms(clip, hands, whole, not_actor, dominant) if self.skin_arms else whole), dominant
         other_dirs = (None if not self.forearm else hands.other_forearm if given and hands.other_forearm is not None
                       else self.forearm_directions(clip, other_uv, other_valid, other_hand))
         other = self.hand_masks(clip, other_uv, other_valid, other_hand, other_dirs)
@@ -421,7 +421,7 @@ class GrabCutMask:
         if self.detector is not None:
             whole, dominant = self.detected_hands(clip, hands, whole, dominant, not_actor=not_actor, dom_dirs=dom_dirs)
         if self.skin_arms:
-            whole = self._skin_arms(clip, hands, whole, not_actor)
+            whole = self._skin_arms(clip, hands, whole, not_actor, dominant)
         return whole, dominant
 
     def clip_forearms(self, clip: ClipFrames, hands: HandTrack) -> tuple[np.ndarray, np.ndarray | None] | None:
@@ -481,15 +481,33 @@ class GrabCutMask:
         areas = [skin_colour.hull_area(uv[t]) for uv, v, _ in tracks for t in np.flatnonzero(v)]
         return skin_colour.learn_skin(thread_map(sample, idx.tolist(), self.workers), float(np.median(areas)))
 
-    def _skin_arms(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, not_actor: np.ndarray | None) -> np.ndarray:
-        """`whole` grown by the arms of `segmentation.skin.wearer_arms` in every frame."""
+    def _skin_arms(self, clip: ClipFrames, hands: HandTrack, whole: np.ndarray, not_actor: np.ndarray | None,
+                   dominant: np.ndarray) -> np.ndarray:
+        """`whole` grown by the arms of `segmentation.skin.wearer_arms` in every frame, then by those
+        that continue a neighbouring frame's arms other than the dominant one (`near`)."""
         model = self.skin_model if self.skin_model is not None else self.learn_skin(clip, hands)
         self.skin_grown = np.zeros(len(whole), bool)
         if model is None:
             return whole
         rgb = clip.rgb
-        grown = thread_map(lambda t: skin_colour.wearer_arms(model, np.asarray(rgb[t]), whole[t],
-                                                             None if not_actor is None else not_actor[t]), range(len(whole)), self.workers)
+
+        def arms(t: int, near: np.ndarray | None = None) -> np.ndarray:
+            return skin_colour.wearer_arms(model, np.asarray(rgb[t]), whole[t], None if not_actor is None else not_actor[t],
+                                           near=near)
+
+        grown = thread_map(arms, range(len(whole)), self.workers)
+        # then each frame's arms carried to the next frame and back (`skin.wearer_arms`' `near`): an
+        # arm whose end at the border is in shadow in this frame was whole in the one before
+        n = len(whole)
+        for order in (range(1, n), range(n - 2, -1, -1)):
+            for t in order:
+                prev = t - 1 if order.step == 1 else t + 1
+                # the neighbour's skin arms, and its other arms (not the dominant one) where this
+                # frame has none: an arm the detector lost here (beside one it found are the things
+                # that hand holds, the kitchen plate's rim)
+                seen = grown[prev] if (whole[t] & ~dominant[t]).any() else grown[prev] | (whole[prev] & ~dominant[prev])
+                if seen.any():
+                    grown[t] = grown[t] | arms(t, near=skin_colour.grown_arms(seen))
         out = whole.copy()
         for t, g in enumerate(grown):
             if g.any():

@@ -17,6 +17,15 @@ and their skin has the colour of the hands the tracks did find. So:
   they touch its bottom, left or right border, are elongated (`ARM_ELONGATION`), solid
   (`ARM_SOLIDITY`: not a thin rim or arc), between `ARM_AREA` times the tracked hands' median
   area, and lie mostly outside the mask already made.
+- `wearer_arms(..., near=)`: the same arm a frame later. Where the arm's end at the border is in
+  shadow or blurred, its skin region stops short of the border (the Ego4D GIF clip's sponge hand
+  in frames 36-48, 20 px from the bottom edge, its core under `SKIN_HIGH`). A region that
+  overlaps `near` (the arms masked in the neighbouring frame, grown by `NEAR_GROWTH`) by
+  `NEAR_OVERLAP` of its area, apart from the frame's mask (a skin-coloured thing beside a masked
+  hand is most often what it holds or touches: the spray clip's red cloth, the kitchen plate's
+  rim), need neither touch the border nor hold a core; its shape, area and colour are judged as
+  before. `GrabCutMask._skin_arms` carries the arms forward and backward
+  through the clip's frames this way.
 
 Without enough skin pixels to learn from (`SKIN_MIN_PIXELS`: no hand tracked) nothing is added.
 """
@@ -50,6 +59,11 @@ ARM_COVERED = 0.5
 """A region with at least this share inside the mask already made is that mask's."""
 BORDER_SHARE = 0.01
 """A region touches the border when it comes within this share of the image width of it (at least 3 px)."""
+NEAR_GROWTH = 0.04
+"""The neighbouring frame's arms are grown by this share of the image width (a hand moves 10-25 px
+a frame in the 384 px GIF clip) before a region's overlap with them is taken."""
+NEAR_OVERLAP = 0.3
+"""A region with at least this share on the neighbouring frame's grown arms continues them."""
 
 
 @dataclass(frozen=True)
@@ -114,9 +128,12 @@ def learn_skin(samples, hand_area_px: float) -> SkinModel | None:
     return SkinModel(lut.astype(np.float32), float(hand_area_px), int(skin.sum()))
 
 
-def wearer_arms(model: SkinModel, rgb: np.ndarray, mask: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
+def wearer_arms(model: SkinModel, rgb: np.ndarray, mask: np.ndarray, exclude: np.ndarray | None = None,
+                near: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: the frame's arm-shaped regions of skin outside `mask` (module docstring);
-    `exclude` (H, W) bool: where nothing is added (an object found not to be the wearer's)."""
+    `exclude` (H, W) bool: where nothing is added (an object found not to be the wearer's);
+    `near` (H, W) bool: the arms of the neighbouring frame, grown (a region on them continues an
+    arm, border and core or not)."""
     H, W = mask.shape
     out = np.zeros((H, W), bool)
     if model.hand_area_px <= 0:
@@ -128,10 +145,13 @@ def wearer_arms(model: SkinModel, rgb: np.ndarray, mask: np.ndarray, exclude: np
     lo, hi = ARM_AREA[0] * model.hand_area_px, ARM_AREA[1] * model.hand_area_px
     for i in range(1, n):
         x, y, w, h, area = (int(s) for s in stats[i])
-        if not lo <= area <= hi or not (y + h >= H - e or x <= e or x + w >= W - e):
+        if not lo <= area <= hi:
             continue
         region = comp[y:y + h, x:x + w] == i
-        if not (p[y:y + h, x:x + w][region] > SKIN_HIGH).any():
+        continues = near is not None and near[y:y + h, x:x + w][region].mean() >= NEAR_OVERLAP and not _touches(region, mask, x, y)
+        if not continues and not (y + h >= H - e or x <= e or x + w >= W - e):
+            continue
+        if not continues and not (p[y:y + h, x:x + w][region] > SKIN_HIGH).any():
             continue
         if mask[y:y + h, x:x + w][region].mean() >= ARM_COVERED:
             continue
@@ -145,3 +165,19 @@ def wearer_arms(model: SkinModel, rgb: np.ndarray, mask: np.ndarray, exclude: np
             continue
         out[y:y + h, x:x + w] |= region
     return out & ~mask
+
+
+def _touches(region: np.ndarray, mask: np.ndarray, x: int, y: int) -> bool:
+    """Whether a region (its box's pixels at x, y) comes within 2 px of `mask`."""
+    H, W = mask.shape
+    h, w = region.shape
+    a, b, c, d = max(0, y - 2), min(H, y + h + 2), max(0, x - 2), min(W, x + w + 2)
+    pad = np.zeros((b - a, d - c), np.uint8)
+    pad[y - a:y - a + h, x - c:x - c + w] = region
+    return bool((cv2.dilate(pad, np.ones((5, 5), np.uint8)) > 0)[mask[a:b, c:d]].any())
+
+
+def grown_arms(arms: np.ndarray) -> np.ndarray:
+    """(H, W) bool arms of a frame grown by `NEAR_GROWTH` of its width: `wearer_arms`' `near`."""
+    r = max(1, int(round(NEAR_GROWTH * arms.shape[1])))
+    return cv2.dilate(arms.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0

@@ -129,3 +129,71 @@ def test_grabcut_masks_an_arm_no_track_found_by_the_skin_of_the_tracked_hand():
     assert (whole & arm).sum() > 0.8 * arm.sum()
     assert not (dominant & arm).any()  # the robot replaces the tracked hand, not this arm
     assert with_skin.skin_grown.all()
+
+
+def _right_side_cleared(frames: np.ndarray) -> np.ndarray:
+    """The frames with `_frames`' untracked arm taken out (the rim kept)."""
+    for f in frames:
+        f[:, 200:] = TABLE
+        cv2.ellipse(f, (250, H), (40, 25), 0, 180, 360, SKIN, 3)
+    return frames
+
+
+def _arm_off_border(frames: np.ndarray, t: int, shift: int = 0) -> np.ndarray:
+    """Draw an untracked arm that stops 30 px short of the right border (its end in shadow) into
+    frame t; its mask."""
+    a = np.zeros((H, W), np.uint8)
+    cv2.line(a, (W - 30, 230 + shift), (300, 160 + shift), 1, 18)
+    frames[t][a > 0] = SKIN
+    return a > 0
+
+
+def test_an_arm_short_of_the_border_continues_the_arm_of_the_frame_before():
+    """A skin region shaped like an arm that does not reach the border is taken where it lies on
+    the neighbouring frame's arm (grown: the arm moved 12 px), not elsewhere, and not beside the
+    mask already made (what a masked hand holds)."""
+    from embodiswap.models.segmentation.skin import grown_arms
+
+    frames, uv = _frames()
+    model = _model(frames, uv)
+    frames = _right_side_cleared(frames)
+    mask = _tracked_mask(uv)[0]
+    before = np.zeros((H, W), np.uint8)
+    cv2.line(before, (W, 218), (300, 148), 1, 18)  # the arm a frame before, whole to the border
+    arm = _arm_off_border(frames, 0)
+    alone = wearer_arms(model, frames[0], mask)
+    assert not (alone & arm).any()  # not at the border: not an arm on its own
+    got = wearer_arms(model, frames[0], mask, near=grown_arms(before > 0))
+    assert (got & arm).sum() > 0.8 * arm.sum()
+    assert not got[40:80, 150:190].any() and not got[H - 30:, 205:295].any()  # the blob and the rim stay
+    elsewhere = np.zeros((H, W), np.uint8)
+    cv2.circle(elsewhere, (120, 40), 15, 1, -1)
+    assert not (wearer_arms(model, frames[0], mask, near=grown_arms(elsewhere > 0)) & arm).any()
+    beside = mask | cv2.dilate(arm.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~arm
+    assert not (wearer_arms(model, frames[0], beside, near=grown_arms(before > 0)) & arm).any()
+
+
+def test_grabcut_carries_an_untracked_arm_through_frames_where_it_leaves_the_border():
+    """End to end: the untracked arm touches the right border in frame 0 only; in frames 1-5 it
+    stops short of it (moving 6 px a frame). The skin pass finds it in frame 0 and carries it on."""
+    from embodiswap.models.protocols import ClipFrames, HandTrack
+    from embodiswap.models.segmentation.grabcut import GrabCutMask
+
+    frames, uv = _frames()
+    frames = _right_side_cleared(frames)
+    arm = np.zeros((T, H, W), bool)
+    for t in range(T):
+        if t == 0:
+            a = np.zeros((H, W), np.uint8)
+            cv2.line(a, (W, 248), (300, 160), 1, 18)
+            frames[t][a > 0] = SKIN
+            arm[t] = a > 0
+        else:
+            arm[t] = _arm_off_border(frames, t, shift=6 * t)
+    K = np.array([[400.0, 0, W / 2], [0, 400.0, H / 2], [0, 0, 1]])
+    track = HandTrack(uv.astype(np.float32), np.zeros((T, 21, 3), np.float32), np.ones(T, bool),
+                      np.tile(np.eye(4), (T, 1, 1)), "left", np.ones(T, np.float32))
+    whole, dominant = GrabCutMask(detector=None, workers=1).split_masks(ClipFrames("skin", frames, K, 30.0), track)
+    for t in range(T):
+        assert (whole[t] & arm[t]).sum() > 0.8 * arm[t].sum(), t
+    assert not (dominant & arm).any()
