@@ -1010,6 +1010,8 @@ class _Scoring:
 
 def _scoring(robot: Robot, T_world_tool: np.ndarray, valid: np.ndarray, T_world_camera: np.ndarray,
              hand: str | None, view: ImageView | None) -> _Scoring:
+    """The clip's `_Scoring`: its valid frames, the look cost's (up to LOOK_FRAMES) and the image
+    term's (IMAGE_FRAMES of 20 spread), and the arm: the view's mask, else the modelled arm."""
     frames = np.flatnonzero(valid)
     sample = frames[spread(len(frames), 20)]
     img = sample[spread(len(sample), IMAGE_FRAMES)]
@@ -1033,7 +1035,7 @@ def _tracked_costs(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray,
                    view: ImageView | None, sc: _Scoring) -> list[tuple[float, float, dict, object]]:
     """Quick trajectories from first-frame configurations q_first (K, J) at bases T_world_bases
     (K, 4, 4), tracked together (`track_trajectories`), each with its `_trajectory_cost`:
-    [(cost, camera clearance m, IKResult)]."""
+    [(cost, camera clearance m, image report, IKResult)]."""
     from embodiswap.robots.ik import track_trajectories
 
     T_world_bases = np.asarray(T_world_bases, dtype=np.float64).reshape(-1, 4, 4)
@@ -1046,8 +1048,7 @@ def _tracked_costs(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray,
     return out
 
 
-def _ranked(robot: Robot, T_world_base: np.ndarray, T_world_camera: np.ndarray, q: np.ndarray, solutions: int,
-            tried: tuple, best: int, view: ImageView | None, sc: _Scoring) -> _Ranked:
+def _ranked(q: np.ndarray, solutions: int, tried: list, best: int, sc: _Scoring) -> _Ranked:
     """The `_Ranked` of candidate `best` among `tried` (`_tracked_costs`' list)."""
     total, clearance, image, res = tried[best]
     info = {"solutions": int(solutions), "tried": len(tried), "cost": round(total, 4),
@@ -1076,7 +1077,7 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
     tried = _tracked_costs(robot, np.repeat(T_world_base[None], len(order), axis=0), sols[order], T_world_tool, valid,
                            T_world_camera, settings, hand, view, sc)
     best = int(np.argmin([t[0] for t in tried]))  # the first of equal costs
-    return _ranked(robot, T_world_base, T_world_camera, sols[order[best]], len(sols), tried, best, view, sc)
+    return _ranked(sols[order[best]], len(sols), tried, best, sc)
 
 
 def _rank_bases(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray, T_world_tool: np.ndarray,
@@ -1086,7 +1087,7 @@ def _rank_bases(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray, T_
     together and costed as `_rank_starts` costs its candidates: their `_Ranked`."""
     sc = _scoring(robot, T_world_tool, valid, T_world_camera, hand, view)
     tried = _tracked_costs(robot, T_world_bases, q_first, T_world_tool, valid, T_world_camera, settings, hand, view, sc)
-    return [_ranked(robot, T_wb, T_world_camera, q, 1, [t], 0, view, sc) for T_wb, q, t in zip(T_world_bases, q_first, tried)]
+    return [_ranked(q, 1, [t], 0, sc) for q, t in zip(q_first, tried)]
 
 
 def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndarray, valid: np.ndarray,
