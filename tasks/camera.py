@@ -22,7 +22,7 @@ from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "camera"
-VERSION = "1"
+VERSION = "2"  # 2: vo rotation only by default (use_depth off), its measured translation fits the bearing rotation
 UPSTREAM = ("ingest", "hands", "segment", "depth")
 OUTPUTS = "camera"
 

@@ -5,10 +5,13 @@ the hand) are found in a keyframe and tracked frame to frame by pyramidal Lucas-
 forward-backward check; each frame's motion is solved against the keyframe, so errors do not
 add up frame by frame. Their bearings K^-1 [u, v, 1] give the rotation (an egocentric camera mostly turns:
 the head rotates about the neck, a few millimetres of translation per frame): a RANSAC over
-two-point Kabsch fits, then Kabsch on the inliers. Where the depth backend gives metric scene
-depth, the translation comes with metric scale from PnP (RANSAC, seeded with that rotation) on
-the previous frame's back-projected corners, kept only if it agrees with the rotation;
-otherwise the translation is zero (rotation only: recorded as `method`).
+two-point Kabsch fits, then Kabsch on the inliers. The translation is zero (rotation only,
+recorded as `method`): on the seed-5 synthetic clips, whose heads turn about the neck, that left
+a smaller translation error than measuring it, even from the true depth. With `use_depth` and a
+depth backend's metric scene depth the translation is measured: PnP (RANSAC, seeded with that
+rotation) on the keyframe's back-projected corners, kept only if its rotation agrees with the
+bearing fit's, then the translation that fits the bearing fit's rotation on PnP's inliers
+(`translation_given_rotation`).
 
 Poses: T_world_camera[0] = `level_world_pose(pitch_deg)` (the world is the first camera's
 frame turned so that its z axis is up, assuming the camera looks `pitch_deg` below the horizon),
@@ -24,6 +27,20 @@ import numpy as np
 from embodiswap.models.camera.base import CameraInputs, CameraTrack, level_world_pose
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.robots.geometry import geodesic_deg
+
+
+def translation_given_rotation(X: np.ndarray, uv: np.ndarray, Kinv: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The translation t (3,) that best maps points X (N, 3) by R X + t onto the rays of their
+    pixels uv (N, 2): least squares of the rays' cross products, b x (R X + t) = 0, b the unit
+    bearing K^-1 [u, v, 1]."""
+    b = np.c_[uv, np.ones(len(uv))] @ Kinv.T
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    Bx = np.zeros((len(b), 3, 3))  # [b]_x
+    Bx[:, 0, 1], Bx[:, 0, 2], Bx[:, 1, 2] = -b[:, 2], b[:, 1], -b[:, 0]
+    Bx -= np.swapaxes(Bx, 1, 2)
+    A = Bx.reshape(-1, 3)
+    y = -(Bx @ (X @ R.T)[..., None]).reshape(-1)
+    return np.linalg.lstsq(A, y, rcond=None)[0]
 
 
 def kabsch(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
@@ -85,7 +102,10 @@ class VisualOdometry:
             its complement is taken as background (the mask's edge is uncertain).
         ransac_px: inlier threshold, pixels at the working resolution.
         min_inliers: fewer inliers than this: the frame is not tracked (its pose is held).
-        use_depth: take metric translation from the depth backend's depth where it is finite.
+        use_depth: take metric translation from the depth backend's depth where it is finite. Off
+            by default: on the five seed-5 synthetic clips (real-video backends, the source's
+            true depth) the camera's median translation error was 12-20 mm without it, 12-42 mm
+            with it (open 20 -> 42), and the labels' 6-42 mm without, 12-44 mm with.
         max_depth_m: depths beyond this are not used for PnP.
         max_rotation_disagreement_deg: a PnP solution whose rotation differs this much from the
             rotation-only fit is rejected (translation 0 for that frame).
@@ -99,7 +119,7 @@ class VisualOdometry:
 
     def __init__(self, max_side_px: int = 640, corners: int = 600, min_distance_px: int = 7,
                  mask_dilate_frac: float = 0.02, ransac_px: float = 2.0, min_inliers: int = 15,
-                 use_depth: bool = True, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0,
+                 use_depth: bool = False, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0,
                  pitch_deg: float = 45.0, keyframe_every: int = 15, keyframe_keep: float = 0.5) -> None:
         self.pitch_deg = pitch_deg
         self.keyframe_every = keyframe_every
@@ -213,7 +233,7 @@ class VisualOdometry:
 
     def _pnp(self, p0: np.ndarray, p1: np.ndarray, z0: np.ndarray, Kinv: np.ndarray, K: np.ndarray,
              R: np.ndarray) -> np.ndarray | None:
-        """T_camera[t]_camera[t-1] from PnP on the previous frame's depth, or None."""
+        """T_camera[t]_camera[key] from PnP on the keyframe's depth (its inliers), or None."""
         good = np.isfinite(z0)
         if good.sum() < max(self.min_inliers, 6):
             return None
@@ -228,6 +248,9 @@ class VisualOdometry:
         R2 = cv2.Rodrigues(rvec)[0]
         if geodesic_deg(R2, R) > self.max_rotation_disagreement_deg:
             return None
-        T_rel = np.eye(4)  # the rotation of the bearing fit (measured more accurately than PnP's), PnP's metric translation
-        T_rel[:3, :3], T_rel[:3, 3] = R, tvec.ravel()
+        # the rotation of the bearing fit (measured more accurately than PnP's) and the translation
+        # that fits it: PnP's own goes with PnP's rotation, and a rotation off by d moves the best
+        # translation by about d x the scene's depth (0.5 degree at 1.5 m: 13 mm)
+        T_rel = np.eye(4)
+        T_rel[:3, :3], T_rel[:3, 3] = R, translation_given_rotation(X[inl.ravel()], p1[good][inl.ravel()], Kinv, R)
         return T_rel

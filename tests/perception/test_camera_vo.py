@@ -84,3 +84,34 @@ def test_level_world_pose_is_a_rotation_with_z_up(pitch):
     assert np.allclose(R.T @ R, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
     # the camera's image "up" (-y) has a positive world z component below 90 degrees of pitch
     assert (-R[:, 1])[2] > 0
+
+
+def test_translation_given_rotation_is_the_one_that_fits_the_rays():
+    from embodiswap.models.camera.vo import translation_given_rotation
+
+    rng = np.random.default_rng(3)
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    X = rng.uniform([-1, -1, 1], [1, 1, 3], (80, 3))
+    R, t = _rot([0.3, 1, 0.2], 4), np.array([0.02, -0.01, 0.03])
+    Y = X @ R.T + t
+    uv = (Y @ K.T)[:, :2] / Y[:, 2:]
+    np.testing.assert_allclose(translation_given_rotation(X, uv, np.linalg.inv(K), R), t, atol=1e-9)
+    noisy = uv + rng.normal(0, 0.3, uv.shape)  # a third of a pixel
+    assert np.linalg.norm(translation_given_rotation(X, noisy, np.linalg.inv(K), R) - t) < 3e-3
+
+
+def test_vo_measures_translation_only_when_asked():
+    """With the scene's depth given (the sphere's, seen from its centre: the camera only turns),
+    the default stays rotation only; `use_depth` measures the translation, here about none."""
+    clip, _ = _panorama_clip()
+    T, H, W = clip.rgb.shape[:3]
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(clip.K).T
+    depth = np.broadcast_to((2.0 / np.linalg.norm(rays, axis=-1)).astype(np.float32), (T, H, W))
+    plain = VisualOdometry()(clip, CameraInputs(depth_m=depth))
+    assert plain.info["method"] == "rotation only" and np.allclose(plain.T_world_camera[:, :3, 3], 0.0)
+    measured = VisualOdometry(use_depth=True)(clip, CameraInputs(depth_m=depth))
+    assert measured.info["method"] == "rotation + depth translation" and measured.info["frames_with_depth_translation"] > 0
+    moved = np.linalg.norm(measured.T_world_camera[:, :3, 3] - measured.T_world_camera[:1, :3, 3], axis=1)
+    assert moved.max() < 0.01, moved
+    np.testing.assert_allclose(measured.T_world_camera[:, :3, :3], plain.T_world_camera[:, :3, :3], atol=1e-9)
