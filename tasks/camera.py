@@ -4,7 +4,7 @@ Backends (`--backend camera=NAME`): `annotations` (the source's truth), `static`
 one pose looking 45 degrees down in a z-up world; options level=False for identities),
 `hands` (the poses the hands backend estimated, e.g. HaWoR's), and `vo`, the CPU default for
 video: visual odometry of the background outside the actor mask (rotation from tracked
-corners; metric translation where the depth backend has depth; the first camera looks 45
+corners; no translation unless `use_depth` and a depth backend give it; the first camera looks 45
 degrees down in a z-up world, as placement assumes). It runs after `segment` (the actor must be left out: it moves with the hand, not with
 the head) and `depth`. `ik`, `render`, `labels` and `quality` take the poses from here, so the
 robot base stays fixed in the world while the head turns.
