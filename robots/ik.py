@@ -489,8 +489,9 @@ def ik_solutions(robot: Robot, T_base_tool: np.ndarray, starts: int = 64, settin
             out.append(q)
     return np.array(out).reshape(-1, robot.dof)
 
-def joint_step_bound(settings: IKSettings, T_prev: np.ndarray, T_now: np.ndarray) -> float:
-    """Largest joint change (rad) allowed between two valid frames with targets T_prev, T_now (4, 4).
+def joint_step_bound(settings: IKSettings, T_prev: np.ndarray, T_now: np.ndarray) -> float | np.ndarray:
+    """Largest joint change (rad) allowed between two valid frames with targets T_prev, T_now (4, 4),
+    or (...) for many pairs (..., 4, 4).
 
     `max_joint_step_rad` plus the geodesic angle the target turned between them: the joints
     must move at least about that much to follow it (a turn about the tool axis is all one
@@ -498,7 +499,8 @@ def joint_step_bound(settings: IKSettings, T_prev: np.ndarray, T_now: np.ndarray
     allowance a hand that turns quickly (13-24 degrees between frames on the kitchen clip)
     was marked a flip.
     """
-    return float(settings.max_joint_step_rad + pose_error(T_now, T_prev)[1])
+    bound = settings.max_joint_step_rad + pose_error(T_now, T_prev)[..., 1]
+    return float(bound) if np.ndim(bound) == 0 else bound
 
 
 def _polish_around(robot: Robot, q_prev: np.ndarray, T_target: np.ndarray, settings: IKSettings,
@@ -698,53 +700,50 @@ def track_trajectories(robot: Robot, T_base_tool: np.ndarray, valid: np.ndarray,
     bound = np.array([settings.max_position_error_m, settings.max_orientation_error_rad])
     chain, solver = numpy_chain(robot), _solver(robot)
     frames = np.flatnonzero(has)
-    alone: dict[int, IKResult] = {}
-    if len(frames):
-        e0 = pose_error(chain.fk(q_init), T_target[:, frames[0]])
-        for k in np.flatnonzero(~np.all(e0 <= bound, axis=1)):
-            alone[int(k)] = solve_trajectory(robot, T_target[k], valid, settings, q_init=q_init[k],
-                                             batch_fallback=False, init_solves=True)
-    rows = np.array([k for k in range(K) if k not in alone], dtype=int)
-    joints = np.zeros((K, n, J))
-    error = np.full((K, n, 2), np.nan)
-    ok = np.zeros((K, n), dtype=bool)
-    reason = [[""] * n for _ in range(K)]
-    method = [[""] * n for _ in range(K)]
-    q_prev = q_init.copy()
-    t_prev = np.full(K, -1)
-    lost_run = np.zeros(K, dtype=int)
+    out: list[IKResult | None] = [None] * K
+    e0 = pose_error(chain.fk(q_init), T_target[:, frames[0]]) if len(frames) else np.zeros((K, 2))
+    for k in np.flatnonzero(~np.all(e0 <= bound, axis=1)):
+        out[k] = solve_trajectory(robot, T_target[k], valid, settings, q_init=q_init[k], batch_fallback=False,
+                                  init_solves=True)
+    rows = np.array([k for k in range(K) if out[k] is None], dtype=int)  # tracked together from here
+    T_target, e0, m = T_target[rows], e0[rows], len(rows)
+    joints = np.zeros((m, n, J))
+    error = np.full((m, n, 2), np.nan)
+    ok = np.zeros((m, n), dtype=bool)
+    reason = [[""] * n for _ in range(m)]
+    method = [[""] * n for _ in range(m)]
+    q_prev = q_init[rows].copy()
+    t_prev = np.full(m, -1)
+    lost_run = np.zeros(m, dtype=int)
+    every = np.arange(m)
     for t in range(n):
         if not has[t]:
-            joints[:, t] = q_prev if t_prev.max() >= 0 else np.mean(robot.joint_limits, axis=1)
-            for k in rows:
+            joints[:, t] = q_prev if t_prev.max(initial=-1) >= 0 else np.mean(robot.joint_limits, axis=1)
+            for k in every:
                 reason[k][t], method[k][t] = "no target (input frame invalid)", "none"
             continue
         if t == frames[0]:
-            q, e = q_init.copy(), e0.copy()
-            step = np.full(K, np.inf)
-            for k in rows:
-                method[k][t] = "init"
+            q, e, step, how = q_prev.copy(), e0.copy(), np.full(m, np.inf), "init"
         else:
-            # joint_step_bound, every row at once
-            step = settings.max_joint_step_rad + pose_error(T_target[:, t], T_target[np.arange(K), t_prev])[:, 1]
+            step, how = joint_step_bound(settings, T_target[every, t_prev], T_target[:, t]), "track"
             q = refine(robot, q_prev, T_target[:, t], 2 * settings.refine_iterations, settings,
                        leash=step + LEASH_SLACK_RAD)
             e = pose_error(chain.fk(q), T_target[:, t])
-            for k in rows:
-                method[k][t] = "track"
             # the rows the batch missed, on the first frame of a lost run: tracked as solve_trajectory
             # tracks, from their last good frame (later frames of the run only get the polish)
-            missed = rows[~(np.all(e[rows] <= bound, axis=1) & (np.max(np.abs(q[rows] - q_prev[rows]), axis=1) <= step[rows]))
-                          & (lost_run[rows] == 0)]
+            missed = np.flatnonzero(~(np.all(e <= bound, axis=1) & (np.max(np.abs(q - q_prev), axis=1) <= step))
+                                    & (lost_run == 0))
             if len(missed):
                 q[missed], e[missed] = _track_frames(robot, solver, T_target[missed, t], q_prev[missed], settings, bound)
         joints[:, t], error[:, t] = q, e
-        for k in rows:
-            reason[k][t] = _invalid_reason(robot, settings, q[k], e[k], None if t == frames[0] else q_prev[k], step[k])
+        for k in every:
+            method[k][t] = how
+            reason[k][t] = _invalid_reason(robot, settings, q[k], e[k], q_prev[k], step[k])
             if not reason[k][t]:
                 ok[k, t], q_prev[k], t_prev[k] = True, q[k], t
                 lost_run[k] = 0
             else:
                 lost_run[k] += 1
-    return [alone[k] if k in alone else IKResult(joints=joints[k], error=error[k], valid=ok[k], reason=reason[k],
-                                                 method=method[k]) for k in range(K)]
+    for i, k in enumerate(rows):
+        out[k] = IKResult(joints=joints[i], error=error[i], valid=ok[i], reason=reason[i], method=method[i])
+    return out

@@ -421,7 +421,8 @@ def _refine_base(robot: Robot, start: tuple, ranked: _Ranked, p0: np.ndarray, ax
         T_wbs[:, :3, 3] = [o for _, o in tried]
         q0 = refine(robot, np.repeat(best_rank.q[None], len(tried), axis=0),
                     np.linalg.inv(T_wbs) @ T_world_tool[first], SCREEN_ITERATIONS, robot.spec.ik)
-        ranked_moves = _rank_bases(robot, T_wbs, q0, T_world_tool, valid, T_world_camera, settings, hand, view)
+        ranked_moves = _rank_bases(robot, T_wbs, q0, T_world_tool, valid, T_world_camera, settings, hand, view,
+                                   best_rank.scoring)
         improved = False
         for i, ((k, origin), r) in enumerate(zip(tried, ranked_moves)):
             dist = float(np.linalg.norm(origin - p0))
@@ -949,6 +950,16 @@ def start_configuration(robot: Robot, T_world_base: np.ndarray, T_world_tool: np
 
 
 @dataclass(frozen=True)
+class _Scoring:
+    """The frames a clip's trajectories are costed on, and the arm they are scored against."""
+
+    frames: np.ndarray  # the valid frames
+    look: np.ndarray  # the look cost's frames
+    img: np.ndarray  # the image term's frames (a subset)
+    actor: np.ndarray | None  # (T, h, w) the arm scored against (mask or model), or None without a view
+
+
+@dataclass(frozen=True)
 class _Ranked:
     """A start configuration chosen at one base: the winner and what the base screen reuses.
 
@@ -956,8 +967,8 @@ class _Ranked:
         q: (J,) the winning first-frame configuration; info: its report; total: its cost.
         result: the winner's quick IKResult.
         tracked: the quick IKResult of every tracked candidate (the winner's among them).
-        look: frames the look cost is taken on; img: frames the image term is taken on (a subset).
-        actor: (T, h, w) the arm scored against (mask or model), or None without a view.
+        scoring: the frames they were costed on and the arm they were scored against (the same
+            for every base of the clip: the screen and the refine search cost theirs on it).
     """
 
     q: np.ndarray
@@ -965,21 +976,20 @@ class _Ranked:
     total: float
     result: object
     tracked: tuple
-    look: np.ndarray
-    img: np.ndarray
-    actor: np.ndarray | None
+    scoring: _Scoring
 
 
-def _trajectory_cost(robot: Robot, T_world_base: np.ndarray, res, frames: np.ndarray, look: np.ndarray,
-                     img: np.ndarray, T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None,
-                     view: ImageView | None, actor: np.ndarray | None) -> tuple[float, float, dict]:
-    """The cost a tracked trajectory `res` is ranked by: the mean look cost over frames `look`,
-    10 x its invalid share of frames `frames`, and with an actor the (weighted) image term over
-    frames `img`. Returns (cost, the arm's smallest distance to the camera m, the image report:
+def _trajectory_cost(robot: Robot, T_world_base: np.ndarray, res, T_world_camera: np.ndarray,
+                     settings: PlacementSettings, hand: str | None, view: ImageView | None,
+                     sc: _Scoring) -> tuple[float, float, dict]:
+    """The cost a tracked trajectory `res` is ranked by: the mean look cost over the frames
+    `sc.look`, 10 x its invalid share of the valid frames, and with an actor the (weighted) image
+    term over the frames `sc.img`. Returns (cost, the arm's smallest distance to the camera m, the image report:
     the median coverage and area ratio on the grid of the valid frames among `img`)."""
+    look, img, actor = sc.look, sc.img, sc.actor
     cost, clearance = arm_look_cost(robot, res.joints[look], T_world_base, T_world_camera[look],
                                     settings.camera_clearance_m, hand)
-    total = float(cost.mean() + 10.0 * (1.0 - res.valid[frames].mean()))
+    total = float(cost.mean() + 10.0 * (1.0 - res.valid[sc.frames].mean()))
     image = {}
     if actor is not None:
         masks = robot_masks(robot, res.joints[img], T_world_base, T_world_camera[img], view, view.apertures(img))
@@ -996,16 +1006,6 @@ def _trajectory_cost(robot: Robot, T_world_base: np.ndarray, res, frames: np.nda
 
 LOOK_FRAMES = 240
 """Frames (spread over the clip) a tracked trajectory's look cost is taken on, at most."""
-
-
-@dataclass(frozen=True)
-class _Scoring:
-    """The frames a clip's trajectories are costed on, and the arm they are scored against."""
-
-    frames: np.ndarray  # the valid frames
-    look: np.ndarray  # the look cost's frames
-    img: np.ndarray  # the image term's frames (a subset)
-    actor: np.ndarray | None  # (T, h, w) the arm scored against (mask or model), or None without a view
 
 
 def _scoring(robot: Robot, T_world_tool: np.ndarray, valid: np.ndarray, T_world_camera: np.ndarray,
@@ -1042,8 +1042,7 @@ def _tracked_costs(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray,
     T_base_tool = np.linalg.inv(T_world_bases)[:, None] @ T_world_tool[None]
     out = []
     for T_wb, res in zip(T_world_bases, track_trajectories(robot, T_base_tool, valid, q_first)):
-        total, clearance, image = _trajectory_cost(robot, T_wb, res, sc.frames, sc.look, sc.img, T_world_camera,
-                                                   settings, hand, view, sc.actor)
+        total, clearance, image = _trajectory_cost(robot, T_wb, res, T_world_camera, settings, hand, view, sc)
         out.append((total, clearance, image, res))
     return out
 
@@ -1054,7 +1053,7 @@ def _ranked(q: np.ndarray, solutions: int, tried: list, best: int, sc: _Scoring)
     info = {"solutions": int(solutions), "tried": len(tried), "cost": round(total, 4),
             "camera_clearance_m": round(clearance, 4), "ik_valid_fraction": round(float(res.valid[sc.frames].mean()), 4),
             **image}
-    return _Ranked(q, info, total, res, tuple(t[-1] for t in tried), sc.look, sc.img, sc.actor)
+    return _Ranked(q, info, total, res, tuple(t[-1] for t in tried), sc)
 
 
 def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarray, valid: np.ndarray,
@@ -1082,10 +1081,9 @@ def _rank_starts(robot: Robot, T_world_base: np.ndarray, T_world_tool: np.ndarra
 
 def _rank_bases(robot: Robot, T_world_bases: np.ndarray, q_first: np.ndarray, T_world_tool: np.ndarray,
                 valid: np.ndarray, T_world_camera: np.ndarray, settings: PlacementSettings, hand: str | None,
-                view: ImageView | None) -> list[_Ranked]:
+                view: ImageView | None, sc: _Scoring) -> list[_Ranked]:
     """Other bases (K, 4, 4), each with one first-frame configuration q_first (K, J), tracked
-    together and costed as `_rank_starts` costs its candidates: their `_Ranked`."""
-    sc = _scoring(robot, T_world_tool, valid, T_world_camera, hand, view)
+    together and costed as `_rank_starts` costs its candidates, on its scoring `sc`: their `_Ranked`."""
     tried = _tracked_costs(robot, T_world_bases, q_first, T_world_tool, valid, T_world_camera, settings, hand, view, sc)
     return [_ranked(q, 1, [t], 0, sc) for q, t in zip(q_first, tried)]
 
@@ -1112,7 +1110,7 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
 
     ik = robot.spec.ik
     bound = np.array([ik.max_position_error_m, ik.max_orientation_error_rad])
-    img = ref.img
+    img = ref.scoring.img
     S = img[spread(len(img), SCREEN_FRAMES)]
     seeds = np.stack([res.joints[S] for res in ref.tracked])  # (B, s, J)
     B, n, J = seeds.shape
@@ -1126,7 +1124,8 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     cams = np.broadcast_to(T_world_camera[S][None], (B, n, 4, 4)).reshape(-1, 4, 4)
     aperture = view.apertures(S)
     aperture = None if aperture is None else np.tile(aperture, B)
-    actor = np.broadcast_to(ref.actor[S][None], (B, n) + ref.actor.shape[1:]).reshape((-1,) + ref.actor.shape[1:])
+    ref_actor = ref.scoring.actor
+    actor = np.broadcast_to(ref_actor[S][None], (B, n) + ref_actor.shape[1:]).reshape((-1,) + ref_actor.shape[1:])
     # the cost without the image term first (cheap); a pair more than IMAGE_TERM_MAX (the image term's
     # range) above the best of those cannot win, and is not drawn
     # every base's rows in one call (arm_look_cost takes a base pose per row)
@@ -1181,7 +1180,7 @@ def _screen_bases(robot: Robot, bases: list, ref: _Ranked, T_world_tool: np.ndar
     picks = order[:FINALISTS]
     ranked = [] if not picks else _rank_bases(robot, np.stack([bases[p][0] for p, _ in picks]),
                                               np.stack([q[p, b, 0] for p, b in picks]), T_world_tool, valid,
-                                              T_world_camera, settings, hand, view)
+                                              T_world_camera, settings, hand, view, ref.scoring)
     for (p, b), r in zip(picks, ranked):
         total = r.total + BASE_OFFSET_WEIGHT * bases[p][3]
         finals.append({"base": int(p), "branch": int(b), "screen_cost": round(float(cost[p, b]), 4), "cost": round(total, 4)})
