@@ -12,6 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from embodiswap.models.masks import grow_mask
 from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.weights import require_weights
@@ -21,14 +22,6 @@ SOURCE = (
     "the TorchScript export of the official Big-LaMa model (github.com/advimman/lama): big-lama.pt from the "
     "release v0.1.0 of github.com/enesmsahin/simple-lama-inpainting"
 )
-
-
-def grow_mask(mask: np.ndarray, pixels: int) -> np.ndarray:
-    """(H, W) bool mask dilated by `pixels` (a disc), unchanged for 0."""
-    if pixels <= 0:
-        return mask
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * pixels + 1, 2 * pixels + 1))
-    return cv2.dilate(mask.astype(np.uint8), k) > 0
 
 
 def paste_inside(frame: np.ndarray, filled: np.ndarray, mask: np.ndarray) -> np.ndarray:

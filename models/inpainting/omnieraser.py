@@ -16,7 +16,8 @@ import importlib.util
 import cv2
 import numpy as np
 
-from embodiswap.models.inpainting.lama import grow_mask, paste_inside
+from embodiswap.models.inpainting.lama import paste_inside
+from embodiswap.models.masks import grow_mask
 from embodiswap.models.optional import present, require
 from embodiswap.models.protocols import ClipFrames
 from embodiswap.models.weights import offline_hub, require_weights

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from embodiswap.models.masks import grow_mask
 from embodiswap.robots.geometry import HAND_BONES
 
 SKIN_BINS = (8, 32, 32)
@@ -179,5 +180,4 @@ def _touches(region: np.ndarray, mask: np.ndarray, x: int, y: int) -> bool:
 
 def grown_arms(arms: np.ndarray) -> np.ndarray:
     """(H, W) bool arms of a frame grown by `NEAR_GROWTH` of its width: `wearer_arms`' `near`."""
-    r = max(1, int(round(NEAR_GROWTH * arms.shape[1])))
-    return cv2.dilate(arms.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+    return grow_mask(arms, max(1, int(round(NEAR_GROWTH * arms.shape[1]))))
