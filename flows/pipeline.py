@@ -241,6 +241,7 @@ def summarize(ds: Dataset, clip_ids: list[str] | None = None) -> dict[str, Any]:
             "labels_valid_fraction": attrs.get("labels_valid_fraction"),
             "labels_lookahead_frames": attrs.get("labels_lookahead_frames"), "num_frames": attrs.get("num_frames"),
             "misfit_frames": attrs.get("retarget_depth_misfit_frames"),
+            "palm_contradicted_frames": attrs.get("retarget_palm_contradicted_frames"),
             "reach_margin_m": attrs.get("ik_reach_margin_m"),
             "not_wearer_frames": attrs.get("segment_not_wearer_frames"),
             "robot_at_camera_frames": attrs.get("blend_robot_at_camera_frames"),

@@ -2,20 +2,28 @@
 
 Where the depth step measured the hand (`depth/hand`), the hand is first put at that distance
 (`retarget.hand_depth`) and turned so its palm lies at the depths measured there
-(`retarget.palm_tilt`), and a frame whose detected hand is far too small or large for it (a
-misfit, `retarget.max_depth_ratio`) gets no pose. `retarget/keypoints_3d` keeps the keypoints the
+(`retarget.palm_tilt`); a frame whose detected hand is far too small or large for it (a
+misfit, `retarget.max_depth_ratio`), or whose palm the measured depths would turn too far (a
+contradicted palm, `retarget.max_palm_turn_deg`), gets no pose. `retarget/keypoints_3d` keeps the keypoints the
 gripper pose was made from."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from embodiswap.models.hands.lifting import REFERENCE_FPS, depth_ratio, frames_at, scale_to_measured_depth, tilt_to_measured_depth
+from embodiswap.models.hands.lifting import (
+    REFERENCE_FPS,
+    depth_ratio,
+    frames_at,
+    palm_tilts,
+    scale_to_measured_depth,
+    tilt_to_measured_depth,
+)
 from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "retarget"
-VERSION = "3"  # 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped; 3: and its palm's tilt (retarget.palm_tilt), retarget/keypoints_3d
+VERSION = "4"  # 4: a palm the measured depths contradict gets no pose (retarget.max_palm_turn_deg); 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped; 3: and its palm's tilt (retarget.palm_tilt), retarget/keypoints_3d
 UPSTREAM = ("hands", "depth")
 OUTPUTS = "retarget"
 
@@ -53,15 +61,21 @@ def compute(ctx: StepContext) -> dict:
             valid = valid & ~misfit
         kp3, scale = scale_to_measured_depth(kp3, valid, measured, surface_offset_m=s.surface_offset_m,
                                              sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
+        K = np.asarray(ctx.clip.info.K, np.float64)
+        contradicted = np.zeros(len(valid), bool)
+        if s.max_palm_turn_deg < 180.0:  # a palm the depth map would turn far is the detector's flip: no pose
+            turn = palm_tilts(kp3, valid, measured, K, surface_offset_m=s.surface_offset_m)[1]
+            contradicted = np.isfinite(turn) & (turn > s.max_palm_turn_deg)
+            valid = valid & ~contradicted
         tilted = np.zeros(len(valid), bool)
         if s.palm_tilt:
-            kp3, tilted = tilt_to_measured_depth(kp3, valid, measured, np.asarray(ctx.clip.info.K, np.float64),
-                                                 surface_offset_m=s.surface_offset_m)
-        if np.any(scale != 1.0) or misfit.any() or tilted.any():
+            kp3, tilted = tilt_to_measured_depth(kp3, valid, measured, K, surface_offset_m=s.surface_offset_m)
+        if np.any(scale != 1.0) or misfit.any() or tilted.any() or contradicted.any():
             moved = scale[valid] if valid.any() else np.ones(1)
             info = {"retarget_hand_depth": "measured", "retarget_depth_scale_median": round(float(np.median(moved)), 4),
                     "retarget_depth_scale_range": [round(float(moved.min()), 4), round(float(moved.max()), 4)],
                     "retarget_depth_misfit_frames": int(misfit.sum()),
+                    "retarget_palm_contradicted_frames": int(contradicted.sum()),
                     "retarget_depth_ratio_median": round(float(np.nanmedian(ratio)), 4) if np.isfinite(ratio).any() else None,
                     "retarget_palm_tilted_frames": int(tilted.sum())}
     robot = robot_for(ctx.settings.robot)

@@ -42,6 +42,10 @@ class RetargetSettings(SmoothingSettings):
     """measured: the hand is also turned so its palm (wrist and knuckles) lies at the depths the map
     measures there, each keypoint kept on its ray (`lifting.tilt_to_measured_depth`); a monocular
     detector's depths within the hand are its weakest part. False keeps the detector's tilt."""
+    max_palm_turn_deg: float = Field(40.0, ge=0.0, le=180.0)
+    """measured: a frame whose palm the depth map would turn by more than this many degrees gets no
+    pose (`lifting.palm_tilts`: the measured depths contradict the detector's palm, which is then
+    mostly flipped palm for back; the tilt limit `lifting.MAX_TILT_TURN_DEG`); 180 keeps every frame."""
 
 
 class BackendChoice(_Settings):

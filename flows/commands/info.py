@@ -121,8 +121,16 @@ def _yield(attrs: dict[str, Any]) -> dict[str, Any] | None:
         return None
     return {"hands": attrs.get("hands_detection_rate"), "robot": attrs.get("ik_valid_fraction"),
             "labels": attrs.get("labels_valid_fraction"), "robot_of_hand": attrs.get("ik_valid_of_hand_frames"),
-            "labels_of_possible": attrs.get("labels_valid_of_possible"), "misfits": attrs.get("retarget_depth_misfit_frames"),
+            "labels_of_possible": attrs.get("labels_valid_of_possible"), "misfits": _misfits(attrs),
             "not_wearer": attrs.get("segment_not_wearer_frames"), "skin_arms": attrs.get("segment_skin_arm_frames")}
+
+
+def _misfits(attrs: dict) -> int | None:
+    """Frames with a hand given no pose because the depth map disagrees with it: its size
+    (`retarget.max_depth_ratio`) or its palm (`retarget.max_palm_turn_deg`); None before retarget
+    measured either."""
+    counts = [attrs.get(k) for k in ("retarget_depth_misfit_frames", "retarget_palm_contradicted_frames")]
+    return None if all(c is None for c in counts) else sum(c or 0 for c in counts)
 
 
 def _pipeline_order(names: set[str]) -> list[str]:
@@ -178,7 +186,7 @@ def _print_tables(report: dict[str, Any]) -> None:
     if yields:
         table = Table(title="frames with a hand found, the robot drawn (IK valid) and a label (share of the clip's frames; "
                             "then of the frames with a hand, and of those that can have a label: a hand now and at the look-ahead; "
-                            "misfits: hands whose size disagrees with the depth map, given no pose; arms by skin: frames where "
+                            "misfits: hands whose size or palm disagrees with the depth map, given no pose; arms by skin: frames where "
                             "an arm no detector found was masked by the clip's skin colour; other hand an object: frames "
                             "where the other hand's track is not joined to the image border, left in the scene)")
         for column in ("clip", "hand found", "robot drawn", "labelled", "drawn / with a hand", "labelled / can be", "misfits",

@@ -401,6 +401,11 @@ def yield_note(clip: dict) -> str:
         return (f"{misfits} of the {round(hands * n)} frames with a hand got no pose: the detected hand's size disagrees "
                 "with its depth in the depth map by more than retarget.max_depth_ratio (a misfit; "
                 "--set retarget.max_depth_ratio=1 keeps them)")
+    flipped = clip.get("palm_contradicted_frames") or 0
+    if flipped and n and ik < 0.5 * hands and flipped >= 0.5 * (hands * n - ik * n):
+        return (f"{flipped} of the {round(hands * n)} frames with a hand got no pose: the depth map would turn the "
+                "detected palm by more than retarget.max_palm_turn_deg (the detector's palm/back flip; "
+                "--set retarget.max_palm_turn_deg=180 keeps them)")
     if ik < 0.5 * hands:
         margin = clip.get("reach_margin_m")
         if margin is not None and margin > 0:  # every target inside the modelled reach: not the arm's length

@@ -694,6 +694,52 @@ def palm_normal(keypoints_3d: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
 
+def palm_tilts(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, K: np.ndarray, *,
+               surface_offset_m: float = 0.008, min_points: int = 4, near_m: float = 0.08,
+               max_residual_m: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's hand turned so its palm lies as the depth map measures it, and how far that
+    turns the palm's normal: the tilt of `tilt_to_measured_depth` before it is judged.
+
+    Returns:
+        The tilted keypoints (T, 21, 3), NaN where a frame has no tilt (not valid, fewer than
+        `min_points` palm points measured near the palm, or a point behind the camera), and the
+        turn of the palm's normal (T,) degrees, NaN there too.
+    """
+    kp = np.asarray(keypoints_3d, dtype=np.float64)
+    out = np.full_like(kp, np.nan)
+    turn = np.full(len(kp), np.nan)
+    K = np.asarray(K, dtype=np.float64)
+    pts = np.asarray(PALM_TILT_POINTS)
+    meas = np.asarray(measured, dtype=np.float64)
+    for t in np.flatnonzero(np.asarray(valid, dtype=bool)):
+        z = kp[t, :, 2]
+        if (z <= 1e-3).any():
+            continue
+        m = meas[t, pts] + surface_offset_m
+        ok = np.isfinite(m)
+        if ok.sum() < min_points:
+            continue
+        ok &= np.abs(np.where(ok, m, np.inf) - np.median(m[ok])) <= near_m
+        if ok.sum() < min_points:
+            continue
+        r = np.where(ok, m, 0.0) - z[pts]
+        while True:
+            xy = kp[t, pts[ok], :2]
+            A = np.c_[np.ones(ok.sum()), xy - xy.mean(axis=0)]
+            coef = np.linalg.lstsq(A, r[ok], rcond=None)[0]
+            err = np.abs(r[ok] - A @ coef)
+            if err.max() <= max_residual_m or ok.sum() <= min_points:
+                break
+            ok[np.flatnonzero(ok)[int(np.argmax(err))]] = False
+        dz = (kp[t, :, :2] - xy.mean(axis=0)) @ coef[1:]
+        new = backproject(project(kp[t], K), z + dz, K)
+        if (new[:, 2] <= 1e-3).any():
+            continue
+        out[t] = new
+        turn[t] = np.degrees(np.arccos(np.clip(palm_normal(new) @ palm_normal(kp[t]), -1.0, 1.0)))
+    return out, turn
+
+
 def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, K: np.ndarray, *,
                            surface_offset_m: float = 0.008, min_points: int = 4, near_m: float = 0.08,
                            max_residual_m: float = 0.008, max_turn_deg: float = MAX_TILT_TURN_DEG) -> tuple[np.ndarray, np.ndarray]:
@@ -727,37 +773,11 @@ def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured
     """
     kp = np.asarray(keypoints_3d, dtype=np.float64)
     out = kp.copy()
-    K = np.asarray(K, dtype=np.float64)
     tilted = np.zeros(len(kp), dtype=bool)
-    pts = np.asarray(PALM_TILT_POINTS)
-    meas = np.asarray(measured, dtype=np.float64)
-    for t in np.flatnonzero(np.asarray(valid, dtype=bool)):
-        z = kp[t, :, 2]
-        if (z <= 1e-3).any():
+    new, turn = palm_tilts(kp, valid, measured, K, surface_offset_m=surface_offset_m, min_points=min_points,
+                           near_m=near_m, max_residual_m=max_residual_m)
+    for t in np.flatnonzero(np.isfinite(turn) & (turn <= max_turn_deg)):
+        if _outside_palm_range(float(palm_width_ratio(new[t]))) > _outside_palm_range(float(palm_width_ratio(kp[t]))):
             continue
-        m = meas[t, pts] + surface_offset_m
-        ok = np.isfinite(m)
-        if ok.sum() < min_points:
-            continue
-        ok &= np.abs(np.where(ok, m, np.inf) - np.median(m[ok])) <= near_m
-        if ok.sum() < min_points:
-            continue
-        r = np.where(ok, m, 0.0) - z[pts]
-        while True:
-            xy = kp[t, pts[ok], :2]
-            A = np.c_[np.ones(ok.sum()), xy - xy.mean(axis=0)]
-            coef = np.linalg.lstsq(A, r[ok], rcond=None)[0]
-            err = np.abs(r[ok] - A @ coef)
-            if err.max() <= max_residual_m or ok.sum() <= min_points:
-                break
-            ok[np.flatnonzero(ok)[int(np.argmax(err))]] = False
-        dz = (kp[t, :, :2] - xy.mean(axis=0)) @ coef[1:]
-        new = backproject(project(kp[t], K), z + dz, K)
-        if (new[:, 2] <= 1e-3).any():
-            continue
-        if np.degrees(np.arccos(np.clip(palm_normal(new) @ palm_normal(kp[t]), -1.0, 1.0))) > max_turn_deg:
-            continue
-        if _outside_palm_range(float(palm_width_ratio(new))) > _outside_palm_range(float(palm_width_ratio(kp[t]))):
-            continue
-        out[t], tilted[t] = new, True
+        out[t], tilted[t] = new[t], True
     return out, tilted

@@ -50,6 +50,16 @@ def test_a_clip_whose_hands_were_misfits_says_so_not_that_the_robot_cannot_reach
     assert "reaches 0% of the frames with a hand" in yield_note(c)
 
 
+def test_a_clip_whose_palms_the_depth_map_contradicts_says_so():
+    # e.g. the seed-5 synthetic cut clip with the true depth: MediaPipe's fist flipped palm for back in 20 of 28 frames
+    c = _summary(hand_detection_rate=0.78, ik_valid_fraction=0.22, labels_valid_fraction=0.0, num_frames=36,
+                 misfit_frames=0, palm_contradicted_frames=20)["clips"]["c"]
+    note = yield_note(c)
+    assert note.startswith("20 of the 28 frames with a hand got no pose") and "retarget.max_palm_turn_deg=180" in note
+    c["palm_contradicted_frames"] = 2
+    assert "reaches 28% of the frames with a hand" in yield_note(c)
+
+
 def test_an_other_hand_track_taken_for_an_object_is_said_after_the_table(capsys):
     # e.g. the Ego4D spray clip: a red cloth tracked as the left hand over 14 frames
     print_summary(_summary(hand_detection_rate=1.0, ik_valid_fraction=1.0, labels_valid_fraction=0.52, not_wearer_frames=14))

@@ -13,6 +13,7 @@ from embodiswap.models.hands.lifting import (
     PALM_TILT_POINTS,
     PALM_WIDTH_RATIO,
     palm_normal,
+    palm_tilts,
     palm_width_ratio,
     project,
     tilt_to_measured_depth,
@@ -120,3 +121,7 @@ def test_a_tilt_that_would_turn_the_palm_far_is_refused():
     np.testing.assert_array_equal(out, fitted)
     _, tilted = tilt_to_measured_depth(fitted, np.ones(T, bool), measured, K, surface_offset_m=OFFSET, max_turn_deg=180.0)
     assert tilted.all()
+    # the turn the depth map asks for (what `retarget.max_palm_turn_deg` judges), and none where not valid
+    new, asked = palm_tilts(fitted, np.arange(T) > 0, measured, K, surface_offset_m=OFFSET)
+    assert np.isnan(asked[0]) and np.isnan(new[0]).all()
+    np.testing.assert_allclose(asked[1:], turn[1:], atol=3.0)

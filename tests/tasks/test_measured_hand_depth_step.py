@@ -143,3 +143,27 @@ def test_a_detection_far_off_its_measured_distance_is_a_misfit_and_gets_no_pose(
     assert default.clip(cid).attrs["retarget_depth_misfit_frames"] == int(valid[4:8].sum()) > 0
     np.testing.assert_array_equal(kept.clip(cid).read_array("retarget/valid"), valid)
     assert kept.clip(cid).attrs["retarget_depth_misfit_frames"] == 0
+
+
+def test_a_palm_the_measured_depths_contradict_gets_no_pose(finished, tmp_path):
+    """The detector's palm/back flip: the hand's depths mirrored about its palm on frames 4-7 (the
+    2D keypoints stay), so the depth map would turn the palm by 90 degrees and more. Those frames
+    get no pose (`retarget.max_palm_turn_deg`); 180 keeps them, as before."""
+    out, cid = finished
+    valid = Dataset.open(out).clip(cid).read_array("retarget/valid")
+    copy = tmp_path / "flipped.zarr"
+    shutil.copytree(out, copy)
+    clip = Dataset.open(copy).clip(cid)
+    kp = clip.read_array("hands/keypoints_3d").astype(np.float64)
+    z = kp[..., 2].copy()
+    z[4:8] = 2 * kp[4:8][:, [0, 5, 9, 13, 17], 2].mean(axis=1, keepdims=True) - z[4:8]
+    clip.write_array("hands/keypoints_3d", (kp * (z / kp[..., 2])[..., None]).astype(np.float32))
+    default = retarget_again(copy, cid, tmp_path, "contradicted", None, hand_depth="measured")
+    kept = retarget_again(copy, cid, tmp_path, "kept", None, hand_depth="measured", max_palm_turn_deg=180.0)
+    got = default.clip(cid).read_array("retarget/valid")
+    assert valid[4:8].all()
+    np.testing.assert_array_equal(got[4:8], False)
+    np.testing.assert_array_equal(np.delete(got, range(4, 8)), np.delete(valid, range(4, 8)))
+    assert default.clip(cid).attrs["retarget_palm_contradicted_frames"] == 4
+    np.testing.assert_array_equal(kept.clip(cid).read_array("retarget/valid"), valid)
+    assert kept.clip(cid).attrs["retarget_palm_contradicted_frames"] == 0
