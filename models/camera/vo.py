@@ -5,7 +5,12 @@ the hand) are found in a keyframe and tracked frame to frame by pyramidal Lucas-
 forward-backward check; each frame's motion is solved against the keyframe, so errors do not
 add up frame by frame. Their bearings K^-1 [u, v, 1] give the rotation (an egocentric camera mostly turns:
 the head rotates about the neck, a few millimetres of translation per frame): a RANSAC over
-two-point Kabsch fits, then Kabsch on the inliers. The translation is zero (rotation only,
+two-point Kabsch fits, then Kabsch on the inliers. Where the rotation fitted to every tracked
+corner (iteratively reweighted, `robust_rotation`) differs from that, the one whose homography
+K R K^-1 maps the keyframe's image onto the frame better on the background's edges is taken
+(`photometric_error`): in a scene with few corners, a cluster of them sliding along one edge
+can outvote the rest (the seed-1 synthetic place clip: a plain table, a mat and two cubes; the
+camera 14.9 degrees off after a fast turn). The translation is zero (rotation only,
 recorded as `method`): on the seed-5 synthetic clips, whose heads turn about the neck, that left
 a smaller translation error than measuring it, even from the true depth. With `use_depth` and a
 depth backend's metric scene depth the translation is measured: PnP (RANSAC, seeded with that
@@ -16,7 +21,9 @@ bearing fit's, then the translation that fits the bearing fit's rotation on PnP'
 Poses: T_world_camera[0] = `level_world_pose(pitch_deg)` (the world is the first camera's
 frame turned so that its z axis is up, assuming the camera looks `pitch_deg` below the horizon),
 T_world_camera[t] = T_world_camera[key] @ inv(T_camera[t]_camera[key]). A frame with too few
-inliers holds the previous pose, is marked untracked and starts a new keyframe.
+inliers against the keyframe is solved against the frame before, from fresh corners of that frame
+(a fast turn loses the keyframe's corners; holding the pose dropped the turn for good); failing
+that too, it holds the previous pose and is marked untracked. Either way it starts a new keyframe.
 """
 
 from __future__ import annotations
@@ -91,6 +98,45 @@ def rotation_ransac(b0: np.ndarray, b1: np.ndarray, threshold_rad: float, hypoth
     return R, inl
 
 
+def robust_rotation(b0: np.ndarray, b1: np.ndarray, R: np.ndarray, scale_rad: float, iterations: int = 10) -> np.ndarray:
+    """The rotation fitted to every bearing pair b0 -> b1 (N, 3) by iteratively reweighted Kabsch
+    from R, Cauchy weights 1 / (1 + (r / c)^2) with c the larger of `scale_rad` and the residuals'
+    robust spread (1.4826 x their median): unlike RANSAC's consensus it cannot be taken by a
+    cluster of corners sliding along one edge (the aperture problem of a scene with few corners),
+    though a large moving structure pulls it more."""
+    for _ in range(iterations):
+        r = np.linalg.norm(b0 @ R.T - b1, axis=1)
+        c = max(scale_rad, 1.4826 * float(np.median(r)))
+        R = kabsch(b0, b1, 1.0 / (1.0 + (r / c) ** 2))
+    return R
+
+
+def photometric_error(g_key: np.ndarray, bg_key: np.ndarray, g: np.ndarray, bg: np.ndarray, edges: np.ndarray,
+                      K: np.ndarray, R: np.ndarray, keep: float = 0.8) -> float:
+    """How badly rotation R (camera t <- keyframe) maps the keyframe's image onto frame t: the mean
+    absolute grey-level difference, over the lower `keep` share of the background pixels on image
+    structure (`edges`, (h, w) bool) that both frames see, after warping the keyframe by the
+    rotation's homography K R K^-1 (inf where fewer than 100 such pixels)."""
+    h, w = g.shape
+    H = K @ R @ np.linalg.inv(K)
+    warped = cv2.warpPerspective(g_key, H, (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
+    seen = cv2.warpPerspective(bg_key, H, (w, h), flags=cv2.INTER_NEAREST, borderValue=0) > 0
+    sel = seen & (bg > 0) & edges
+    if sel.sum() < 100:
+        return float("inf")
+    d = np.sort(np.abs(g[sel].astype(np.float32) - warped[sel].astype(np.float32)))
+    return float(d[: max(1, int(keep * len(d)))].mean())
+
+
+PHOTOMETRIC_MARGIN = 0.9
+"""The rotation fitted to every corner replaces RANSAC's only where it maps the keyframe onto the
+frame at least this much better (`photometric_error` below this share of RANSAC's). Any
+improvement (1.0) switched in 49 of the shared kitchen clip's 91 checked frames and moved its
+camera by 17 degrees (median) from RANSAC's, the frame-to-frame choice jittering its path; with
+0.9 it switches in 6 (the spray and GIF clips: 0 and 1), and the synthetic clips (seeds 1, 2, 5)
+keep their gain (the seed-1 place clip 1.2 degrees off)."""
+
+
 class VisualOdometry:
     """Frame-to-frame visual odometry of the background (see the module docstring).
 
@@ -112,6 +158,10 @@ class VisualOdometry:
         pitch_deg: the first camera's assumed look below the horizon (sets the world's up).
         keyframe_every: a new keyframe at least this often (frames): parallax grows with time.
         keyframe_keep: a new keyframe when fewer than this share of its corners are still tracked.
+        photometric_check: where the rotation fitted to every tracked corner (`robust_rotation`)
+            differs from RANSAC's by more than 0.2 degrees, it is taken if it maps the keyframe's
+            image onto the frame clearly better (`photometric_error` on the background's edges,
+            `PHOTOMETRIC_MARGIN`).
     """
 
     CHEAP_TO_BUILD = True
@@ -120,7 +170,9 @@ class VisualOdometry:
     def __init__(self, max_side_px: int = 640, corners: int = 600, min_distance_px: int = 7,
                  mask_dilate_frac: float = 0.02, ransac_px: float = 2.0, min_inliers: int = 15,
                  use_depth: bool = False, max_depth_m: float = 20.0, max_rotation_disagreement_deg: float = 1.0,
-                 pitch_deg: float = 45.0, keyframe_every: int = 15, keyframe_keep: float = 0.5) -> None:
+                 pitch_deg: float = 45.0, keyframe_every: int = 15, keyframe_keep: float = 0.5,
+                 photometric_check: bool = True) -> None:
+        self.photometric_check = photometric_check
         self.pitch_deg = pitch_deg
         self.keyframe_every = keyframe_every
         self.keyframe_keep = keyframe_keep
@@ -186,49 +238,89 @@ class VisualOdometry:
         # add up; a new keyframe starts when too few corners survive or it is too old.
         key = 0
         g_prev = gray(0) if T else None
-        key_pts = cur = corners(g_prev, background(0)) if T else np.zeros((0, 2), np.float32)
+        bg_prev = background(0) if T else None
+        g_key, bg_key = g_prev, bg_prev
+        counts = {"checked": 0, "switched": 0, "retried": 0}
+        key_pts = cur = corners(g_prev, bg_prev) if T else np.zeros((0, 2), np.float32)
         key_z = depth_at(0, key_pts) if T else np.zeros(0)
         n_key = len(key_pts)
+
+        def track(g0: np.ndarray, g1: np.ndarray, pts: np.ndarray, bg1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """pts (N, 2) of g0 tracked into g1: their positions there and which were kept."""
+            if not len(pts):
+                return pts, np.zeros(0, bool)
+            p1, st, _ = cv2.calcOpticalFlowPyrLK(g0, g1, pts.reshape(-1, 1, 2), None, winSize=(21, 21), maxLevel=3)
+            pb, stb, _ = cv2.calcOpticalFlowPyrLK(g1, g0, p1, None, winSize=(21, 21), maxLevel=3)
+            p1, pb = p1.reshape(-1, 2), pb.reshape(-1, 2)
+            ok = (st.ravel() == 1) & (stb.ravel() == 1) & (np.linalg.norm(pb - pts, axis=1) < 1.0)
+            ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
+            xi = np.clip(np.round(p1[:, 0]).astype(int), 0, w - 1)
+            yi = np.clip(np.round(p1[:, 1]).astype(int), 0, h - 1)
+            return p1, ok & (bg1[yi, xi] > 0)
+
+        def solve(p0: np.ndarray, p1: np.ndarray, z0: np.ndarray, g0: np.ndarray, bg0: np.ndarray,
+                  g1: np.ndarray, bg1: np.ndarray) -> tuple[np.ndarray, int] | None:
+            """T_camera[1]_camera[0] (4, 4) from corners p0 of frame 0 at p1 in frame 1, with its
+            inlier count, or None where too few corners agree."""
+            if len(p0) < self.min_inliers:
+                return None
+            p0, p1 = p0.astype(np.float64), p1.astype(np.float64)
+            b0 = np.c_[p0, np.ones(len(p0))] @ Kinv.T
+            b1 = np.c_[p1, np.ones(len(p1))] @ Kinv.T
+            b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
+            b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+            R, inl = rotation_ransac(b0, b1, self.ransac_px / f, rng=rng)
+            if inl.sum() < self.min_inliers:
+                return None
+            if self.photometric_check:
+                R_all = robust_rotation(b0, b1, R, self.ransac_px / f)
+                if geodesic_deg(R, R_all) > 0.2:
+                    gx, gy = cv2.Sobel(g1, cv2.CV_32F, 1, 0), cv2.Sobel(g1, cv2.CV_32F, 0, 1)
+                    edges = np.hypot(gx, gy) > 40.0
+                    e_r, e_all = (photometric_error(g0, bg0, g1, bg1, edges, K, Rc) for Rc in (R, R_all))
+                    counts["checked"] += 1
+                    if e_all < PHOTOMETRIC_MARGIN * e_r:
+                        R = R_all
+                        counts["switched"] += 1
+            T_rel = np.eye(4)
+            T_rel[:3, :3] = R
+            pnp = self._pnp(p0, p1, z0, Kinv, K, R)
+            return (T_rel if pnp is None else pnp), int(inl.sum())
+
         for t in range(1, T):
             g, bg = gray(t), background(t)
-            if len(cur):
-                p1, st, _ = cv2.calcOpticalFlowPyrLK(g_prev, g, cur.reshape(-1, 1, 2), None, winSize=(21, 21), maxLevel=3)
-                pb, stb, _ = cv2.calcOpticalFlowPyrLK(g, g_prev, p1, None, winSize=(21, 21), maxLevel=3)
-                p1, pb = p1.reshape(-1, 2), pb.reshape(-1, 2)
-                ok = (st.ravel() == 1) & (stb.ravel() == 1) & (np.linalg.norm(pb - cur, axis=1) < 1.0)
-                ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
-                xi = np.clip(np.round(p1[:, 0]).astype(int), 0, w - 1)
-                yi = np.clip(np.round(p1[:, 1]).astype(int), 0, h - 1)
-                ok &= bg[yi, xi] > 0
-                key_pts, cur, key_z = key_pts[ok], p1[ok], key_z[ok]
-            solved = False
-            if len(cur) >= self.min_inliers:
-                p0, p1 = key_pts.astype(np.float64), cur.astype(np.float64)
-                b0 = np.c_[p0, np.ones(len(p0))] @ Kinv.T
-                b1 = np.c_[p1, np.ones(len(p1))] @ Kinv.T
-                b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
-                b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
-                R, inl = rotation_ransac(b0, b1, self.ransac_px / f, rng=rng)
-                if inl.sum() >= self.min_inliers:
-                    T_rel = np.eye(4)  # T_camera[t]_camera[key]
-                    T_rel[:3, :3] = R
-                    pnp = self._pnp(p0, p1, key_z, Kinv, K, R)
-                    if pnp is not None:
-                        T_rel = pnp
-                        with_depth += 1
-                    poses[t] = poses[key] @ np.linalg.inv(T_rel)
-                    tracked[t], inliers[t], solved = True, int(inl.sum()), True
-            if not solved:
+            p1, ok = track(g_prev, g, cur, bg)
+            key_pts, cur, key_z = key_pts[ok], p1[ok], key_z[ok]
+            found = solve(key_pts, cur, key_z, g_key, bg_key, g, bg)
+            if found is not None:
+                poses[t] = poses[key] @ np.linalg.inv(found[0])
+            elif key != t - 1:
+                # the keyframe's corners are lost (a fast turn): fresh corners of the frame before,
+                # so that this frame's motion is measured, not dropped
+                p_prev = corners(g_prev, bg_prev)
+                p1, ok = track(g_prev, g, p_prev, bg)
+                found = solve(p_prev[ok], p1[ok], depth_at(t - 1, p_prev[ok]), g_prev, bg_prev, g, bg)
+                if found is not None:
+                    poses[t] = poses[t - 1] @ np.linalg.inv(found[0])
+                    counts["retried"] += 1
+            solved = found is not None
+            if solved:
+                tracked[t], inliers[t] = True, found[1]
+                with_depth += int(np.any(found[0][:3, 3] != 0.0))
+            else:
                 poses[t] = poses[t - 1]
             if not solved or len(cur) < max(2 * self.min_inliers, self.keyframe_keep * n_key) or t - key >= self.keyframe_every:
                 key, keyframes = t, keyframes + 1
+                g_key, bg_key = g, bg
                 key_pts = cur = corners(g, bg)
                 key_z, n_key = depth_at(t, key_pts), len(key_pts)
-            g_prev = g
+            g_prev, bg_prev = g, bg
         info = {"method": "rotation + depth translation" if with_depth else "rotation only",
                 "tracked_fraction": round(float(tracked.mean()), 4) if T else 0.0,
                 "median_inliers": int(np.median(inliers[1:])) if T > 1 else 0,
-                "frames_with_depth_translation": int(with_depth), "keyframes": int(keyframes) + 1}
+                "frames_with_depth_translation": int(with_depth), "keyframes": int(keyframes) + 1,
+                "photometric_checks": counts["checked"], "photometric_switches": counts["switched"],
+                "frames_solved_from_the_frame_before": counts["retried"]}
         return CameraTrack(poses, tracked, info)
 
     def _pnp(self, p0: np.ndarray, p1: np.ndarray, z0: np.ndarray, Kinv: np.ndarray, K: np.ndarray,

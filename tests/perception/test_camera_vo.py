@@ -115,3 +115,47 @@ def test_vo_measures_translation_only_when_asked():
     moved = np.linalg.norm(measured.T_world_camera[:, :3, 3] - measured.T_world_camera[:1, :3, 3], axis=1)
     assert moved.max() < 0.01, moved
     np.testing.assert_allclose(measured.T_world_camera[:, :3, :3], plain.T_world_camera[:, :3, :3], atol=1e-9)
+
+
+def test_a_cluster_sliding_along_an_edge_does_not_take_the_rotation():
+    """Corners on a long edge slide along it together (the aperture problem, a scene with few
+    corners): a tight cluster of them fits a wrong rotation better than the rest, which are right
+    but noisy, fit any. RANSAC's consensus takes the cluster; the rotation fitted to every pair
+    (`robust_rotation`) stays near the truth, and the image says which maps the frames better."""
+    from embodiswap.models.camera.vo import photometric_error, robust_rotation
+
+    rng = np.random.default_rng(4)
+    R = _rot([0.1, 1.0, 0.2], 6.0)
+    b0 = rng.normal(size=(60, 3)) * [0.3, 0.3, 1.0] + [0, 0, 3]
+    b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
+    b1 = b0 @ R.T + rng.normal(0, 0.006, (60, 3))  # right, 0.3 degrees of noise
+    b1[:22] = b0[:22] @ (R @ _rot([1.0, 0.0, 0.0], 3.0)).T  # the sliding cluster: exact, 3 degrees off
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    R_ransac, _ = rotation_ransac(b0, b1, 2e-3)
+    R_all = robust_rotation(b0, b1, R_ransac, 2e-3)
+    assert geodesic_deg(R_ransac[None], R[None])[0] > 2.0
+    assert geodesic_deg(R_all[None], R[None])[0] < 1.0
+    clip, R_true = _panorama_clip()
+    g = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in clip.rgb]
+    bg = np.full(g[0].shape, 255, np.uint8)
+    edges = np.hypot(cv2.Sobel(g[4], cv2.CV_32F, 1, 0), cv2.Sobel(g[4], cv2.CV_32F, 0, 1)) > 40.0
+    R_40 = R_true[4].T @ R_true[0]  # camera 4 <- camera 0
+    right = photometric_error(g[0], bg, g[4], bg, edges, clip.K, R_40)
+    wrong = photometric_error(g[0], bg, g[4], bg, edges, clip.K, R_40 @ _rot([1.0, 0.0, 0.0], 1.0))
+    assert right < 0.5 * wrong, (right, wrong)
+
+
+def test_a_frame_whose_keyframe_corners_are_all_lost_is_solved_from_the_frame_before():
+    """The keyframe's corners left in the left third are masked in frames 1-3 (dropped), the rest
+    in frame 5: none is left there. Its motion is measured from fresh corners of frame 4 (the left
+    third is seen again in 4 and 5), not dropped by holding frame 4's pose."""
+    clip, R_true = _panorama_clip()
+    T, H, W = clip.rgb.shape[:3]
+    mask = np.zeros((T, H, W), bool)
+    mask[1:4, :, : W // 3] = True
+    mask[5, :, W // 3:] = True
+    track = VisualOdometry()(clip, CameraInputs(actor_mask=mask))
+    assert track.tracked.all() and track.info["frames_solved_from_the_frame_before"] >= 1
+    rel_est = np.linalg.inv(track.T_world_camera[0]) @ track.T_world_camera
+    err = geodesic_deg(rel_est[:, :3, :3], np.swapaxes(R_true[0], -1, -2)[None] @ R_true)
+    assert err.max() < 0.5, err
