@@ -22,7 +22,7 @@ from embodiswap.models.registry import load_backend
 from embodiswap.tasks.base import StepContext, make_task
 
 STEP = "camera"
-VERSION = "3"  # 3: vo checks its rotation against the one fitted to every corner (photometric_error) and solves a frame that lost the keyframe from the frame before; 2: vo rotation only by default (use_depth off), its measured translation fits the bearing rotation
+VERSION = "4"  # 4: vo takes the all-corner rotation wherever it maps the images better (no margin); 3: vo checks its rotation against the one fitted to every corner (photometric_error) and solves a frame that lost the keyframe from the frame before; 2: vo rotation only by default (use_depth off), its measured translation fits the bearing rotation
 UPSTREAM = ("ingest", "hands", "segment", "depth")
 OUTPUTS = "camera"
 

@@ -128,15 +128,6 @@ def photometric_error(g_key: np.ndarray, bg_key: np.ndarray, g: np.ndarray, bg: 
     return float(d[: max(1, int(keep * len(d)))].mean())
 
 
-PHOTOMETRIC_MARGIN = 0.9
-"""The rotation fitted to every corner replaces RANSAC's only where it maps the keyframe onto the
-frame at least this much better (`photometric_error` below this share of RANSAC's). Any
-improvement (1.0) switched in 49 of the shared kitchen clip's 91 checked frames and moved its
-camera by 17 degrees (median) from RANSAC's, the frame-to-frame choice jittering its path; with
-0.9 it switches in 6 (the spray and GIF clips: 0 and 1), and the synthetic clips (seeds 1, 2, 5)
-keep their gain (the seed-1 place clip 1.2 degrees off)."""
-
-
 class VisualOdometry:
     """Frame-to-frame visual odometry of the background (see the module docstring).
 
@@ -159,9 +150,8 @@ class VisualOdometry:
         keyframe_every: a new keyframe at least this often (frames): parallax grows with time.
         keyframe_keep: a new keyframe when fewer than this share of its corners are still tracked.
         photometric_check: where the rotation fitted to every tracked corner (`robust_rotation`)
-            differs from RANSAC's by more than 0.2 degrees, it is taken if it maps the keyframe's
-            image onto the frame clearly better (`photometric_error` on the background's edges,
-            `PHOTOMETRIC_MARGIN`).
+            differs from RANSAC's by more than 0.2 degrees, the one that maps the keyframe's image
+            onto the frame better (`photometric_error` on the background's edges) is taken.
     """
 
     CHEAP_TO_BUILD = True
@@ -279,7 +269,7 @@ class VisualOdometry:
                     edges = np.hypot(gx, gy) > 40.0
                     e_r, e_all = (photometric_error(g0, bg0, g1, bg1, edges, K, Rc) for Rc in (R, R_all))
                     counts["checked"] += 1
-                    if e_all < PHOTOMETRIC_MARGIN * e_r:
+                    if e_all < e_r:
                         R = R_all
                         counts["switched"] += 1
             T_rel = np.eye(4)
