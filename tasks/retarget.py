@@ -23,7 +23,7 @@ from embodiswap.tasks.base import StepContext, make_task
 from embodiswap.tasks.robot_io import robot_for, robot_identity
 
 STEP = "retarget"
-VERSION = "4"  # 4: a palm the measured depths contradict gets no pose (retarget.max_palm_turn_deg); 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped; 3: and its palm's tilt (retarget.palm_tilt), retarget/keypoints_3d
+VERSION = "4"  # 4: a palm the measured depths contradict gets no pose (retarget.max_palm_turn_deg); 3: its palm tilted to the measured depths (retarget.palm_tilt), retarget/keypoints_3d; 2: the hand at the depth backend's measured distance (retarget.hand_depth), misfits dropped
 UPSTREAM = ("hands", "depth")
 OUTPUTS = "retarget"
 
