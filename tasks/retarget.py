@@ -63,13 +63,15 @@ def compute(ctx: StepContext) -> dict:
                                              sigma_frames=3.0 * rate, median_frames=frames_at(7, rate) | 1)
         K = np.asarray(ctx.clip.info.K, np.float64)
         contradicted = np.zeros(len(valid), bool)
-        if s.max_palm_turn_deg < 180.0:  # a palm the depth map would turn far is the detector's flip: no pose
-            turn = palm_tilts(kp3, valid, measured, K, surface_offset_m=s.surface_offset_m)[1]
-            contradicted = np.isfinite(turn) & (turn > s.max_palm_turn_deg)
+        tilts = None
+        if s.palm_tilt or s.max_palm_turn_deg < 180.0:
+            tilts = palm_tilts(kp3, valid, measured, K, surface_offset_m=s.surface_offset_m)  # once, for both below
+            # a palm the depth map would turn far is the detector's flip: no pose
+            contradicted = np.isfinite(tilts[1]) & (tilts[1] > s.max_palm_turn_deg)
             valid = valid & ~contradicted
         tilted = np.zeros(len(valid), bool)
         if s.palm_tilt:
-            kp3, tilted = tilt_to_measured_depth(kp3, valid, measured, K, surface_offset_m=s.surface_offset_m)
+            kp3, tilted = tilt_to_measured_depth(kp3, valid, measured, K, surface_offset_m=s.surface_offset_m, tilts=tilts)
         if np.any(scale != 1.0) or misfit.any() or tilted.any() or contradicted.any():
             moved = scale[valid] if valid.any() else np.ones(1)
             info = {"retarget_hand_depth": "measured", "retarget_depth_scale_median": round(float(np.median(moved)), 4),

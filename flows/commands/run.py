@@ -396,13 +396,18 @@ def yield_note(clip: dict) -> str:
                 "too small for the detector: a larger --size helps a small one)")
     if clip.get("state") != "done" or not hands or ik is None:
         return ""
-    misfits, n = clip.get("misfit_frames") or 0, clip.get("num_frames")
-    if misfits and n and ik < 0.5 * hands and misfits >= 0.5 * (hands * n - ik * n):
+    n = clip.get("num_frames")
+
+    def lost_most(count: int) -> bool:  # the robot in few hand frames, and `count` of them most of those missing
+        return bool(count and n and ik < 0.5 * hands and count >= 0.5 * (hands * n - ik * n))
+
+    misfits = clip.get("misfit_frames") or 0
+    if lost_most(misfits):
         return (f"{misfits} of the {round(hands * n)} frames with a hand got no pose: the detected hand's size disagrees "
                 "with its depth in the depth map by more than retarget.max_depth_ratio (a misfit; "
                 "--set retarget.max_depth_ratio=1 keeps them)")
     flipped = clip.get("palm_contradicted_frames") or 0
-    if flipped and n and ik < 0.5 * hands and flipped >= 0.5 * (hands * n - ik * n):
+    if lost_most(flipped):
         return (f"{flipped} of the {round(hands * n)} frames with a hand got no pose: the depth map would turn the "
                 "detected palm by more than retarget.max_palm_turn_deg (the detector's palm/back flip; "
                 "--set retarget.max_palm_turn_deg=180 keeps them)")

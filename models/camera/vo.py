@@ -249,9 +249,10 @@ class VisualOdometry:
             return p1, ok & (bg1[yi, xi] > 0)
 
         def solve(p0: np.ndarray, p1: np.ndarray, z0: np.ndarray, g0: np.ndarray, bg0: np.ndarray,
-                  g1: np.ndarray, bg1: np.ndarray) -> tuple[np.ndarray, int] | None:
+                  g1: np.ndarray, bg1: np.ndarray) -> tuple[np.ndarray, int, bool] | None:
             """T_camera[1]_camera[0] (4, 4) from corners p0 of frame 0 at p1 in frame 1, with its
-            inlier count, or None where too few corners agree."""
+            inlier count and whether PnP on the depth gave its translation, or None where too few
+            corners agree."""
             if len(p0) < self.min_inliers:
                 return None
             p0, p1 = p0.astype(np.float64), p1.astype(np.float64)
@@ -275,7 +276,7 @@ class VisualOdometry:
             T_rel = np.eye(4)
             T_rel[:3, :3] = R
             pnp = self._pnp(p0, p1, z0, Kinv, K, R)
-            return (T_rel if pnp is None else pnp), int(inl.sum())
+            return (T_rel if pnp is None else pnp), int(inl.sum()), pnp is not None
 
         for t in range(1, T):
             g, bg = gray(t), background(t)
@@ -296,7 +297,7 @@ class VisualOdometry:
             solved = found is not None
             if solved:
                 tracked[t], inliers[t] = True, found[1]
-                with_depth += int(np.any(found[0][:3, 3] != 0.0))
+                with_depth += int(found[2])
             else:
                 poses[t] = poses[t - 1]
             if not solved or len(cur) < max(2 * self.min_inliers, self.keyframe_keep * n_key) or t - key >= self.keyframe_every:

@@ -742,7 +742,8 @@ def palm_tilts(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray
 
 def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured: np.ndarray, K: np.ndarray, *,
                            surface_offset_m: float = 0.008, min_points: int = 4, near_m: float = 0.08,
-                           max_residual_m: float = 0.008, max_turn_deg: float = MAX_TILT_TURN_DEG) -> tuple[np.ndarray, np.ndarray]:
+                           max_residual_m: float = 0.008, max_turn_deg: float = MAX_TILT_TURN_DEG,
+                           tilts: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The hand turned so its palm lies as the depth map measures it, each keypoint on its ray.
 
     A monocular detector's depths within the hand are its weakest part: on the seed-5 synthetic
@@ -767,6 +768,8 @@ def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured
         valid: (T,) bool.
         measured: (T, 21) the depth map at each keypoint, metres, NaN where unknown.
         K: (3, 3) intrinsics.
+        tilts: these keypoints' `palm_tilts` with the same options, if made already (on these or
+            more valid frames: only `valid` ones are tilted).
 
     Returns:
         The keypoints (T, 21, 3) and which frames were tilted (T,) bool.
@@ -774,9 +777,9 @@ def tilt_to_measured_depth(keypoints_3d: np.ndarray, valid: np.ndarray, measured
     kp = np.asarray(keypoints_3d, dtype=np.float64)
     out = kp.copy()
     tilted = np.zeros(len(kp), dtype=bool)
-    new, turn = palm_tilts(kp, valid, measured, K, surface_offset_m=surface_offset_m, min_points=min_points,
-                           near_m=near_m, max_residual_m=max_residual_m)
-    for t in np.flatnonzero(np.isfinite(turn) & (turn <= max_turn_deg)):
+    new, turn = tilts if tilts is not None else palm_tilts(kp, valid, measured, K, surface_offset_m=surface_offset_m,
+                                                           min_points=min_points, near_m=near_m, max_residual_m=max_residual_m)
+    for t in np.flatnonzero(np.asarray(valid, dtype=bool) & np.isfinite(turn) & (turn <= max_turn_deg)):
         if _outside_palm_range(float(palm_width_ratio(new[t]))) > _outside_palm_range(float(palm_width_ratio(kp[t]))):
             continue
         out[t], tilted[t] = new[t], True
